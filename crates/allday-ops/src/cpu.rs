@@ -1,0 +1,39 @@
+//! Helpers shared by the fused CPU kernels: typed views of candle's CPU storage.
+
+use crate::real::Real;
+use candle_core::{CpuStorage, Layout, Result, bail};
+
+/// The contiguous data of `storage` under `layout`, typed as `T`.
+///
+/// Public functions make their inputs contiguous before applying an op, so a strided
+/// layout here is an internal error, reported rather than silently mis-read.
+pub(crate) fn slice<'a, T: Real>(storage: &'a CpuStorage, layout: &Layout, op: &str) -> Result<&'a [T]> {
+    let data = T::cpu_storage_as_slice(storage)?;
+    match layout.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => bail!("{op}: input must be contiguous (got strides {:?})", layout.stride()),
+    }
+}
+
+/// Runs `$body` with `$T` bound to the element type of `$storage` (f32 or f64).
+macro_rules! with_real {
+    ($storage:expr, $op:expr, |$T:ident| $body:expr) => {
+        match $storage {
+            candle_core::CpuStorage::F32(_) => {
+                type $T = f32;
+                $body
+            }
+            candle_core::CpuStorage::F64(_) => {
+                type $T = f64;
+                $body
+            }
+            other => candle_core::bail!("{}: unsupported dtype {:?}", $op, candle_core::backend::BackendStorage::dtype(other)),
+        }
+    };
+}
+pub(crate) use with_real;
+
+/// Number of rayon threads, at least 1.
+pub(crate) fn threads() -> usize {
+    rayon::current_num_threads().max(1)
+}

@@ -1,0 +1,96 @@
+//! A seeded, reproducible random source for initialisation and noise.
+//!
+//! candle 0.11's CPU `randn` / `rand` use an unseedable thread RNG, so nothing built on
+//! them repeats. [`SeededRng`] draws on the host from ChaCha8 (portable and stable
+//! across platforms and crate versions) and uploads the values as a tensor.
+
+use crate::error::{OpsError, Result};
+use candle_core::{DType, Device, Shape, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A seeded random source. Two sources built from the same seed draw the same values.
+#[derive(Clone, Debug)]
+pub struct SeededRng {
+    rng: ChaCha8Rng,
+}
+
+/// The complete state of a [`SeededRng`], for checkpoints: restoring it continues the
+/// stream exactly where it was saved.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RngState {
+    /// The 32-byte ChaCha seed.
+    pub seed: [u8; 32],
+    /// The stream number.
+    pub stream: u64,
+    /// Position in the stream, in 32-bit words.
+    pub word_pos: u128,
+}
+
+impl SeededRng {
+    /// A source seeded from a `u64`.
+    pub fn new(seed: u64) -> Self {
+        SeededRng { rng: ChaCha8Rng::seed_from_u64(seed) }
+    }
+
+    /// An independent source for purpose `stream` (e.g. one per data-loader worker) that
+    /// does not depend on how much this one has drawn.
+    pub fn fork(&self, stream: u64) -> Self {
+        let mut rng = ChaCha8Rng::from_seed(self.rng.get_seed());
+        rng.set_stream(stream);
+        SeededRng { rng }
+    }
+
+    /// The state to save.
+    pub fn state(&self) -> RngState {
+        RngState { seed: self.rng.get_seed(), stream: self.rng.get_stream(), word_pos: self.rng.get_word_pos() }
+    }
+
+    /// A source restored from a saved state.
+    pub fn from_state(state: RngState) -> Self {
+        let mut rng = ChaCha8Rng::from_seed(state.seed);
+        rng.set_stream(state.stream);
+        rng.set_word_pos(state.word_pos);
+        SeededRng { rng }
+    }
+
+    /// One uniform draw in `[0, 1)`.
+    pub fn next_f64(&mut self) -> f64 {
+        self.rng.random::<f64>()
+    }
+
+    /// One uniform integer in `[0, n)`; `n` must be positive.
+    pub fn below(&mut self, n: u64) -> Result<u64> {
+        if n == 0 {
+            return Err(OpsError::invalid("n", "must be positive"));
+        }
+        Ok(self.rng.random_range(0..n))
+    }
+
+    /// One standard normal draw (Box-Muller on two uniforms).
+    pub fn next_normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.next_f64(); // (0, 1]
+        let u2 = self.next_f64();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
+    /// A tensor of `shape` with values uniform in `[lo, hi)`.
+    pub fn uniform(&mut self, shape: impl Into<Shape>, lo: f64, hi: f64, dtype: DType, device: &Device) -> Result<Tensor> {
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return Err(OpsError::invalid("lo/hi", format!("need finite lo <= hi, got [{lo}, {hi})")));
+        }
+        let shape = shape.into();
+        let v: Vec<f64> = (0..shape.elem_count()).map(|_| lo + (hi - lo) * self.next_f64()).collect();
+        Ok(Tensor::from_vec(v, shape, device)?.to_dtype(dtype)?)
+    }
+
+    /// A tensor of `shape` with values normal with `mean` and standard deviation `std`.
+    pub fn normal(&mut self, shape: impl Into<Shape>, mean: f64, std: f64, dtype: DType, device: &Device) -> Result<Tensor> {
+        if !(mean.is_finite() && std.is_finite() && std >= 0.0) {
+            return Err(OpsError::invalid("std", format!("need finite mean and std >= 0, got {mean}, {std}")));
+        }
+        let shape = shape.into();
+        let v: Vec<f64> = (0..shape.elem_count()).map(|_| mean + std * self.next_normal()).collect();
+        Ok(Tensor::from_vec(v, shape, device)?.to_dtype(dtype)?)
+    }
+}

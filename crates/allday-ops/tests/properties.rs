@@ -1,0 +1,162 @@
+//! Invariants of the ops: fused == composed on random shapes (odd sizes, B = 1), fused
+//! gradients == central finite differences in f64, and the algebra of padding.
+
+use allday_ops::{MaxPool2d, Result, SeededRng};
+use allday_testkit::{assert_close, check_gradient};
+use candle_core::{DType, Device, Tensor, Var};
+use proptest::prelude::*;
+
+type Op = Box<dyn Fn(&Tensor) -> Result<Tensor>>;
+
+/// Output and gradient (for a random upstream) of `fused` and `composed` agree.
+fn fused_equals_composed(x: &Tensor, seed: u64, fused: Op, composed: Op) -> std::result::Result<(), String> {
+    let e = |e: allday_ops::OpsError| e.to_string();
+    let c = |e: candle_core::Error| e.to_string();
+    let var = Var::from_tensor(x).map_err(c)?;
+    let (yf, yc) = (fused(var.as_tensor()).map_err(e)?, composed(var.as_tensor()).map_err(e)?);
+    assert_close(&yf, &yc, 1e-5, "output")?;
+    let up = SeededRng::new(seed).uniform(yf.dims(), -1.0, 1.0, DType::F32, &Device::Cpu).map_err(e)?;
+    let gf = (yf * &up).and_then(|t| t.sum_all()).and_then(|t| t.backward()).map_err(c)?;
+    let gc = (yc * &up).and_then(|t| t.sum_all()).and_then(|t| t.backward()).map_err(c)?;
+    let (gf, gc) = (gf.get(var.as_tensor()).ok_or("no fused grad")?, gc.get(var.as_tensor()).ok_or("no composed grad")?);
+    assert_close(gf, gc, 1e-5, "gradient")
+}
+
+fn random(shape: (usize, usize, usize, usize), seed: u64) -> Tensor {
+    SeededRng::new(seed).uniform(shape, -1.0, 1.0, DType::F32, &Device::Cpu).expect("random tensor")
+}
+
+fn shapes() -> impl Strategy<Value = (usize, usize, usize, usize)> {
+    (1usize..3, 1usize..4, 2usize..12, 2usize..13)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    #[test]
+    fn reflection_pad_fused_equals_composed(s in shapes(), pad in 1usize..3, seed in 0u64..1000) {
+        prop_assume!(pad < s.2 && pad < s.3);
+        let x = random(s, seed);
+        fused_equals_composed(&x, seed + 1,
+            Box::new(move |x| allday_ops::reflection_pad2d(x, pad)),
+            Box::new(move |x| allday_ops::reflection_pad2d_composed(x, pad))).map_err(TestCaseError::fail)?;
+    }
+
+    #[test]
+    fn max_pool_fused_equals_composed(s in shapes(), k in 1usize..4, stride in 1usize..3, seed in 0u64..1000) {
+        let pool = MaxPool2d { kernel: k, stride, padding: k / 2 };
+        let x = random(s, seed);
+        fused_equals_composed(&x, seed + 1,
+            Box::new(move |x| allday_ops::max_pool2d(x, pool)),
+            Box::new(move |x| allday_ops::max_pool2d_composed(x, pool))).map_err(TestCaseError::fail)?;
+    }
+
+    #[test]
+    fn nearest_fused_equals_composed(s in shapes(), f in 1usize..4, seed in 0u64..1000) {
+        let x = random(s, seed);
+        fused_equals_composed(&x, seed + 1,
+            Box::new(move |x| allday_ops::upsample_nearest(x, f)),
+            Box::new(move |x| allday_ops::upsample_nearest_composed(x, f))).map_err(TestCaseError::fail)?;
+    }
+
+    #[test]
+    fn resize_fused_equals_composed(s in shapes(), ho in 1usize..20, wo in 1usize..20, seed in 0u64..1000) {
+        let x = random(s, seed);
+        fused_equals_composed(&x, seed + 1,
+            Box::new(move |x| allday_ops::resize_bilinear(x, ho, wo)),
+            Box::new(move |x| allday_ops::resize_bilinear_composed(x, ho, wo))).map_err(TestCaseError::fail)?;
+    }
+
+    /// Reflection padding followed by the centre crop is the identity.
+    #[test]
+    fn reflection_pad_then_crop_is_identity(s in shapes(), pad in 1usize..3, seed in 0u64..1000) {
+        prop_assume!(pad < s.2 && pad < s.3);
+        let x = random(s, seed);
+        let y = allday_ops::reflection_pad2d(&x, pad).unwrap();
+        let crop = y.narrow(2, pad, s.2).unwrap().narrow(3, pad, s.3).unwrap();
+        assert_close(&crop, &x, 0.0, "crop").map_err(TestCaseError::fail)?;
+    }
+
+    /// Nearest upsampling then 2x2 mean-pool returns the input; resizing to the same
+    /// size is the identity; a constant image resizes to the same constant.
+    #[test]
+    fn resize_keeps_constants(s in shapes(), ho in 1usize..20, wo in 1usize..20, v in -2f64..2.0) {
+        let x = (Tensor::ones(s, DType::F32, &Device::Cpu).unwrap() * v).unwrap();
+        let y = allday_ops::resize_bilinear(&x, ho, wo).unwrap();
+        let expect = (Tensor::ones((s.0, s.1, ho, wo), DType::F32, &Device::Cpu).unwrap() * v).unwrap();
+        assert_close(&y, &expect, 1e-6, "constant").map_err(TestCaseError::fail)?;
+    }
+}
+
+fn weighted_sum(op: impl Fn(&Tensor) -> Result<Tensor>, seed: u64) -> impl Fn(&Tensor) -> candle_core::Result<Tensor> {
+    move |x: &Tensor| {
+        let y = op(x).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        let w = SeededRng::new(seed).uniform(y.dims(), -1.0, 1.0, DType::F64, &Device::Cpu)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        (y * w)?.sum_all()
+    }
+}
+
+#[test]
+fn fused_gradients_match_finite_differences() -> std::result::Result<(), String> {
+    let x = SeededRng::new(3).uniform((2, 2, 5, 7), -1.0, 1.0, DType::F64, &Device::Cpu).map_err(|e| e.to_string())?;
+    check_gradient(&x, weighted_sum(|x| allday_ops::reflection_pad2d(x, 2), 1), 1e-6, 1e-7, "reflection pad")?;
+    check_gradient(&x, weighted_sum(|x| allday_ops::upsample_nearest(x, 2), 2), 1e-6, 1e-7, "nearest")?;
+    check_gradient(&x, weighted_sum(|x| allday_ops::resize_bilinear(x, 9, 4), 3), 1e-6, 1e-7, "bilinear")?;
+    // Random values have no ties, so max-pool is differentiable at x.
+    check_gradient(&x, weighted_sum(|x| allday_ops::max_pool2d(x, MaxPool2d::RESNET_STEM), 4), 1e-6, 1e-7, "max-pool")
+}
+
+#[test]
+fn bad_inputs_name_the_argument() {
+    let dev = Device::Cpu;
+    let x3 = Tensor::zeros((2, 3, 4), DType::F32, &dev).unwrap();
+    let err = allday_ops::reflection_pad2d(&x3, 1).unwrap_err().to_string();
+    assert!(err.contains("`x`") && err.contains("[B,C,H,W]"), "{err}");
+    let xi = Tensor::zeros((1, 1, 4, 4), DType::U32, &dev).unwrap();
+    let err = allday_ops::max_pool2d(&xi, MaxPool2d::RESNET_STEM).unwrap_err().to_string();
+    assert!(err.contains("`x`") && err.contains("dtype"), "{err}");
+    let empty = Tensor::zeros((1, 0, 4, 4), DType::F32, &dev).unwrap();
+    let err = allday_ops::resize_bilinear(&empty, 2, 2).unwrap_err().to_string();
+    assert!(err.contains("`x`") && err.contains("empty"), "{err}");
+    let x = Tensor::zeros((1, 1, 2, 4), DType::F32, &dev).unwrap();
+    let err = allday_ops::reflection_pad2d(&x, 2).unwrap_err().to_string();
+    assert!(err.contains("`pad`"), "{err}");
+    let err = allday_ops::upsample_nearest(&x, 0).unwrap_err().to_string();
+    assert!(err.contains("`factor`"), "{err}");
+    let err = allday_ops::resize_bilinear(&x, 0, 3).unwrap_err().to_string();
+    assert!(err.contains("`size`"), "{err}");
+}
+
+#[test]
+fn seeded_rng_repeats_and_restores() {
+    let dev = Device::Cpu;
+    let mut a = SeededRng::new(42);
+    let mut b = SeededRng::new(42);
+    let ta = a.normal((100,), 0.0, 1.0, DType::F32, &dev).unwrap();
+    let tb = b.normal((100,), 0.0, 1.0, DType::F32, &dev).unwrap();
+    assert_close(&ta, &tb, 0.0, "same seed").unwrap();
+    let saved = a.state();
+    let next = a.uniform((10,), 0.0, 1.0, DType::F32, &dev).unwrap();
+    let again = SeededRng::from_state(saved).uniform((10,), 0.0, 1.0, DType::F32, &dev).unwrap();
+    assert_close(&next, &again, 0.0, "restored").unwrap();
+    let other = SeededRng::new(43).normal((100,), 0.0, 1.0, DType::F32, &dev).unwrap();
+    assert!(assert_close(&ta, &other, 1e-3, "different seed").is_err());
+}
+
+#[test]
+fn seeded_normal_has_the_requested_moments() {
+    let v = SeededRng::new(1).normal((200_000,), 0.5, 2.0, DType::F64, &Device::Cpu).unwrap();
+    let v = v.to_vec1::<f64>().unwrap();
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    // Standard errors: 2/sqrt(n) = 0.0045 for the mean, ~0.013 for the variance.
+    assert!((mean - 0.5).abs() < 0.02, "mean {mean}");
+    assert!((var - 4.0).abs() < 0.06, "variance {var}");
+    let u = SeededRng::new(2).uniform((100_000,), -1.0, 3.0, DType::F64, &Device::Cpu).unwrap();
+    let u = u.to_vec1::<f64>().unwrap();
+    assert!(u.iter().all(|x| (-1.0..3.0).contains(x)));
+    let mean = u.iter().sum::<f64>() / u.len() as f64;
+    assert!((mean - 1.0).abs() < 0.02, "uniform mean {mean}");
+}

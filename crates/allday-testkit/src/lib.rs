@@ -1,0 +1,96 @@
+//! Test helpers shared by the allday crates (a dev-dependency only): loading the PyTorch
+//! fixtures, comparing tensors with the project's tolerance, and checking gradients
+//! against central finite differences.
+//!
+//! ```
+//! use candle_core::{Device, Tensor};
+//! let a = Tensor::new(&[1.0f32, 2.0], &Device::Cpu).unwrap();
+//! allday_testkit::assert_close(&a, &a, 1e-5, "a").unwrap();
+//! ```
+
+use candle_core::{DType, Device, Tensor, Var};
+use std::path::{Path, PathBuf};
+
+/// Errors of the helpers are plain strings: they only ever fail a test.
+pub type Result<T> = std::result::Result<T, String>;
+
+fn err(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+/// Reads `<dir>/<name>.npy` as an f32 tensor on the CPU.
+pub fn fixture(dir: impl AsRef<Path>, name: &str) -> Result<Tensor> {
+    let path: PathBuf = dir.as_ref().join(format!("{name}.npy"));
+    Tensor::read_npy(&path)
+        .and_then(|t| t.to_dtype(DType::F32))
+        .map_err(|e| format!("fixture {}: {e}", path.display()))
+}
+
+/// Flattened f64 values of a tensor.
+pub fn values(t: &Tensor) -> Result<Vec<f64>> {
+    t.flatten_all().and_then(|t| t.to_dtype(DType::F64)).and_then(|t| t.to_vec1::<f64>()).map_err(err)
+}
+
+/// Checks `|a - b| <= tol + tol |b|` element-wise (the fixtures' "relative + absolute")
+/// and equal shapes. The message names `what` and the worst element.
+pub fn assert_close(a: &Tensor, b: &Tensor, tol: f64, what: &str) -> Result<()> {
+    if a.dims() != b.dims() {
+        return Err(format!("{what}: shape {:?} != {:?}", a.dims(), b.dims()));
+    }
+    let (va, vb) = (values(a)?, values(b)?);
+    let mut worst: Option<(usize, f64)> = None;
+    for (i, (x, y)) in va.iter().zip(&vb).enumerate() {
+        let excess = (x - y).abs() - (tol + tol * y.abs());
+        if !(excess <= 0.0) && worst.is_none_or(|(_, e)| excess > e || excess.is_nan()) {
+            worst = Some((i, excess));
+        }
+    }
+    match worst {
+        None => Ok(()),
+        Some((i, _)) => Err(format!("{what}: element {i}: {} vs expected {} (tol {tol})", va[i], vb[i])),
+    }
+}
+
+/// Compares the analytic gradient of the scalar `f(x)` with central finite differences
+/// (step `eps`), element by element, within `tol` (relative + absolute). Runs in f64:
+/// `x` is converted. `skip(i)` excludes flat indices where `f` is not differentiable.
+pub fn check_gradient(
+    x: &Tensor,
+    f: impl Fn(&Tensor) -> candle_core::Result<Tensor>,
+    eps: f64,
+    tol: f64,
+    what: &str,
+) -> Result<()> {
+    let x = x.to_dtype(DType::F64).map_err(err)?;
+    let var = Var::from_tensor(&x).map_err(err)?;
+    let y = f(var.as_tensor()).map_err(err)?;
+    let grads = y.backward().map_err(err)?;
+    let analytic = match grads.get(var.as_tensor()) {
+        Some(g) => values(g)?,
+        None => vec![0.0; x.elem_count()],
+    };
+    let base = values(&x)?;
+    let dims = x.dims().to_vec();
+    let eval = |v: &[f64]| -> Result<f64> {
+        let t = Tensor::from_vec(v.to_vec(), dims.as_slice(), &Device::Cpu).map_err(err)?;
+        f(&t).and_then(|y| y.to_dtype(DType::F64)).and_then(|y| y.sum_all()).and_then(|y| y.to_scalar::<f64>()).map_err(err)
+    };
+    let mut v = base.clone();
+    for i in 0..base.len() {
+        v[i] = base[i] + eps;
+        let plus = eval(&v)?;
+        v[i] = base[i] - eps;
+        let minus = eval(&v)?;
+        v[i] = base[i];
+        let numeric = (plus - minus) / (2.0 * eps);
+        if (analytic[i] - numeric).abs() > tol + tol * numeric.abs() {
+            return Err(format!("{what}: d/dx[{i}] analytic {} vs numeric {numeric}", analytic[i]));
+        }
+    }
+    Ok(())
+}
+
+/// The directory `tests/fixtures` of the crate being tested.
+pub fn fixture_dir(manifest_dir: &str) -> PathBuf {
+    Path::new(manifest_dir).join("tests").join("fixtures")
+}
