@@ -1,0 +1,22 @@
+//! The crate's error type.
+
+/// Errors of `allday-geometry`.
+#[derive(Debug, thiserror::Error)]
+pub enum GeometryError {
+    /// A bad argument (named in the message) or an error from an `allday-ops` kernel.
+    #[error(transparent)]
+    Ops(#[from] allday_ops::OpsError),
+    /// An error raised by candle.
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+}
+
+impl GeometryError {
+    /// A bad argument value.
+    pub fn invalid(arg: &'static str, reason: impl Into<String>) -> Self {
+        GeometryError::Ops(allday_ops::OpsError::invalid(arg, reason))
+    }
+}
+
+/// `Result` with [`GeometryError`].
+pub type Result<T> = std::result::Result<T, GeometryError>;
