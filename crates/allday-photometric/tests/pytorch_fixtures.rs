@@ -1,0 +1,48 @@
+//! SSIM, photometric error and smoothness against PyTorch within 1e-5 (rel + abs).
+
+use allday_photometric::{edge_aware_smoothness, photometric_error, ssim_loss, ssim_loss_composed};
+use allday_testkit::{assert_close, fixture, fixture_dir};
+use candle_core::{Tensor, Var};
+
+type R = std::result::Result<(), String>;
+const TOL: f64 = 1e-5;
+
+fn fx(name: &str) -> std::result::Result<Tensor, String> {
+    fixture(fixture_dir(env!("CARGO_MANIFEST_DIR")), name)
+}
+
+fn s<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
+}
+
+#[test]
+fn ssim_matches_pytorch_fused_and_composed() -> R {
+    for composed in [false, true] {
+        let x = Var::from_tensor(&fx("ssim_x")?).map_err(s)?;
+        let y = Var::from_tensor(&fx("ssim_y")?).map_err(s)?;
+        let out = if composed { ssim_loss_composed(x.as_tensor(), y.as_tensor()) } else { ssim_loss(x.as_tensor(), y.as_tensor()) }.map_err(s)?;
+        assert_close(&out, &fx("ssim_out")?, TOL, &format!("ssim out composed={composed}"))?;
+        let g = (out * fx("ssim_upstream")?).and_then(|t| t.sum_all()).and_then(|t| t.backward()).map_err(s)?;
+        assert_close(g.get(x.as_tensor()).ok_or("no grad x")?, &fx("ssim_grad_x")?, TOL, &format!("grad x composed={composed}"))?;
+        assert_close(g.get(y.as_tensor()).ok_or("no grad y")?, &fx("ssim_grad_y")?, TOL, &format!("grad y composed={composed}"))?;
+    }
+    Ok(())
+}
+
+#[test]
+fn photometric_error_matches_pytorch() -> R {
+    let pred = Var::from_tensor(&fx("ssim_x")?).map_err(s)?;
+    let out = photometric_error(pred.as_tensor(), &fx("ssim_y")?, 0.85).map_err(s)?;
+    assert_close(&out, &fx("photometric_out")?, TOL, "photometric out")?;
+    let g = out.sum_all().and_then(|t| t.backward()).map_err(s)?;
+    assert_close(g.get(pred.as_tensor()).ok_or("no grad")?, &fx("photometric_grad_pred")?, TOL, "photometric grad")
+}
+
+#[test]
+fn smoothness_matches_pytorch() -> R {
+    let disp = Var::from_tensor(&fx("smooth_disp")?).map_err(s)?;
+    let out = edge_aware_smoothness(disp.as_tensor(), &fx("smooth_image")?).map_err(s)?;
+    assert_close(&out.reshape(1).map_err(s)?, &fx("smooth_out")?, TOL, "smoothness")?;
+    let g = out.backward().map_err(s)?;
+    assert_close(g.get(disp.as_tensor()).ok_or("no grad")?, &fx("smooth_grad_disp")?, TOL, "smoothness grad")
+}
