@@ -1,1 +1,38 @@
-//! allday
+//! **allday** — self-supervised monocular depth and ego-motion that works by day and by
+//! night: a Monodepth2 baseline plus the three repairs of the photometric loss of
+//! *When the Sun Goes Down* (Vankadari et al., CoRL 2022) — a per-pixel lighting-change
+//! transform, a residual flow for moving objects and blur, and denoised loss images.
+//!
+//! This root crate becomes the trainer; today it re-exports the foundation crates:
+//!
+//! | module | crate | what |
+//! |---|---|---|
+//! | [`ops`] | `allday-ops` | fused differentiable ops candle lacks (padding, pooling, resizing, sampler and SSIM kernels), seeded RNG |
+//! | [`geometry`] | `allday-geometry` | cameras, SE(3), back-projection / projection, bilinear sampler, reconstruction |
+//! | [`photometric`] | `allday-photometric` | SSIM, photometric error, min reprojection + auto-mask, smoothness |
+//! | [`lighting`] | `allday-lighting` | the lighting-change model (affine / scale-only) |
+//! | [`flow`] | `allday-flow` | residual-flow sparsity loss, upsampling, colour rendering |
+//! | [`eval`] | `allday-eval` | depth metrics and the evaluation protocol |
+//!
+//! ```
+//! use allday::{geometry, photometric};
+//! use candle_core::{DType, Device, Tensor};
+//!
+//! let dev = Device::Cpu;
+//! let cam = geometry::Intrinsics::new(100.0, 100.0, 15.5, 7.5, 32, 16)?;
+//! let img = Tensor::rand(0f32, 1., (1, 3, 16, 32), &dev)?;
+//! let depth = Tensor::full(5f32, (1, 1, 16, 32), &dev)?;
+//! let identity = Tensor::eye(4, DType::F32, &dev)?.unsqueeze(0)?;
+//! let rec = geometry::reconstruct(&img, &depth, &cam.to_tensor(1, &dev)?, &cam.inverse_to_tensor(1, &dev)?,
+//!                                 &identity, None, geometry::Padding::Border)?;
+//! let err = photometric::photometric_error(&rec.image, &img, photometric::SSIM_WEIGHT)?;
+//! assert!(err.max_all()?.to_scalar::<f32>()? < 1e-4); // the identity warp reproduces the image
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+pub use allday_eval as eval;
+pub use allday_flow as flow;
+pub use allday_geometry as geometry;
+pub use allday_lighting as lighting;
+pub use allday_ops as ops;
+pub use allday_photometric as photometric;

@@ -67,7 +67,6 @@ fn sparsity_gradient_matches_finite_differences() {
     let mut rng = SeededRng::new(9);
     let f0 = rng.normal((1, 2, 4, 6), 0.0, 2.0, DType::F64, &DEV).unwrap();
     let f1 = rng.normal((1, 2, 2, 3), 0.0, 2.0, DType::F64, &DEV).unwrap();
-    let e = |e: allday_flow::FlowError| candle_core::Error::Msg(e.to_string());
     // m is a stop-gradient, so the analytic gradient treats it as a constant: compare
     // against finite differences of the same function with m frozen at its value.
     let m0 = f0.abs().unwrap().mean_keepdim(3).unwrap().mean_keepdim(2).unwrap();
@@ -87,7 +86,6 @@ fn sparsity_gradient_matches_finite_differences() {
     };
     assert_close(&analytic, &reference, 1e-12, "stop-gradient").unwrap();
     check_gradient(&f0, frozen, 1e-6, 1e-6, "frozen-m sparsity").unwrap();
-    let _ = e;
 }
 
 #[test]
