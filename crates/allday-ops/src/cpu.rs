@@ -37,3 +37,16 @@ pub(crate) use with_real;
 pub(crate) fn threads() -> usize {
     rayon::current_num_threads().max(1)
 }
+
+/// A zero-filled buffer whose pages are written at allocation.
+///
+/// `vec![0.0; n]` becomes `calloc`, whose fresh pages are mapped to the shared zero page
+/// until first written; a kernel that reads before it writes (`+=`) then takes a
+/// copy-on-write fault per 4 KiB page, each with a TLB-shootdown interrupt to every core,
+/// which measured as most of the SSIM backward's time on this 2-core VM. Writing the
+/// zeros up front takes the cheap first-touch fault instead.
+pub(crate) fn zeroed<T: Real>(n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    v.resize(n, T::zero());
+    v
+}

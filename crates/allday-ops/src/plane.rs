@@ -5,11 +5,10 @@
 //! custom op whose CPU forward and backward run in parallel over planes, and whose
 //! backward is a second (non-differentiable) custom op holding the hand-written gradient.
 
-use crate::cpu::{slice, with_real};
+use crate::cpu::{slice, with_real, zeroed};
 use crate::real::Real;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
-use num_traits::Zero;
 use rayon::prelude::*;
 
 /// A plane-to-plane map with its hand-written adjoint.
@@ -56,7 +55,7 @@ impl<K: PlaneKernel> CustomOp1 for PlaneForward<K> {
         out_dims.extend([ho, wo]);
         with_real!(storage, K::NAME, |T| {
             let src = slice::<T>(storage, layout, K::NAME)?;
-            let mut dst = vec![T::zero(); src.len() / (h * w) * ho * wo];
+            let mut dst = zeroed::<T>(src.len() / (h * w) * ho * wo);
             dst.par_chunks_mut(ho * wo)
                 .zip(src.par_chunks(h * w))
                 .for_each(|(d, s)| self.0.forward(s, h, w, d));
@@ -93,7 +92,7 @@ impl<K: PlaneKernel> CustomOp2 for PlaneBackward<K> {
             if grad_dst.len() / (ho * wo) != src.len() / (h * w) {
                 bail!("{}: gradient shape {:?} does not match", K::BWD_NAME, l_grad.dims())
             }
-            let mut grad_src = vec![T::zero(); src.len()];
+            let mut grad_src = zeroed::<T>(src.len());
             grad_src
                 .par_chunks_mut(h * w)
                 .zip(src.par_chunks(h * w))

@@ -3,11 +3,11 @@
 //! `allday-geometry::bilinear_sample` validates its arguments and calls [`sample_fused`]
 //! on CPU; its composed reference path lives beside it there.
 
-use crate::cpu::{slice, threads, with_real};
+use crate::cpu::{slice, threads, with_real, zeroed};
 use crate::real::{Real, clamp};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
-use num_traits::{One, Zero};
+use num_traits::{AsPrimitive, One, Zero};
 use rayon::prelude::*;
 
 /// What a sample outside the image reads.
@@ -20,45 +20,60 @@ pub enum Padding {
     Zeros,
 }
 
-/// The four taps of one bilinear sample: flat plane offsets (or `None` outside) and
-/// weights, plus the factors that pass the coordinate gradient (0 where clamped).
+/// The four taps of one bilinear sample, in the order (x0, y0), (x0+1, y0), (x0, y0+1),
+/// (x0+1, y0+1): flat plane offsets and which lie inside, the fractional position, and
+/// the factors that pass the coordinate gradient (0 where the border clamp is active).
 struct Taps<T> {
-    idx: [Option<usize>; 4],
+    idx: [usize; 4],
+    inside: [bool; 4],
     fx: T,
     fy: T,
     pass_x: T,
     pass_y: T,
 }
 
-#[inline]
+#[inline(always)]
 fn taps<T: Real>(x: T, y: T, h: usize, w: usize, padding: Padding) -> Taps<T> {
     let (wm1, hm1) = (T::from_f64((w - 1) as f64), T::from_f64((h - 1) as f64));
+    let two = T::from_f64(2.0);
+    // Limit the coordinates (Border: into the image; Zeros: to [-2, n + 1], beyond which
+    // every tap is outside), so that `floor` is `trunc(v + 2) - 2` on a non-negative
+    // value: x86-64's baseline has no rounding instruction and `floor` is a libm call.
     let (x, y, pass_x, pass_y) = match padding {
-        Padding::Zeros => (x, y, T::one(), T::one()),
+        Padding::Zeros => {
+            let lim = |v: T, n: usize| clamp(v, -two, T::from_f64(n as f64 + 1.0));
+            (lim(x, w), lim(y, h), T::one(), T::one())
+        }
         Padding::Border => {
             let pass = |v: T, hi: T| if v > T::zero() && v < hi { T::one() } else { T::zero() };
             (clamp(x, T::zero(), wm1), clamp(y, T::zero(), hm1), pass(x, wm1), pass(y, hm1))
         }
     };
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let inside = |v: T, hi: T| v >= T::zero() && v <= hi;
-    let mut idx = [None; 4];
-    for (k, (dx, dy)) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].into_iter().enumerate() {
-        let (cx, cy) = (x0 + T::from_f64(dx), y0 + T::from_f64(dy));
-        if inside(cx, wm1) && inside(cy, hm1) {
-            idx[k] = Some(cy.to_f64() as usize * w + cx.to_f64() as usize);
-        }
+    let floor = |v: T| -> isize { AsPrimitive::<usize>::as_(v + two) as isize - 2 };
+    let (mut x0, mut y0) = (floor(x), floor(y));
+    if padding == Padding::Border {
+        // Keep x0 + 1 inside at the last column (its weight is then 1 on x0 + 1).
+        x0 = x0.min(w as isize - 2).max(0);
+        y0 = y0.min(h as isize - 2).max(0);
     }
-    Taps { idx, fx, fy, pass_x, pass_y }
+    let fx = x - T::from_f64(x0 as f64);
+    let fy = y - T::from_f64(y0 as f64);
+    let (iw, ih) = (w as isize, h as isize);
+    let in_x = [x0 >= 0 && x0 < iw, x0 >= -1 && x0 + 1 < iw];
+    let in_y = [y0 >= 0 && y0 < ih, y0 >= -1 && y0 + 1 < ih];
+    let (dx, dy) = (isize::from(w > 1), if h > 1 { iw } else { 0 });
+    let inside = [in_x[0] && in_y[0], in_x[1] && in_y[0], in_x[0] && in_y[1], in_x[1] && in_y[1]];
+    let base = y0 * iw + x0;
+    let idx = [base, base + dx, base + dy, base + dy + dx].map(|i| i.max(0) as usize);
+    Taps { idx, inside, fx, fy, pass_x, pass_y }
 }
 
 impl<T: Real> Taps<T> {
-    #[inline]
+    #[inline(always)]
     fn values(&self, plane: &[T]) -> [T; 4] {
-        self.idx.map(|i| i.map_or(T::zero(), |i| plane[i]))
+        std::array::from_fn(|k| if self.inside[k] { plane[self.idx[k]] } else { T::zero() })
     }
-    #[inline]
+    #[inline(always)]
     fn weights(&self) -> [T; 4] {
         let (gx, gy) = (T::one() - self.fx, T::one() - self.fy);
         [gx * gy, self.fx * gy, gx * self.fy, self.fx * self.fy]
@@ -108,19 +123,36 @@ impl CustomOp2 for SampleForward {
         with_real!(s_img, self.name(), |T| {
             let img = slice::<T>(s_img, l_img, self.name())?;
             let crd = slice::<T>(s_crd, l_crd, self.name())?;
-            let mut out = vec![T::zero(); d.b * d.c * d.ho * d.wo];
-            let band = band_rows(d.ho, d.b * d.c);
-            out.par_chunks_mut(d.ho * d.wo).enumerate().for_each(|(plane, dst_p)| {
-                let src = &img[plane * d.h * d.w..][..d.h * d.w];
-                let crd_b = &crd[(plane / d.c) * d.ho * d.wo * 2..][..d.ho * d.wo * 2];
-                dst_p.par_chunks_mut(band * d.wo).enumerate().for_each(|(k, dst)| {
-                    let crd_k = &crd_b[k * band * d.wo * 2..];
-                    for (o, xy) in dst.iter_mut().zip(crd_k.chunks_exact(2)) {
-                        let t = taps(xy[0], xy[1], d.h, d.w, self.0);
-                        let (v, wt) = (t.values(src), t.weights());
-                        *o = v[0] * wt[0] + v[1] * wt[1] + v[2] * wt[2] + v[3] * wt[3];
+            let mut out = zeroed::<T>(d.b * d.c * d.ho * d.wo);
+            let band = band_rows(d.ho, d.b);
+            let (plane_in, plane_out) = (d.h * d.w, d.ho * d.wo);
+            // Tasks are (batch item, band of rows); each computes the taps of its pixels
+            // once and writes that band of every channel plane.
+            let mut tasks: Vec<(usize, usize, Vec<&mut [T]>)> = Vec::new();
+            for (bi, out_b) in out.chunks_mut(d.c * plane_out).enumerate() {
+                let mut per_band: Vec<Vec<&mut [T]>> = Vec::new();
+                for plane in out_b.chunks_mut(plane_out) {
+                    for (k, chunk) in plane.chunks_mut(band * d.wo).enumerate() {
+                        if per_band.len() <= k {
+                            per_band.push(Vec::with_capacity(d.c));
+                        }
+                        per_band[k].push(chunk);
                     }
-                });
+                }
+                tasks.extend(per_band.into_iter().enumerate().map(|(k, chans)| (bi, k * band * d.wo, chans)));
+            }
+            tasks.into_par_iter().for_each(|(bi, p0, mut chans)| {
+                let img_b = &img[bi * d.c * plane_in..][..d.c * plane_in];
+                let crd_b = &crd[(bi * plane_out + p0) * 2..];
+                let n = chans[0].len();
+                for (p, xy) in crd_b[..2 * n].chunks_exact(2).enumerate() {
+                    let t = taps(xy[0], xy[1], d.h, d.w, self.0);
+                    let wt = t.weights();
+                    for (ci, dst) in chans.iter_mut().enumerate() {
+                        let v = t.values(&img_b[ci * plane_in..][..plane_in]);
+                        dst[p] = v[0] * wt[0] + v[1] * wt[1] + v[2] * wt[2] + v[3] * wt[3];
+                    }
+                }
             });
             Ok((T::to_cpu_storage_owned(out), Shape::from((d.b, d.c, d.ho, d.wo))))
         })
@@ -161,7 +193,7 @@ impl CustomOp3 for SampleGradCoords {
             let img = slice::<T>(s_img, l_img, self.name())?;
             let crd = slice::<T>(s_crd, l_crd, self.name())?;
             let g = slice::<T>(s_g, l_g, self.name())?;
-            let mut out = vec![T::zero(); crd.len()];
+            let mut out = zeroed::<T>(crd.len());
             let band = band_rows(d.ho, d.b);
             let (plane_in, plane_out) = (d.h * d.w, d.ho * d.wo);
             out.par_chunks_mut(plane_out * 2).enumerate().for_each(|(bi, dst_b)| {
@@ -211,7 +243,7 @@ impl CustomOp3 for SampleGradImage {
             let crd = slice::<T>(s_crd, l_crd, self.name())?;
             let g = slice::<T>(s_g, l_g, self.name())?;
             let (plane_in, plane_out) = (d.h * d.w, d.ho * d.wo);
-            let mut out = vec![T::zero(); d.b * d.c * plane_in];
+            let mut out = zeroed::<T>(d.b * d.c * plane_in);
             // One task per image plane: the scatter of a plane never races with another.
             out.par_chunks_mut(plane_in).enumerate().for_each(|(plane, dst)| {
                 let bi = plane / d.c;
@@ -219,8 +251,8 @@ impl CustomOp3 for SampleGradImage {
                 let g_p = &g[plane * plane_out..][..plane_out];
                 for (xy, &go) in crd_b.chunks_exact(2).zip(g_p) {
                     let t = taps(xy[0], xy[1], d.h, d.w, self.0);
-                    for (i, wt) in t.idx.iter().zip(t.weights()) {
-                        if let Some(i) = *i {
+                    for ((&i, &inside), wt) in t.idx.iter().zip(&t.inside).zip(t.weights()) {
+                        if inside {
                             dst[i] += go * wt;
                         }
                     }

@@ -12,11 +12,10 @@
 //! the derivative of SSIM w.r.t. each moment, spreads it back over the 3x3 windows
 //! (the adjoint of the mean) and folds the padding back (the adjoint of the reflection).
 
-use crate::cpu::{slice, with_real};
+use crate::cpu::{slice, threads, with_real, zeroed};
 use crate::real::{Real, clamp};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
-use num_traits::Zero;
 use rayon::prelude::*;
 
 /// SSIM's stabilising constant for the means, `0.01^2`.
@@ -45,72 +44,73 @@ fn refl(i: usize, n: usize) -> usize {
     }
 }
 
-/// The five 3x3 window moments of one plane pair, each `h x w`.
-struct Moments<T> {
-    mx: Vec<T>,
-    my: Vec<T>,
-    exx: Vec<T>,
-    eyy: Vec<T>,
-    exy: Vec<T>,
+/// Horizontal 3-sums of one padded row for each output column, for the five moment
+/// products (x, y, x^2, y^2, xy), structure-of-arrays.
+struct RowSums<T> {
+    s: [Vec<T>; 5],
 }
 
-fn moments<T: Real>(x: &[T], y: &[T], h: usize, w: usize) -> Moments<T> {
-    // Horizontal 3-sums of each padded row (padded rows 0..h+2), then vertical 3-sums.
-    let hp = h + 2;
-    let mut hs = vec![[T::zero(); 5]; hp * w];
-    for pr in 0..hp {
+impl<T: Real> RowSums<T> {
+    fn new(w: usize) -> Self {
+        RowSums { s: std::array::from_fn(|_| vec![T::zero(); w]) }
+    }
+}
+
+/// Scratch rows reused across a band: the padded source rows and their products.
+struct Scratch<T> {
+    p: [Vec<T>; 5],
+}
+
+impl<T: Real> Scratch<T> {
+    fn new(w: usize) -> Self {
+        Scratch { p: std::array::from_fn(|_| vec![T::zero(); w + 2]) }
+    }
+
+    /// Fills `out` with the horizontal window sums of padded row `pr`.
+    fn row_sums(&mut self, x: &[T], y: &[T], pr: usize, h: usize, w: usize, out: &mut RowSums<T>) {
         let r = refl(pr, h);
         let (xr, yr) = (&x[r * w..][..w], &y[r * w..][..w]);
-        let row = &mut hs[pr * w..][..w];
-        for (j, acc) in row.iter_mut().enumerate() {
-            let mut s = [T::zero(); 5];
-            for pc in j..j + 3 {
-                let c = refl(pc, w);
-                let (a, b) = (xr[c], yr[c]);
-                s[0] += a;
-                s[1] += b;
-                s[2] += a * a;
-                s[3] += b * b;
-                s[4] += a * b;
+        let [px, py, pxx, pyy, pxy] = &mut self.p;
+        for pc in 0..w + 2 {
+            let c = refl(pc, w);
+            let (a, b) = (xr[c], yr[c]);
+            px[pc] = a;
+            py[pc] = b;
+            pxx[pc] = a * a;
+            pyy[pc] = b * b;
+            pxy[pc] = a * b;
+        }
+        for (k, dst) in out.s.iter_mut().enumerate() {
+            let src = &self.p[k];
+            for (j, d) in dst.iter_mut().enumerate() {
+                *d = src[j] + src[j + 1] + src[j + 2];
             }
-            *acc = s;
         }
     }
+}
+
+/// The moments of output column `j` from the three row sums of its window.
+#[inline]
+fn window_moments<T: Real>(rows: [&RowSums<T>; 3], j: usize) -> [T; 5] {
     let ninth = T::from_f64(1.0 / 9.0);
-    let mut m = Moments {
-        mx: vec![T::zero(); h * w],
-        my: vec![T::zero(); h * w],
-        exx: vec![T::zero(); h * w],
-        eyy: vec![T::zero(); h * w],
-        exy: vec![T::zero(); h * w],
-    };
-    for i in 0..h {
-        for j in 0..w {
-            let (a, b, c) = (hs[i * w + j], hs[(i + 1) * w + j], hs[(i + 2) * w + j]);
-            let s = |k: usize| (a[k] + b[k] + c[k]) * ninth;
-            let p = i * w + j;
-            m.mx[p] = s(0);
-            m.my[p] = s(1);
-            m.exx[p] = s(2);
-            m.eyy[p] = s(3);
-            m.exy[p] = s(4);
-        }
-    }
-    m
+    std::array::from_fn(|k| (rows[0].s[k][j] + rows[1].s[k][j] + rows[2].s[k][j]) * ninth)
 }
 
 /// SSIM and its derivatives w.r.t. the five moments at one pixel.
 #[inline]
-fn ssim_at<T: Real>(mx: T, my: T, exx: T, eyy: T, exy: T) -> (T, [T; 5]) {
+fn ssim_at<T: Real>(m: [T; 5]) -> (T, [T; 5]) {
+    let [mx, my, exx, eyy, exy] = m;
     let (c1, c2, two) = (T::from_f64(SSIM_C1), T::from_f64(SSIM_C2), T::from_f64(2.0));
     let (sx, sy, sxy) = (exx - mx * mx, eyy - my * my, exy - mx * my);
     let (n1, n2) = (two * mx * my + c1, two * sxy + c2);
     let (d1, d2) = (mx * mx + my * my + c1, sx + sy + c2);
-    let s = n1 * n2 / (d1 * d2);
-    let (ds_dn1, ds_dn2) = (n2 / (d1 * d2), n1 / (d1 * d2));
-    let (ds_dd1, ds_dd2) = (-s / d1, -s / d2);
-    let d_mx = ds_dn1 * two * my + ds_dd1 * two * mx - ds_dn2 * two * my - ds_dd2 * two * mx;
-    let d_my = ds_dn1 * two * mx + ds_dd1 * two * my - ds_dn2 * two * mx - ds_dd2 * two * my;
+    // One division: 1/d1 = d2 inv and 1/d2 = d1 inv with inv = 1/(d1 d2).
+    let inv = T::one() / (d1 * d2);
+    let s = n1 * n2 * inv;
+    let (ds_dn1, ds_dn2) = (n2 * inv, n1 * inv);
+    let (ds_dd1, ds_dd2) = (-s * d2 * inv, -s * d1 * inv);
+    let d_mx = two * (ds_dn1 * my + ds_dd1 * mx - ds_dn2 * my - ds_dd2 * mx);
+    let d_my = two * (ds_dn1 * mx + ds_dd1 * my - ds_dn2 * mx - ds_dd2 * my);
     (s, [d_mx, d_my, ds_dd2, ds_dd2, two * ds_dn2])
 }
 
@@ -119,64 +119,127 @@ fn loss_of<T: Real>(s: T) -> T {
     clamp((T::one() - s) * half, T::zero(), T::one())
 }
 
-fn forward_plane<T: Real>(x: &[T], y: &[T], h: usize, w: usize, out: &mut [T]) {
-    let m = moments(x, y, h, w);
-    for (p, o) in out.iter_mut().enumerate() {
-        let (s, _) = ssim_at(m.mx[p], m.my[p], m.exx[p], m.eyy[p], m.exy[p]);
-        *o = loss_of(s);
+/// Forward of output rows `r0..r0 + out.len() / w` of one plane pair.
+fn forward_band<T: Real>(x: &[T], y: &[T], h: usize, w: usize, r0: usize, out: &mut [T]) {
+    let rows = out.len() / w;
+    let mut scratch = Scratch::new(w);
+    let mut ring = [RowSums::new(w), RowSums::new(w), RowSums::new(w)];
+    for pr in r0..r0 + rows + 2 {
+        scratch.row_sums(x, y, pr, h, w, &mut ring[pr % 3]);
+        if pr < r0 + 2 {
+            continue;
+        }
+        let i = pr - 2;
+        let win = [&ring[i % 3], &ring[(i + 1) % 3], &ring[(i + 2) % 3]];
+        for (j, o) in out[(i - r0) * w..][..w].iter_mut().enumerate() {
+            *o = loss_of(ssim_at(window_moments(win, j)).0);
+        }
     }
 }
 
-/// Writes the gradients of `sum(g * loss)` w.r.t. `x` and `y` into `gx`, `gy` (zeroed).
-fn backward_plane<T: Real>(x: &[T], y: &[T], g: &[T], h: usize, w: usize, gx: &mut [T], gy: &mut [T]) {
-    let m = moments(x, y, h, w);
-    let (hp, wp) = (h + 2, w + 2);
-    let (half, ninth) = (T::from_f64(0.5), T::from_f64(1.0 / 9.0));
-    // Per-pixel gradient w.r.t. the five moments (already divided by the window size).
-    let mut gm = vec![[T::zero(); 5]; h * w];
-    for (p, gmp) in gm.iter_mut().enumerate() {
-        let (s, d) = ssim_at(m.mx[p], m.my[p], m.exx[p], m.eyy[p], m.exy[p]);
-        let l = (T::one() - s) * half;
-        // clamp's gradient passes on the closed interval, as PyTorch's.
-        if l >= T::zero() && l <= T::one() {
-            let k = -half * g[p] * ninth;
-            *gmp = d.map(|dv| dv * k);
-        }
-    }
-    // Adjoint of the 3x3 window: padded pixel (pi, pj) collects the windows of outputs
-    // (pi - a, pj - b), a, b in 0..3. Horizontal pass into (h x wp), then vertical.
-    let mut hsum = vec![[T::zero(); 5]; h * wp];
-    for i in 0..h {
-        for pj in 0..wp {
-            let mut s = [T::zero(); 5];
-            for j in pj.saturating_sub(2)..=pj.min(w - 1) {
-                let v = gm[i * w + j];
-                for k in 0..5 {
-                    s[k] += v[k];
+/// Backward for the padded rows `p0..p1` of one plane pair: accumulates their gradient,
+/// folded through the reflection, into `gx`, `gy`, which hold source rows `s0..`.
+#[allow(clippy::too_many_arguments)]
+fn backward_band<T: Real>(x: &[T], y: &[T], g: &[T], h: usize, w: usize, p0: usize, p1: usize, s0: usize, gx: &mut [T], gy: &mut [T]) {
+    let (half, ninth, two) = (T::from_f64(0.5), T::from_f64(1.0 / 9.0), T::from_f64(2.0));
+    let mut scratch = Scratch::new(w);
+    let mut sums = [RowSums::new(w), RowSums::new(w), RowSums::new(w)];
+    let mut sums_upto = None::<usize>; // last padded row whose sums are in `sums`
+    // Horizontal adjoint of the moment gradients of output row i, for padded columns.
+    let mut hrows: [[Vec<T>; 5]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| vec![T::zero(); w + 2]));
+    let mut gm: [Vec<T>; 5] = std::array::from_fn(|_| vec![T::zero(); w]);
+    let mut done = None::<usize>; // last output row whose `hrows` entry is ready
+    let mut acc: [Vec<T>; 5] = std::array::from_fn(|_| vec![T::zero(); w + 2]);
+    for p in p0..p1 {
+        // Make output rows up to min(p, h - 1) available.
+        let need = p.min(h - 1);
+        let first = match done {
+            Some(d) => d + 1,
+            None => p.saturating_sub(2),
+        };
+        for i in first..=need {
+            for pr in sums_upto.map_or(i, |u| (u + 1).max(i))..=i + 2 {
+                scratch.row_sums(x, y, pr, h, w, &mut sums[pr % 3]);
+                sums_upto = Some(pr);
+            }
+            let win = [&sums[i % 3], &sums[(i + 1) % 3], &sums[(i + 2) % 3]];
+            for j in 0..w {
+                let (s, d) = ssim_at(window_moments(win, j));
+                let l = (T::one() - s) * half;
+                // clamp's gradient passes on the closed interval, as PyTorch's.
+                let k = if l >= T::zero() && l <= T::one() { -half * g[i * w + j] * ninth } else { T::zero() };
+                for q in 0..5 {
+                    gm[q][j] = d[q] * k;
                 }
             }
-            hsum[i * wp + pj] = s;
-        }
-    }
-    for pi in 0..hp {
-        let r = refl(pi, h);
-        for pj in 0..wp {
-            let mut s = [T::zero(); 5];
-            for i in pi.saturating_sub(2)..=pi.min(h - 1) {
-                let v = hsum[i * wp + pj];
-                for k in 0..5 {
-                    s[k] += v[k];
+            // Horizontal adjoint of the window: padded column pj collects columns
+            // pj - 2 ..= pj of the output row.
+            let hr = &mut hrows[i % 3];
+            for q in 0..5 {
+                let (src, dst) = (&gm[q], &mut hr[q]);
+                dst.fill(T::zero());
+                for off in 0..3 {
+                    for (d, v) in dst[off..off + w].iter_mut().zip(src.iter()) {
+                        *d += *v;
+                    }
                 }
             }
+            done = Some(i);
+        }
+        // Padded row p collects output rows p - 2 ..= p.
+        let (lo, hi) = (p.saturating_sub(2), p.min(h - 1));
+        for q in 0..5 {
+            acc[q].copy_from_slice(&hrows[lo % 3][q]);
+            for i in lo + 1..=hi {
+                for (a, v) in acc[q].iter_mut().zip(&hrows[i % 3][q]) {
+                    *a += *v;
+                }
+            }
+        }
+        let r = refl(p, h);
+        let (xr, yr) = (&x[r * w..][..w], &y[r * w..][..w]);
+        let (gxr, gyr) = (&mut gx[(r - s0) * w..][..w], &mut gy[(r - s0) * w..][..w]);
+        for pj in 0..w + 2 {
             let c = refl(pj, w);
-            let (a, b) = (x[r * w + c], y[r * w + c]);
-            let two = T::from_f64(2.0);
-            // d mx/dx = 1, d exx/dx = 2x, d exy/dx = y (and symmetrically for y);
-            // the padded pixel's gradient folds back onto its source pixel.
-            gx[r * w + c] += s[0] + two * a * s[2] + b * s[4];
-            gy[r * w + c] += s[1] + two * b * s[3] + a * s[4];
+            let (a, b) = (xr[c], yr[c]);
+            // d mx/dx = 1, d exx/dx = 2x, d exy/dx = y (and symmetrically for y).
+            gxr[c] += acc[0][pj] + two * a * acc[2][pj] + b * acc[4][pj];
+            gyr[c] += acc[1][pj] + two * b * acc[3][pj] + a * acc[4][pj];
         }
     }
+}
+
+/// Splits `rows` into about `parts` bands; each is `(start, end)`.
+fn bands(rows: usize, parts: usize) -> Vec<(usize, usize)> {
+    let parts = parts.clamp(1, rows.max(1));
+    let step = rows.div_ceil(parts);
+    (0..rows).step_by(step.max(1)).map(|a| (a, (a + step).min(rows))).collect()
+}
+
+/// Bands of padded rows for the backward, as `(p0, p1, s0, s1)`: padded rows `p0..p1`
+/// fold into source rows `s0..s1`, disjoint across bands (padded rows 0..=2 share the
+/// first band, h-1..=h+1 the last, because reflection folds them onto the same rows).
+fn backward_bands(h: usize, parts: usize) -> Vec<(usize, usize, usize, usize)> {
+    let hp = h + 2;
+    let mut cuts: Vec<usize> = bands(hp, parts).iter().map(|b| b.0).filter(|&c| c >= 3 && c <= h - 1).collect();
+    cuts.dedup();
+    let mut edges = vec![0];
+    edges.extend(cuts);
+    edges.push(hp);
+    edges
+        .windows(2)
+        .map(|e| {
+            let (p0, p1) = (e[0], e[1]);
+            let s0 = if p0 == 0 { 0 } else { p0 - 1 };
+            let s1 = if p1 == hp { h } else { p1 - 1 };
+            (p0, p1, s0, s1)
+        })
+        .collect()
+}
+
+/// Bands per plane so that all threads are busy when there are few planes.
+fn parts_per_plane(planes: usize, rows: usize) -> usize {
+    (4 * threads()).div_ceil(planes).clamp(1, (rows / 8).max(1))
 }
 
 fn plane_dims(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)> {
@@ -199,10 +262,13 @@ impl CustomOp2 for SsimForward {
         with_real!(s1, self.name(), |T| {
             let x = slice::<T>(s1, l1, self.name())?;
             let y = slice::<T>(s2, l2, self.name())?;
-            let mut out = vec![T::zero(); x.len()];
+            let mut out = zeroed::<T>(x.len());
+            let band = bands(h, parts_per_plane(x.len() / (h * w), h))[0].1;
             out.par_chunks_mut(h * w)
                 .zip(x.par_chunks(h * w).zip(y.par_chunks(h * w)))
-                .for_each(|(o, (xp, yp))| forward_plane(xp, yp, h, w, o));
+                .for_each(|(o, (xp, yp))| {
+                    o.par_chunks_mut(band * w).enumerate().for_each(|(k, ob)| forward_band(xp, yp, h, w, k * band, ob));
+                });
             Ok((T::to_cpu_storage_owned(out), l1.shape().clone()))
         })
     }
@@ -238,14 +304,25 @@ impl CustomOp3 for SsimBackward {
             let y = slice::<T>(s2, l2, self.name())?;
             let g = slice::<T>(s3, l3, self.name())?;
             // Output packs [grad_x; grad_y] as [2, B, C, H, W].
-            let mut out = vec![T::zero(); 2 * x.len()];
+            let mut out = zeroed::<T>(2 * x.len());
             let (gx, gy) = out.split_at_mut(x.len());
+            let plan = backward_bands(h, parts_per_plane(x.len() / (h * w), h));
             gx.par_chunks_mut(h * w)
                 .zip(gy.par_chunks_mut(h * w))
                 .enumerate()
                 .for_each(|(p, (gxp, gyp))| {
                     let r = p * h * w..(p + 1) * h * w;
-                    backward_plane(&x[r.clone()], &y[r.clone()], &g[r], h, w, gxp, gyp);
+                    let (xp, yp, gp) = (&x[r.clone()], &y[r.clone()], &g[r]);
+                    // Cut the plane's gradient rows into the bands' disjoint row ranges.
+                    let mut tasks = Vec::with_capacity(plan.len());
+                    let (mut rest_x, mut rest_y) = (gxp, gyp);
+                    for &(p0, p1, s0, s1) in &plan {
+                        let (bx, tx) = rest_x.split_at_mut((s1 - s0) * w);
+                        let (by, ty) = rest_y.split_at_mut((s1 - s0) * w);
+                        tasks.push((p0, p1, s0, bx, by));
+                        (rest_x, rest_y) = (tx, ty);
+                    }
+                    tasks.into_par_iter().for_each(|(p0, p1, s0, bx, by)| backward_band(xp, yp, gp, h, w, p0, p1, s0, bx, by));
                 });
             let mut dims = vec![2];
             dims.extend_from_slice(l1.dims());
