@@ -80,6 +80,71 @@ impl<T: Real> Taps<T> {
     }
 }
 
+/// Border-padding forward of a band of pixels, specialised: after the clamp every tap
+/// lies inside, so there are no per-tap tests (the hot path of training).
+fn border_band<T: Real>(img_b: &[T], h: usize, w: usize, crd: &[T], chans: &mut [&mut [T]]) {
+    let plane = h * w;
+    let (wm1, hm1) = (T::from_f64((w - 1) as f64), T::from_f64((h - 1) as f64));
+    let (xmax, ymax) = (w.saturating_sub(2), h.saturating_sub(2));
+    let (dx, dy) = (usize::from(w > 1), if h > 1 { w } else { 0 });
+    for (p, xy) in crd.chunks_exact(2).enumerate() {
+        let (x, y) = (clamp(xy[0], T::zero(), wm1), clamp(xy[1], T::zero(), hm1));
+        // x, y >= 0: truncation is floor.
+        let x0 = AsPrimitive::<usize>::as_(x).min(xmax);
+        let y0 = AsPrimitive::<usize>::as_(y).min(ymax);
+        let fx = x - T::from_f64(x0 as f64);
+        let fy = y - T::from_f64(y0 as f64);
+        let (gx, gy) = (T::one() - fx, T::one() - fy);
+        let (w00, w01, w10, w11) = (gx * gy, fx * gy, gx * fy, fx * fy);
+        let i00 = y0 * w + x0;
+        let (i01, i10) = (i00 + dx, i00 + dy);
+        let i11 = i10 + dx;
+        for (ci, dst) in chans.iter_mut().enumerate() {
+            let pl = &img_b[ci * plane..][..plane];
+            dst[p] = pl[i00] * w00 + pl[i01] * w01 + pl[i10] * w10 + pl[i11] * w11;
+        }
+    }
+}
+
+/// Border-padding coordinate gradient of a band of pixels `p0..`, specialised as
+/// [`border_band`]; zero where the clamp is active (on or beyond the border).
+#[allow(clippy::too_many_arguments)]
+fn border_grad_coords_band<T: Real>(img_b: &[T], g_b: &[T], h: usize, w: usize, plane_out: usize, p0: usize, crd: &[T], dst: &mut [T]) {
+    let plane = h * w;
+    let c = img_b.len() / plane;
+    let (wm1, hm1) = (T::from_f64((w - 1) as f64), T::from_f64((h - 1) as f64));
+    let (xmax, ymax) = (w.saturating_sub(2), h.saturating_sub(2));
+    let (dx, dy) = (usize::from(w > 1), if h > 1 { w } else { 0 });
+    for (p, (o, xy)) in dst.chunks_exact_mut(2).zip(crd.chunks_exact(2)).enumerate() {
+        let (xr, yr) = (xy[0], xy[1]);
+        let pass_x = xr > T::zero() && xr < wm1;
+        let pass_y = yr > T::zero() && yr < hm1;
+        if !pass_x && !pass_y {
+            o[0] = T::zero();
+            o[1] = T::zero();
+            continue;
+        }
+        let (x, y) = (clamp(xr, T::zero(), wm1), clamp(yr, T::zero(), hm1));
+        let x0 = AsPrimitive::<usize>::as_(x).min(xmax);
+        let y0 = AsPrimitive::<usize>::as_(y).min(ymax);
+        let fx = x - T::from_f64(x0 as f64);
+        let fy = y - T::from_f64(y0 as f64);
+        let i00 = y0 * w + x0;
+        let (i01, i10) = (i00 + dx, i00 + dy);
+        let i11 = i10 + dx;
+        let (mut gx, mut gy) = (T::zero(), T::zero());
+        for ci in 0..c {
+            let pl = &img_b[ci * plane..][..plane];
+            let (v00, v01, v10, v11) = (pl[i00], pl[i01], pl[i10], pl[i11]);
+            let go = g_b[ci * plane_out + p0 + p];
+            gx += go * ((T::one() - fy) * (v01 - v00) + fy * (v11 - v10));
+            gy += go * ((T::one() - fx) * (v10 - v00) + fx * (v11 - v01));
+        }
+        o[0] = if pass_x { gx } else { T::zero() };
+        o[1] = if pass_y { gy } else { T::zero() };
+    }
+}
+
 /// Rows per parallel task so that there are several tasks per thread.
 fn band_rows(rows: usize, planes: usize) -> usize {
     let bands_per_plane = (8 * threads()).div_ceil(planes).max(1);
@@ -145,12 +210,17 @@ impl CustomOp2 for SampleForward {
                 let img_b = &img[bi * d.c * plane_in..][..d.c * plane_in];
                 let crd_b = &crd[(bi * plane_out + p0) * 2..];
                 let n = chans[0].len();
-                for (p, xy) in crd_b[..2 * n].chunks_exact(2).enumerate() {
-                    let t = taps(xy[0], xy[1], d.h, d.w, self.0);
-                    let wt = t.weights();
-                    for (ci, dst) in chans.iter_mut().enumerate() {
-                        let v = t.values(&img_b[ci * plane_in..][..plane_in]);
-                        dst[p] = v[0] * wt[0] + v[1] * wt[1] + v[2] * wt[2] + v[3] * wt[3];
+                match self.0 {
+                    Padding::Border => border_band(img_b, d.h, d.w, &crd_b[..2 * n], &mut chans),
+                    Padding::Zeros => {
+                        for (p, xy) in crd_b[..2 * n].chunks_exact(2).enumerate() {
+                            let t = taps(xy[0], xy[1], d.h, d.w, self.0);
+                            let wt = t.weights();
+                            for (ci, dst) in chans.iter_mut().enumerate() {
+                                let v = t.values(&img_b[ci * plane_in..][..plane_in]);
+                                dst[p] = v[0] * wt[0] + v[1] * wt[1] + v[2] * wt[2] + v[3] * wt[3];
+                            }
+                        }
                     }
                 }
             });
@@ -200,17 +270,21 @@ impl CustomOp3 for SampleGradCoords {
                 let crd_b = &crd[bi * plane_out * 2..][..plane_out * 2];
                 dst_b.par_chunks_mut(band * d.wo * 2).enumerate().for_each(|(k, dst)| {
                     let p0 = k * band * d.wo;
-                    for (p, o) in dst.chunks_exact_mut(2).enumerate() {
+                    let n = dst.len() / 2;
+                    let img_b = &img[bi * d.c * plane_in..][..d.c * plane_in];
+                    let g_b = &g[bi * d.c * plane_out..][..d.c * plane_out];
+                    let crd_k = &crd_b[2 * p0..][..2 * n];
+                    if self.0 == Padding::Border {
+                        border_grad_coords_band(img_b, g_b, d.h, d.w, plane_out, p0, crd_k, dst);
+                        return;
+                    }
+                    for (p, (o, xy)) in dst.chunks_exact_mut(2).zip(crd_k.chunks_exact(2)).enumerate() {
                         let pix = p0 + p;
-                        let t = taps(crd_b[2 * pix], crd_b[2 * pix + 1], d.h, d.w, self.0);
-                        if t.pass_x == T::zero() && t.pass_y == T::zero() {
-                            continue;
-                        }
+                        let t = taps(xy[0], xy[1], d.h, d.w, self.0);
                         let (mut gx, mut gy) = (T::zero(), T::zero());
                         for ci in 0..d.c {
-                            let plane = bi * d.c + ci;
-                            let v = t.values(&img[plane * plane_in..][..plane_in]);
-                            let go = g[plane * plane_out + pix];
+                            let v = t.values(&img_b[ci * plane_in..][..plane_in]);
+                            let go = g_b[ci * plane_out + pix];
                             gx += go * ((T::one() - t.fy) * (v[1] - v[0]) + t.fy * (v[3] - v[2]));
                             gy += go * ((T::one() - t.fx) * (v[2] - v[0]) + t.fx * (v[3] - v[1]));
                         }
