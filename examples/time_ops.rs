@@ -23,6 +23,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("sample fwd {:.3} ms", median_ms(|| { bilinear_sample(&img, &g, Padding::Border).unwrap(); }, 50));
         println!("sample fwdbwd {:.3} ms", median_ms(|| { bilinear_sample(&img, grid.as_tensor(), Padding::Border).unwrap().sum_all().unwrap().backward().unwrap(); }, 50));
     }
+    if what == "overheads" {
+        candle_overheads();
+    }
     if what.is_empty() || what == "ssim" {
         let a = Var::from_tensor(&img)?;
         println!("ssim fwd {:.3} ms", median_ms(|| { ssim_loss(&img, &grid.as_tensor().narrow(3,0,1).unwrap().reshape((4,1,96,320)).unwrap().broadcast_as((4,3,96,320)).unwrap().contiguous().unwrap()).unwrap(); }, 20));
@@ -30,4 +33,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("ssim fwdbwd {:.3} ms", median_ms(|| { ssim_loss(a.as_tensor(), &bb).unwrap().mean_all().unwrap().backward().unwrap(); }, 20));
     }
     Ok(())
+}
+
+#[allow(dead_code)]
+fn candle_overheads() {
+    let dev = Device::Cpu;
+    let x = candle_core::Tensor::ones((4, 3, 96, 320), DType::F32, &dev).unwrap();
+    let c = candle_core::Tensor::ones((4, 96, 320, 2), DType::F32, &dev).unwrap();
+    println!("sum_all {:.3} ms", median_ms(|| { x.sum_all().unwrap(); }, 50));
+    let one = candle_core::Tensor::ones((), DType::F32, &dev).unwrap();
+    println!("broadcast+contiguous {:.3} ms", median_ms(|| { one.broadcast_as((4, 3, 96, 320)).unwrap().contiguous().unwrap(); }, 50));
+    println!("zeros+add coords {:.3} ms", median_ms(|| { c.zeros_like().unwrap().add(&c).unwrap(); }, 50));
 }

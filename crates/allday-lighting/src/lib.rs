@@ -1,38 +1,4 @@
-//! The lighting-change model of *When the Sun Goes Down* (§3.2 and the supplementary's
-//! 'Scale-only Model'): the reconstructed image `I'` is corrected per pixel by a
-//! contrast map `C` and a brightness map `B`, single-channel and broadcast over RGB:
-//!
-//! ```text
-//! affine:      I~ = C . I' + B
-//! scale-only:  I~ = C . I'
-//! ```
-//!
-//! The lighting decoder's raw outputs `(a, b)` become `(C, B)` through
-//!
-//! ```text
-//! C = exp(ln(c_max) tanh(a))      in [1 / c_max, c_max], C(0) = 1
-//! B = b_max tanh(b)               in [-b_max, b_max],    B(0) = 0
-//! ```
-//!
-//! so that a zero output is exactly the identity (training starts from the plain
-//! photometric loss), `C` stays strictly positive (a negative or zero contrast would let
-//! the network erase the image instead of explaining its lighting), both stay bounded,
-//! and brightening and darkening by the same factor are equally easy (symmetric in
-//! `ln C`). Defaults: `c_max = 4`, `b_max = 0.5` ([`LightingParams::default`]); see
-//! `docs/lighting.md`.
-//!
-//! ```
-//! use allday_lighting::{LightingModel, LightingParams, lighting_from_raw};
-//! use candle_core::{DType, Device, Tensor};
-//!
-//! let dev = Device::Cpu;
-//! let image = Tensor::rand(0f32, 1., (2, 3, 8, 12), &dev)?;
-//! let raw = Tensor::zeros((2, 2, 8, 12), DType::F32, &dev)?; // a zero-initialised decoder
-//! let change = lighting_from_raw(&raw, LightingModel::Affine, LightingParams::default())?;
-//! let corrected = change.apply(&image)?;
-//! assert_eq!(corrected.sub(&image)?.abs()?.max_all()?.to_scalar::<f32>()?, 0.0);
-//! # Ok::<(), allday_lighting::LightingError>(())
-//! ```
+#![doc = include_str!("../README.md")]
 
 use allday_ops::{OpsError, check};
 use candle_core::Tensor;

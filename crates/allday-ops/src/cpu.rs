@@ -50,3 +50,46 @@ pub(crate) fn zeroed<T: Real>(n: usize) -> Vec<T> {
     v.resize(n, T::zero());
     v
 }
+
+/// A read-only view of rank-4 CPU storage with any strides (e.g. the stride-0 broadcast
+/// gradient that `sum().backward()` produces), read a row at a time, so that a kernel
+/// need not materialise a contiguous copy of its upstream gradient.
+pub(crate) struct View4<'a, T> {
+    data: &'a [T],
+    offset: usize,
+    strides: [usize; 4],
+    dims: [usize; 4],
+}
+
+impl<'a, T: Real> View4<'a, T> {
+    pub(crate) fn new(storage: &'a CpuStorage, layout: &Layout, op: &str) -> Result<Self> {
+        let data = T::cpu_storage_as_slice(storage)?;
+        let (dims, strides) = match (layout.dims(), layout.stride()) {
+            (&[a, b, c, d], &[sa, sb, sc, sd]) => ([a, b, c, d], [sa, sb, sc, sd]),
+            (d, _) => bail!("{op}: expected a rank-4 gradient, got {d:?}"),
+        };
+        let last = layout.start_offset() + (0..4).map(|k| (dims[k].max(1) - 1) * strides[k]).sum::<usize>();
+        if last >= data.len() {
+            bail!("{op}: gradient layout exceeds its storage")
+        }
+        Ok(View4 { data, offset: layout.start_offset(), strides, dims })
+    }
+
+    pub(crate) fn dims(&self) -> [usize; 4] {
+        self.dims
+    }
+
+    /// Copies row `(b, c, h, ..)` into `out` (length = last dim).
+    #[inline]
+    pub(crate) fn row_into(&self, b: usize, c: usize, h: usize, out: &mut [T]) {
+        let s = self.strides;
+        let base = self.offset + b * s[0] + c * s[1] + h * s[2];
+        if s[3] == 1 {
+            out.copy_from_slice(&self.data[base..base + out.len()]);
+        } else {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = self.data[base + j * s[3]];
+            }
+        }
+    }
+}

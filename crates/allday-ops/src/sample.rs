@@ -3,7 +3,7 @@
 //! `allday-geometry::bilinear_sample` validates its arguments and calls [`sample_fused`]
 //! on CPU; its composed reference path lives beside it there.
 
-use crate::cpu::{slice, threads, with_real, zeroed};
+use crate::cpu::{View4, slice, threads, with_real, zeroed};
 use crate::real::{Real, clamp};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
@@ -80,68 +80,142 @@ impl<T: Real> Taps<T> {
     }
 }
 
+/// Pixels per block of [`border_band`]: the taps of a block are computed in one
+/// branch-free pass (which vectorises), then applied channel by channel.
+const BLOCK: usize = 64;
+
 /// Border-padding forward of a band of pixels, specialised: after the clamp every tap
-/// lies inside, so there are no per-tap tests (the hot path of training).
+/// lies inside, so there are no per-tap tests (the hot path of training). Dispatches at
+/// run time to an AVX2 + FMA build of the same code where the CPU has them.
 fn border_band<T: Real>(img_b: &[T], h: usize, w: usize, crd: &[T], chans: &mut [&mut [T]]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        #[allow(unsafe_code)]
+        unsafe {
+            border_band_avx2(img_b, h, w, crd, chans)
+        };
+        return;
+    }
+    border_band_impl(img_b, h, w, crd, chans)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn border_band_avx2<T: Real>(img_b: &[T], h: usize, w: usize, crd: &[T], chans: &mut [&mut [T]]) {
+    border_band_impl(img_b, h, w, crd, chans)
+}
+
+#[inline(always)]
+fn border_band_impl<T: Real>(img_b: &[T], h: usize, w: usize, crd: &[T], chans: &mut [&mut [T]]) {
     let plane = h * w;
     let (wm1, hm1) = (T::from_f64((w - 1) as f64), T::from_f64((h - 1) as f64));
-    let (xmax, ymax) = (w.saturating_sub(2), h.saturating_sub(2));
+    let (xmax, ymax) = (w.saturating_sub(2) as u32, h.saturating_sub(2) as u32);
     let (dx, dy) = (usize::from(w > 1), if h > 1 { w } else { 0 });
-    for (p, xy) in crd.chunks_exact(2).enumerate() {
-        let (x, y) = (clamp(xy[0], T::zero(), wm1), clamp(xy[1], T::zero(), hm1));
-        // x, y >= 0: truncation is floor.
-        let x0 = AsPrimitive::<usize>::as_(x).min(xmax);
-        let y0 = AsPrimitive::<usize>::as_(y).min(ymax);
-        let fx = x - T::from_f64(x0 as f64);
-        let fy = y - T::from_f64(y0 as f64);
-        let (gx, gy) = (T::one() - fx, T::one() - fy);
-        let (w00, w01, w10, w11) = (gx * gy, fx * gy, gx * fy, fx * fy);
-        let i00 = y0 * w + x0;
-        let (i01, i10) = (i00 + dx, i00 + dy);
-        let i11 = i10 + dx;
+    let mut idx = [0u32; BLOCK];
+    let mut wts = [[T::zero(); BLOCK]; 4];
+    for (blk, crd_blk) in crd.chunks(2 * BLOCK).enumerate() {
+        let n = crd_blk.len() / 2;
+        for (p, xy) in crd_blk.chunks_exact(2).enumerate() {
+            let (x, y) = (clamp(xy[0], T::zero(), wm1), clamp(xy[1], T::zero(), hm1));
+            // x, y >= 0: truncation is floor.
+            let x0 = AsPrimitive::<u32>::as_(x).min(xmax);
+            let y0 = AsPrimitive::<u32>::as_(y).min(ymax);
+            let fx = x - T::from_f64(x0 as f64);
+            let fy = y - T::from_f64(y0 as f64);
+            let (gx, gy) = (T::one() - fx, T::one() - fy);
+            idx[p] = y0 * w as u32 + x0;
+            wts[0][p] = gx * gy;
+            wts[1][p] = fx * gy;
+            wts[2][p] = gx * fy;
+            wts[3][p] = fx * fy;
+        }
         for (ci, dst) in chans.iter_mut().enumerate() {
             let pl = &img_b[ci * plane..][..plane];
-            dst[p] = pl[i00] * w00 + pl[i01] * w01 + pl[i10] * w10 + pl[i11] * w11;
+            let dst = &mut dst[blk * BLOCK..][..n];
+            for (p, o) in dst.iter_mut().enumerate() {
+                let i00 = idx[p] as usize;
+                let i10 = i00 + dy;
+                // x0 <= w - 2 and y0 <= h - 2 (or 0 on a 1-pixel axis), so the largest
+                // tap, i00 + dy + dx, is at most (h - 1) w + w - 1 < plane.
+                debug_assert!(i10 + dx < plane);
+                // SAFETY: shown in bounds above; unchecked reads let the loop vectorise
+                // with gathers.
+                #[allow(unsafe_code)]
+                let v = unsafe { [*pl.get_unchecked(i00), *pl.get_unchecked(i00 + dx), *pl.get_unchecked(i10), *pl.get_unchecked(i10 + dx)] };
+                *o = v[0] * wts[0][p] + v[1] * wts[1][p] + v[2] * wts[2][p] + v[3] * wts[3][p];
+            }
         }
     }
 }
 
-/// Border-padding coordinate gradient of a band of pixels `p0..`, specialised as
-/// [`border_band`]; zero where the clamp is active (on or beyond the border).
-#[allow(clippy::too_many_arguments)]
-fn border_grad_coords_band<T: Real>(img_b: &[T], g_b: &[T], h: usize, w: usize, plane_out: usize, p0: usize, crd: &[T], dst: &mut [T]) {
+/// Border-padding coordinate gradient of one output row, specialised and blocked as
+/// [`border_band`]; zero where the clamp is active (on or beyond the border). `g_row`
+/// holds the row's upstream gradient, channel after channel.
+fn border_grad_coords_row<T: Real>(img_b: &[T], g_row: &[T], h: usize, w: usize, crd: &[T], dst: &mut [T]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        #[allow(unsafe_code)]
+        unsafe {
+            border_grad_coords_row_avx2(img_b, g_row, h, w, crd, dst)
+        };
+        return;
+    }
+    border_grad_coords_row_impl(img_b, g_row, h, w, crd, dst)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn border_grad_coords_row_avx2<T: Real>(img_b: &[T], g_row: &[T], h: usize, w: usize, crd: &[T], dst: &mut [T]) {
+    border_grad_coords_row_impl(img_b, g_row, h, w, crd, dst)
+}
+
+#[inline(always)]
+fn border_grad_coords_row_impl<T: Real>(img_b: &[T], g_row: &[T], h: usize, w: usize, crd: &[T], dst: &mut [T]) {
     let plane = h * w;
     let c = img_b.len() / plane;
+    let wo = dst.len() / 2;
     let (wm1, hm1) = (T::from_f64((w - 1) as f64), T::from_f64((h - 1) as f64));
-    let (xmax, ymax) = (w.saturating_sub(2), h.saturating_sub(2));
+    let (xmax, ymax) = (w.saturating_sub(2) as u32, h.saturating_sub(2) as u32);
     let (dx, dy) = (usize::from(w > 1), if h > 1 { w } else { 0 });
-    for (p, (o, xy)) in dst.chunks_exact_mut(2).zip(crd.chunks_exact(2)).enumerate() {
-        let (xr, yr) = (xy[0], xy[1]);
-        let pass_x = xr > T::zero() && xr < wm1;
-        let pass_y = yr > T::zero() && yr < hm1;
-        if !pass_x && !pass_y {
-            o[0] = T::zero();
-            o[1] = T::zero();
-            continue;
+    let mut idx = [0u32; BLOCK];
+    let (mut fxs, mut fys) = ([T::zero(); BLOCK], [T::zero(); BLOCK]);
+    let (mut pxs, mut pys) = ([T::zero(); BLOCK], [T::zero(); BLOCK]);
+    for (blk, (crd_blk, dst_blk)) in crd.chunks(2 * BLOCK).zip(dst.chunks_mut(2 * BLOCK)).enumerate() {
+        let n = crd_blk.len() / 2;
+        for (p, xy) in crd_blk.chunks_exact(2).enumerate() {
+            let (xr, yr) = (xy[0], xy[1]);
+            pxs[p] = if xr > T::zero() && xr < wm1 { T::one() } else { T::zero() };
+            pys[p] = if yr > T::zero() && yr < hm1 { T::one() } else { T::zero() };
+            let (x, y) = (clamp(xr, T::zero(), wm1), clamp(yr, T::zero(), hm1));
+            let x0 = AsPrimitive::<u32>::as_(x).min(xmax);
+            let y0 = AsPrimitive::<u32>::as_(y).min(ymax);
+            fxs[p] = x - T::from_f64(x0 as f64);
+            fys[p] = y - T::from_f64(y0 as f64);
+            idx[p] = y0 * w as u32 + x0;
         }
-        let (x, y) = (clamp(xr, T::zero(), wm1), clamp(yr, T::zero(), hm1));
-        let x0 = AsPrimitive::<usize>::as_(x).min(xmax);
-        let y0 = AsPrimitive::<usize>::as_(y).min(ymax);
-        let fx = x - T::from_f64(x0 as f64);
-        let fy = y - T::from_f64(y0 as f64);
-        let i00 = y0 * w + x0;
-        let (i01, i10) = (i00 + dx, i00 + dy);
-        let i11 = i10 + dx;
-        let (mut gx, mut gy) = (T::zero(), T::zero());
+        let (mut gxs, mut gys) = ([T::zero(); BLOCK], [T::zero(); BLOCK]);
         for ci in 0..c {
             let pl = &img_b[ci * plane..][..plane];
-            let (v00, v01, v10, v11) = (pl[i00], pl[i01], pl[i10], pl[i11]);
-            let go = g_b[ci * plane_out + p0 + p];
-            gx += go * ((T::one() - fy) * (v01 - v00) + fy * (v11 - v10));
-            gy += go * ((T::one() - fx) * (v10 - v00) + fx * (v11 - v01));
+            let g = &g_row[ci * wo + blk * BLOCK..][..n];
+            for p in 0..n {
+                let i00 = idx[p] as usize;
+                let i10 = i00 + dy;
+                debug_assert!(i10 + dx < plane);
+                // SAFETY: in bounds as in `border_band_impl`.
+                #[allow(unsafe_code)]
+                let (v00, v01, v10, v11) =
+                    unsafe { (*pl.get_unchecked(i00), *pl.get_unchecked(i00 + dx), *pl.get_unchecked(i10), *pl.get_unchecked(i10 + dx)) };
+                let (fx, fy) = (fxs[p], fys[p]);
+                gxs[p] += g[p] * ((T::one() - fy) * (v01 - v00) + fy * (v11 - v10));
+                gys[p] += g[p] * ((T::one() - fx) * (v10 - v00) + fx * (v11 - v01));
+            }
         }
-        o[0] = if pass_x { gx } else { T::zero() };
-        o[1] = if pass_y { gy } else { T::zero() };
+        for (p, o) in dst_blk.chunks_exact_mut(2).enumerate() {
+            o[0] = gxs[p] * pxs[p];
+            o[1] = gys[p] * pys[p];
+        }
     }
 }
 
@@ -229,7 +303,6 @@ impl CustomOp2 for SampleForward {
     }
 
     fn bwd(&self, image: &Tensor, coords: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
         let g_img = if image.track_op() {
             Some(image.apply_op3_no_bwd(coords, &grad, &SampleGradImage(self.0))?)
         } else {
@@ -262,34 +335,41 @@ impl CustomOp3 for SampleGradCoords {
         with_real!(s_img, self.name(), |T| {
             let img = slice::<T>(s_img, l_img, self.name())?;
             let crd = slice::<T>(s_crd, l_crd, self.name())?;
-            let g = slice::<T>(s_g, l_g, self.name())?;
+            let g = View4::<T>::new(s_g, l_g, self.name())?;
+            if g.dims() != [d.b, d.c, d.ho, d.wo] {
+                bail!("{}: gradient shape {:?} does not match", self.name(), g.dims())
+            }
             let mut out = zeroed::<T>(crd.len());
             let band = band_rows(d.ho, d.b);
             let (plane_in, plane_out) = (d.h * d.w, d.ho * d.wo);
             out.par_chunks_mut(plane_out * 2).enumerate().for_each(|(bi, dst_b)| {
                 let crd_b = &crd[bi * plane_out * 2..][..plane_out * 2];
+                let img_b = &img[bi * d.c * plane_in..][..d.c * plane_in];
                 dst_b.par_chunks_mut(band * d.wo * 2).enumerate().for_each(|(k, dst)| {
-                    let p0 = k * band * d.wo;
-                    let n = dst.len() / 2;
-                    let img_b = &img[bi * d.c * plane_in..][..d.c * plane_in];
-                    let g_b = &g[bi * d.c * plane_out..][..d.c * plane_out];
-                    let crd_k = &crd_b[2 * p0..][..2 * n];
-                    if self.0 == Padding::Border {
-                        border_grad_coords_band(img_b, g_b, d.h, d.w, plane_out, p0, crd_k, dst);
-                        return;
-                    }
-                    for (p, (o, xy)) in dst.chunks_exact_mut(2).zip(crd_k.chunks_exact(2)).enumerate() {
-                        let pix = p0 + p;
-                        let t = taps(xy[0], xy[1], d.h, d.w, self.0);
-                        let (mut gx, mut gy) = (T::zero(), T::zero());
+                    // The upstream gradient of one output row, all channels.
+                    let mut g_row = vec![T::zero(); d.c * d.wo];
+                    for (r, dst_r) in dst.chunks_mut(d.wo * 2).enumerate() {
+                        let row = k * band + r;
                         for ci in 0..d.c {
-                            let v = t.values(&img_b[ci * plane_in..][..plane_in]);
-                            let go = g_b[ci * plane_out + pix];
-                            gx += go * ((T::one() - t.fy) * (v[1] - v[0]) + t.fy * (v[3] - v[2]));
-                            gy += go * ((T::one() - t.fx) * (v[2] - v[0]) + t.fx * (v[3] - v[1]));
+                            g.row_into(bi, ci, row, &mut g_row[ci * d.wo..][..d.wo]);
                         }
-                        o[0] = gx * t.pass_x;
-                        o[1] = gy * t.pass_y;
+                        let crd_r = &crd_b[row * d.wo * 2..][..d.wo * 2];
+                        if self.0 == Padding::Border {
+                            border_grad_coords_row(img_b, &g_row, d.h, d.w, crd_r, dst_r);
+                            continue;
+                        }
+                        for (p, (o, xy)) in dst_r.chunks_exact_mut(2).zip(crd_r.chunks_exact(2)).enumerate() {
+                            let t = taps(xy[0], xy[1], d.h, d.w, self.0);
+                            let (mut gx, mut gy) = (T::zero(), T::zero());
+                            for ci in 0..d.c {
+                                let v = t.values(&img_b[ci * plane_in..][..plane_in]);
+                                let go = g_row[ci * d.wo + p];
+                                gx += go * ((T::one() - t.fy) * (v[1] - v[0]) + t.fy * (v[3] - v[2]));
+                                gy += go * ((T::one() - t.fx) * (v[2] - v[0]) + t.fx * (v[3] - v[1]));
+                            }
+                            o[0] = gx * t.pass_x;
+                            o[1] = gy * t.pass_y;
+                        }
                     }
                 });
             });
@@ -315,19 +395,25 @@ impl CustomOp3 for SampleGradImage {
         let d = dims(l_img, l_crd, self.name())?;
         with_real!(s_img, self.name(), |T| {
             let crd = slice::<T>(s_crd, l_crd, self.name())?;
-            let g = slice::<T>(s_g, l_g, self.name())?;
+            let g = View4::<T>::new(s_g, l_g, self.name())?;
+            if g.dims() != [d.b, d.c, d.ho, d.wo] {
+                bail!("{}: gradient shape {:?} does not match", self.name(), g.dims())
+            }
             let (plane_in, plane_out) = (d.h * d.w, d.ho * d.wo);
             let mut out = zeroed::<T>(d.b * d.c * plane_in);
             // One task per image plane: the scatter of a plane never races with another.
             out.par_chunks_mut(plane_in).enumerate().for_each(|(plane, dst)| {
-                let bi = plane / d.c;
+                let (bi, ci) = (plane / d.c, plane % d.c);
                 let crd_b = &crd[bi * plane_out * 2..][..plane_out * 2];
-                let g_p = &g[plane * plane_out..][..plane_out];
-                for (xy, &go) in crd_b.chunks_exact(2).zip(g_p) {
-                    let t = taps(xy[0], xy[1], d.h, d.w, self.0);
-                    for ((&i, &inside), wt) in t.idx.iter().zip(&t.inside).zip(t.weights()) {
-                        if inside {
-                            dst[i] += go * wt;
+                let mut g_row = vec![T::zero(); d.wo];
+                for (row, crd_r) in crd_b.chunks_exact(d.wo * 2).enumerate() {
+                    g.row_into(bi, ci, row, &mut g_row);
+                    for (xy, &go) in crd_r.chunks_exact(2).zip(&g_row) {
+                        let t = taps(xy[0], xy[1], d.h, d.w, self.0);
+                        for ((&i, &inside), wt) in t.idx.iter().zip(&t.inside).zip(t.weights()) {
+                            if inside {
+                                dst[i] += go * wt;
+                            }
                         }
                     }
                 }

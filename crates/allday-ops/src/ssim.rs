@@ -12,7 +12,7 @@
 //! the derivative of SSIM w.r.t. each moment, spreads it back over the 3x3 windows
 //! (the adjoint of the mean) and folds the padding back (the adjoint of the reflection).
 
-use crate::cpu::{slice, threads, with_real, zeroed};
+use crate::cpu::{View4, slice, threads, with_real, zeroed};
 use crate::real::{Real, clamp};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
@@ -139,8 +139,16 @@ fn forward_band<T: Real>(x: &[T], y: &[T], h: usize, w: usize, r0: usize, out: &
 
 /// Backward for the padded rows `p0..p1` of one plane pair: accumulates their gradient,
 /// folded through the reflection, into `gx`, `gy`, which hold source rows `s0..`.
-#[allow(clippy::too_many_arguments)]
-fn backward_band<T: Real>(x: &[T], y: &[T], g: &[T], h: usize, w: usize, p0: usize, p1: usize, s0: usize, gx: &mut [T], gy: &mut [T]) {
+fn backward_band<T: Real>(
+    x: &[T],
+    y: &[T],
+    (g, b, c): (&View4<'_, T>, usize, usize),
+    h: usize,
+    w: usize,
+    (p0, p1, s0): (usize, usize, usize),
+    gx: &mut [T],
+    gy: &mut [T],
+) {
     let (half, ninth, two) = (T::from_f64(0.5), T::from_f64(1.0 / 9.0), T::from_f64(2.0));
     let mut scratch = Scratch::new(w);
     let mut sums = [RowSums::new(w), RowSums::new(w), RowSums::new(w)];
@@ -148,6 +156,7 @@ fn backward_band<T: Real>(x: &[T], y: &[T], g: &[T], h: usize, w: usize, p0: usi
     // Horizontal adjoint of the moment gradients of output row i, for padded columns.
     let mut hrows: [[Vec<T>; 5]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| vec![T::zero(); w + 2]));
     let mut gm: [Vec<T>; 5] = std::array::from_fn(|_| vec![T::zero(); w]);
+    let mut g_row = vec![T::zero(); w];
     let mut done = None::<usize>; // last output row whose `hrows` entry is ready
     let mut acc: [Vec<T>; 5] = std::array::from_fn(|_| vec![T::zero(); w + 2]);
     for p in p0..p1 {
@@ -163,11 +172,12 @@ fn backward_band<T: Real>(x: &[T], y: &[T], g: &[T], h: usize, w: usize, p0: usi
                 sums_upto = Some(pr);
             }
             let win = [&sums[i % 3], &sums[(i + 1) % 3], &sums[(i + 2) % 3]];
+            g.row_into(b, c, i, &mut g_row);
             for j in 0..w {
                 let (s, d) = ssim_at(window_moments(win, j));
                 let l = (T::one() - s) * half;
                 // clamp's gradient passes on the closed interval, as PyTorch's.
-                let k = if l >= T::zero() && l <= T::one() { -half * g[i * w + j] * ninth } else { T::zero() };
+                let k = if l >= T::zero() && l <= T::one() { -half * g_row[j] * ninth } else { T::zero() };
                 for q in 0..5 {
                     gm[q][j] = d[q] * k;
                 }
@@ -277,7 +287,7 @@ impl CustomOp2 for SsimForward {
         if !x.track_op() && !y.track_op() {
             return Ok((None, None));
         }
-        let both = x.apply_op3_no_bwd(y, &grad.contiguous()?, &SsimBackward)?;
+        let both = x.apply_op3_no_bwd(y, grad, &SsimBackward)?;
         let gx = x.track_op().then(|| both.get(0)).transpose()?;
         let gy = y.track_op().then(|| both.get(1)).transpose()?;
         Ok((gx, gy))
@@ -302,17 +312,22 @@ impl CustomOp3 for SsimBackward {
         with_real!(s1, self.name(), |T| {
             let x = slice::<T>(s1, l1, self.name())?;
             let y = slice::<T>(s2, l2, self.name())?;
-            let g = slice::<T>(s3, l3, self.name())?;
+            let g = View4::<T>::new(s3, l3, self.name())?;
+            if g.dims() != [l1.dims()[0], l1.dims()[1], h, w] {
+                bail!("{}: gradient shape {:?} does not match", self.name(), g.dims())
+            }
             // Output packs [grad_x; grad_y] as [2, B, C, H, W].
             let mut out = zeroed::<T>(2 * x.len());
             let (gx, gy) = out.split_at_mut(x.len());
+            let channels = l1.dims()[1];
             let plan = backward_bands(h, parts_per_plane(x.len() / (h * w), h));
             gx.par_chunks_mut(h * w)
                 .zip(gy.par_chunks_mut(h * w))
                 .enumerate()
                 .for_each(|(p, (gxp, gyp))| {
                     let r = p * h * w..(p + 1) * h * w;
-                    let (xp, yp, gp) = (&x[r.clone()], &y[r.clone()], &g[r]);
+                    let (xp, yp) = (&x[r.clone()], &y[r]);
+                    let (bi, ci) = (p / channels, p % channels);
                     // Cut the plane's gradient rows into the bands' disjoint row ranges.
                     let mut tasks = Vec::with_capacity(plan.len());
                     let (mut rest_x, mut rest_y) = (gxp, gyp);
@@ -322,7 +337,9 @@ impl CustomOp3 for SsimBackward {
                         tasks.push((p0, p1, s0, bx, by));
                         (rest_x, rest_y) = (tx, ty);
                     }
-                    tasks.into_par_iter().for_each(|(p0, p1, s0, bx, by)| backward_band(xp, yp, gp, h, w, p0, p1, s0, bx, by));
+                    tasks
+                        .into_par_iter()
+                        .for_each(|(p0, p1, s0, bx, by)| backward_band(xp, yp, (&g, bi, ci), h, w, (p0, p1, s0), bx, by));
                 });
             let mut dims = vec![2];
             dims.extend_from_slice(l1.dims());

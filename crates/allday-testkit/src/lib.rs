@@ -1,12 +1,4 @@
-//! Test helpers shared by the allday crates (a dev-dependency only): loading the PyTorch
-//! fixtures, comparing tensors with the project's tolerance, and checking gradients
-//! against central finite differences.
-//!
-//! ```
-//! use candle_core::{Device, Tensor};
-//! let a = Tensor::new(&[1.0f32, 2.0], &Device::Cpu).unwrap();
-//! allday_testkit::assert_close(&a, &a, 1e-5, "a").unwrap();
-//! ```
+#![doc = include_str!("../README.md")]
 
 use candle_core::{DType, Device, Tensor, Var};
 use std::path::{Path, PathBuf};
