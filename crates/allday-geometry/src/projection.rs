@@ -23,9 +23,12 @@ pub fn pixel_grid(height: usize, width: usize, dtype: DType, device: &Device) ->
 }
 
 /// Back-projects `depth` `[B,1,H,W]` (metric z) through `inv_k` `[B,3,3]` to camera
-/// points `[B,3,H,W]`: `p = depth * K^-1 [x, y, 1]^T`.
+/// points `[B,3,H,W]`: `p = depth * K^-1 [x, y, 1]^T`. A NaN or infinite depth is an
+/// error naming `depth` (the check reads the depth once; it costs well under a
+/// millisecond at training resolutions).
 pub fn backproject(depth: &Tensor, inv_k: &Tensor) -> Result<Tensor> {
     let d = check::tensor(depth, "depth", 4, "[B,1,H,W]")?;
+    check::finite(depth, "depth")?;
     check::dim_eq(d, 1, 1, "depth", "[B,1,H,W]")?;
     let k = check::tensor(inv_k, "inv_k", 3, "[B,3,3]")?;
     if k[0] != d[0] || k[1] != 3 || k[2] != 3 {

@@ -262,6 +262,9 @@ fn bad_inputs_name_the_argument() {
     let kk = Tensor::zeros((2, 3, 3), DType::F32, &DEV).unwrap();
     let e = msg(backproject(&Tensor::zeros((2, 2, 4, 5), DType::F32, &DEV).unwrap(), &kk));
     assert!(e.contains("`depth`") && e.contains("[B,1,H,W]"), "{e}");
+    let nan_depth = Tensor::new(&[[[[1f32, f32::NAN]]], [[[1f32, 2.0]]]], &DEV).unwrap();
+    let e = msg(backproject(&nan_depth, &kk));
+    assert!(e.contains("`depth`") && e.contains("non-finite"), "{e}");
     let e = msg(backproject(&Tensor::zeros((3, 1, 4, 5), DType::F32, &DEV).unwrap(), &kk));
     assert!(e.contains("`inv_k`"), "{e}");
     let pts = Tensor::zeros((2, 3, 4, 5), DType::F32, &DEV).unwrap();

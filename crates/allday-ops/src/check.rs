@@ -49,12 +49,11 @@ pub fn same_dtype(a: &Tensor, b: &Tensor, arg_b: &'static str) -> Result<()> {
 
 /// Checks that every element of `t` is finite (reads the tensor to the host).
 pub fn finite(t: &Tensor, arg: &'static str) -> Result<()> {
-    let bad = t
-        .flatten_all()?
-        .to_dtype(DType::F64)?
-        .to_vec1::<f64>()?
-        .iter()
-        .position(|v| !v.is_finite());
+    let flat = t.flatten_all()?;
+    let bad = match t.dtype() {
+        DType::F64 => flat.to_vec1::<f64>()?.iter().position(|v| !v.is_finite()),
+        _ => flat.to_dtype(DType::F32)?.to_vec1::<f32>()?.iter().position(|v| !v.is_finite()),
+    };
     if let Some(i) = bad {
         return Err(OpsError::invalid(arg, format!("non-finite value at flat index {i}")));
     }

@@ -422,3 +422,44 @@ impl CustomOp3 for SampleGradImage {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The portable and AVX2 builds of the border kernels compute the same values (the
+    //! property tests of `allday-geometry` exercise whichever this CPU dispatches to).
+    use super::*;
+
+    fn inputs() -> (Vec<f32>, Vec<f32>) {
+        let (h, w) = (7usize, 9usize);
+        let img: Vec<f32> = (0..3 * h * w).map(|i| ((i * 37) % 101) as f32 / 101.0).collect();
+        let crd: Vec<f32> = (0..2 * 150).map(|i| ((i * 53) % 113) as f32 / 10.0 - 1.3).collect();
+        (img, crd)
+    }
+
+    #[test]
+    fn border_forward_builds_agree() {
+        let (img, crd) = inputs();
+        let run = |avx: bool| {
+            let mut planes = vec![vec![0f32; 150]; 3];
+            let mut chans: Vec<&mut [f32]> = planes.iter_mut().map(|p| p.as_mut_slice()).collect();
+            if avx {
+                border_band(&img, 7, 9, &crd, &mut chans);
+            } else {
+                border_band_impl(&img, 7, 9, &crd, &mut chans);
+            }
+            planes
+        };
+        assert_eq!(run(true), run(false));
+    }
+
+    #[test]
+    fn border_grad_builds_agree() {
+        let (img, crd) = inputs();
+        let g: Vec<f32> = (0..3 * 150).map(|i| (i % 7) as f32 - 3.0).collect();
+        let mut a = vec![0f32; 300];
+        let mut b = vec![0f32; 300];
+        border_grad_coords_row(&img, &g, 7, 9, &crd, &mut a);
+        border_grad_coords_row_impl(&img, &g, 7, 9, &crd, &mut b);
+        assert_eq!(a, b);
+    }
+}
