@@ -44,6 +44,13 @@ fn sampler(c: &mut Criterion) {
                 black_box(out.sum_all().unwrap().backward().unwrap())
             })
         });
+        // What candle's autograd alone costs for `sum(out).backward()` on a tensor of the
+        // output's shape (zeros + broadcast add of the gradient), to read the fused
+        // timings against.
+        let out_var = Var::from_tensor(&img).unwrap();
+        group.bench_function(BenchmarkId::new("harness_sum_backward", label(shape)), |bench| {
+            bench.iter(|| black_box(out_var.as_tensor().sum_all().unwrap().backward().unwrap()))
+        });
         group.bench_function(BenchmarkId::new("composed_fwdbwd", label(shape)), |bench| {
             bench.iter(|| {
                 let out = bilinear_sample_composed(&img, grid.as_tensor(), Padding::Border).unwrap();
