@@ -72,7 +72,9 @@ fn ssim(c: &mut Criterion) {
             bench.iter(|| black_box(ssim_loss(a.as_tensor(), &b).unwrap().mean_all().unwrap().backward().unwrap()))
         });
         group.bench_function(BenchmarkId::new("composed_fwdbwd", label(shape)), |bench| {
-            bench.iter(|| black_box(ssim_loss_composed(a.as_tensor(), &b).unwrap().mean_all().unwrap().backward().unwrap()))
+            bench.iter(|| {
+                black_box(ssim_loss_composed(a.as_tensor(), &b).unwrap().mean_all().unwrap().backward().unwrap())
+            })
         });
     }
     group.finish();

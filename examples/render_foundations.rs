@@ -4,7 +4,9 @@
 //! `cargo run --release --example render_foundations -- OUT_DIR` (default `runs/render`).
 
 use allday::flow::{color_wheel_legend, flow_to_image};
-use allday::geometry::{Intrinsics, Padding, backproject, pixel_grid, project, reconstruct, transformation_from_parameters};
+use allday::geometry::{
+    Intrinsics, Padding, backproject, pixel_grid, project, reconstruct, transformation_from_parameters,
+};
 use candle_core::{DType, Device, Tensor};
 use image::{Rgb, RgbImage};
 use std::path::PathBuf;

@@ -6,8 +6,16 @@ use candle_core::{DType, Device, Var};
 use std::time::Instant;
 
 fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
-    for _ in 0..3 { f(); }
-    let mut t: Vec<f64> = (0..runs).map(|_| { let t0 = Instant::now(); f(); t0.elapsed().as_secs_f64() * 1e3 }).collect();
+    for _ in 0..3 {
+        f();
+    }
+    let mut t: Vec<f64> = (0..runs)
+        .map(|_| {
+            let t0 = Instant::now();
+            f();
+            t0.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
     t.sort_by(f64::total_cmp);
     t[runs / 2]
 }
@@ -20,17 +28,67 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let grid = Var::from_tensor(&rng.uniform((b, h, w, 2), 0.0, 300.0, DType::F32, &Device::Cpu)?)?;
     if what.is_empty() || what == "sample" {
         let g = grid.as_detached_tensor();
-        println!("sample fwd {:.3} ms", median_ms(|| { bilinear_sample(&img, &g, Padding::Border).unwrap(); }, 50));
-        println!("sample fwdbwd {:.3} ms", median_ms(|| { bilinear_sample(&img, grid.as_tensor(), Padding::Border).unwrap().sum_all().unwrap().backward().unwrap(); }, 50));
+        println!(
+            "sample fwd {:.3} ms",
+            median_ms(
+                || {
+                    bilinear_sample(&img, &g, Padding::Border).unwrap();
+                },
+                50
+            )
+        );
+        println!(
+            "sample fwdbwd {:.3} ms",
+            median_ms(
+                || {
+                    bilinear_sample(&img, grid.as_tensor(), Padding::Border)
+                        .unwrap()
+                        .sum_all()
+                        .unwrap()
+                        .backward()
+                        .unwrap();
+                },
+                50
+            )
+        );
     }
     if what == "overheads" {
         candle_overheads();
     }
     if what.is_empty() || what == "ssim" {
         let a = Var::from_tensor(&img)?;
-        println!("ssim fwd {:.3} ms", median_ms(|| { ssim_loss(&img, &grid.as_tensor().narrow(3,0,1).unwrap().reshape((4,1,96,320)).unwrap().broadcast_as((4,3,96,320)).unwrap().contiguous().unwrap()).unwrap(); }, 20));
+        println!(
+            "ssim fwd {:.3} ms",
+            median_ms(
+                || {
+                    ssim_loss(
+                        &img,
+                        &grid
+                            .as_tensor()
+                            .narrow(3, 0, 1)
+                            .unwrap()
+                            .reshape((4, 1, 96, 320))
+                            .unwrap()
+                            .broadcast_as((4, 3, 96, 320))
+                            .unwrap()
+                            .contiguous()
+                            .unwrap(),
+                    )
+                    .unwrap();
+                },
+                20
+            )
+        );
         let bb = img.sqrt()?;
-        println!("ssim fwdbwd {:.3} ms", median_ms(|| { ssim_loss(a.as_tensor(), &bb).unwrap().mean_all().unwrap().backward().unwrap(); }, 20));
+        println!(
+            "ssim fwdbwd {:.3} ms",
+            median_ms(
+                || {
+                    ssim_loss(a.as_tensor(), &bb).unwrap().mean_all().unwrap().backward().unwrap();
+                },
+                20
+            )
+        );
     }
     Ok(())
 }
@@ -40,8 +98,32 @@ fn candle_overheads() {
     let dev = Device::Cpu;
     let x = candle_core::Tensor::ones((4, 3, 96, 320), DType::F32, &dev).unwrap();
     let c = candle_core::Tensor::ones((4, 96, 320, 2), DType::F32, &dev).unwrap();
-    println!("sum_all {:.3} ms", median_ms(|| { x.sum_all().unwrap(); }, 50));
+    println!(
+        "sum_all {:.3} ms",
+        median_ms(
+            || {
+                x.sum_all().unwrap();
+            },
+            50
+        )
+    );
     let one = candle_core::Tensor::ones((), DType::F32, &dev).unwrap();
-    println!("broadcast+contiguous {:.3} ms", median_ms(|| { one.broadcast_as((4, 3, 96, 320)).unwrap().contiguous().unwrap(); }, 50));
-    println!("zeros+add coords {:.3} ms", median_ms(|| { c.zeros_like().unwrap().add(&c).unwrap(); }, 50));
+    println!(
+        "broadcast+contiguous {:.3} ms",
+        median_ms(
+            || {
+                one.broadcast_as((4, 3, 96, 320)).unwrap().contiguous().unwrap();
+            },
+            50
+        )
+    );
+    println!(
+        "zeros+add coords {:.3} ms",
+        median_ms(
+            || {
+                c.zeros_like().unwrap().add(&c).unwrap();
+            },
+            50
+        )
+    );
 }

@@ -23,8 +23,15 @@ pub struct DepthErrors {
 
 impl DepthErrors {
     /// Every field NaN: the value of [`depth_errors`] on empty or mismatched input.
-    pub const NAN: DepthErrors =
-        DepthErrors { abs_rel: f64::NAN, sq_rel: f64::NAN, rmse: f64::NAN, rmse_log: f64::NAN, a1: f64::NAN, a2: f64::NAN, a3: f64::NAN };
+    pub const NAN: DepthErrors = DepthErrors {
+        abs_rel: f64::NAN,
+        sq_rel: f64::NAN,
+        rmse: f64::NAN,
+        rmse_log: f64::NAN,
+        a1: f64::NAN,
+        a2: f64::NAN,
+        a3: f64::NAN,
+    };
 
     /// The fields in the paper's column order.
     pub fn to_array(&self) -> [f64; 7] {

@@ -38,10 +38,17 @@ impl EvalConfig {
     }
 
     fn validate(&self) -> Result<()> {
-        let ok = self.min_depth.is_finite() && self.min_depth >= 0.0 && self.max_depth.is_finite() && self.max_depth > self.min_depth
-            && self.pred_cap.is_finite() && self.pred_cap > self.min_depth;
+        let ok = self.min_depth.is_finite()
+            && self.min_depth >= 0.0
+            && self.max_depth.is_finite()
+            && self.max_depth > self.min_depth
+            && self.pred_cap.is_finite()
+            && self.pred_cap > self.min_depth;
         if !ok {
-            return Err(EvalError::invalid("config", format!("need 0 <= min_depth < max_depth, pred_cap (finite), got {self:?}")));
+            return Err(EvalError::invalid(
+                "config",
+                format!("need 0 <= min_depth < max_depth, pred_cap (finite), got {self:?}"),
+            ));
         }
         Ok(())
     }

@@ -1,6 +1,9 @@
 //! Depth metrics against the PyTorch/numpy reference and the protocol's invariants.
 
-use allday_eval::{DepthErrors, DepthMap, EvalConfig, EvalError, depth_errors, evaluate_image, markdown_table, median, try_depth_errors};
+use allday_eval::{
+    DepthErrors, DepthMap, EvalConfig, EvalError, depth_errors, evaluate_image, markdown_table, median,
+    try_depth_errors,
+};
 use allday_testkit::{fixture, fixture_dir, values};
 use proptest::prelude::*;
 
@@ -21,7 +24,15 @@ fn depth_errors_match_the_reference() {
     let gt: Vec<f32> = values(&fixture(dir(), "errors_gt").unwrap()).unwrap().iter().map(|&v| v as f32).collect();
     let pred: Vec<f32> = values(&fixture(dir(), "errors_pred").unwrap()).unwrap().iter().map(|&v| v as f32).collect();
     let e = depth_errors(&gt, &pred);
-    for (name, got) in [("abs_rel", e.abs_rel), ("sq_rel", e.sq_rel), ("rmse", e.rmse), ("rmse_log", e.rmse_log), ("a1", e.a1), ("a2", e.a2), ("a3", e.a3)] {
+    for (name, got) in [
+        ("abs_rel", e.abs_rel),
+        ("sq_rel", e.sq_rel),
+        ("rmse", e.rmse),
+        ("rmse_log", e.rmse_log),
+        ("a1", e.a1),
+        ("a2", e.a2),
+        ("a3", e.a3),
+    ] {
         let want = expected(name);
         assert!((got - want).abs() <= 1e-5 + 1e-5 * want.abs(), "{name}: {got} vs {want}");
     }
@@ -108,14 +119,21 @@ fn bad_protocol_input_names_the_argument() {
     let gt = [f32::NAN, 1.0];
     let e = evaluate_image(map(&gt, 2, 1), map(&[1.0, 1.0], 2, 1), &EvalConfig::default()).unwrap_err().to_string();
     assert!(e.contains("`gt`") && e.contains("NaN"), "{e}");
-    let e = evaluate_image(map(&[1.0, 1.0], 2, 1), map(&[f32::NAN, 1.0], 2, 1), &EvalConfig::default()).unwrap_err().to_string();
+    let e = evaluate_image(map(&[1.0, 1.0], 2, 1), map(&[f32::NAN, 1.0], 2, 1), &EvalConfig::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("`pred`"), "{e}");
     let e = DepthMap::new(&[1.0, 2.0, 3.0], 2, 2, "gt").unwrap_err().to_string();
     assert!(e.contains("`gt`"), "{e}");
     let none = evaluate_image(map(&[0.0, 0.0], 2, 1), map(&[1.0, 1.0], 2, 1), &EvalConfig::default()).unwrap_err();
     assert!(matches!(none, EvalError::NoValidPixels { .. }));
     let bad = EvalConfig { max_depth: -1.0, ..Default::default() };
-    assert!(evaluate_image(map(&[1.0, 1.0], 2, 1), map(&[1.0, 1.0], 2, 1), &bad).unwrap_err().to_string().contains("`config`"));
+    assert!(
+        evaluate_image(map(&[1.0, 1.0], 2, 1), map(&[1.0, 1.0], 2, 1), &bad)
+            .unwrap_err()
+            .to_string()
+            .contains("`config`")
+    );
 }
 
 #[test]

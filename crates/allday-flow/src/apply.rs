@@ -29,7 +29,12 @@ pub fn add_flow_to_coords(coords: &Tensor, flow: &Tensor) -> Result<Tensor> {
     let c = check::tensor(coords, "coords", 4, "[B,H,W,2]")?;
     let f = check_flow(flow)?;
     if c[0] != f[0] || c[1] != f[2] || c[2] != f[3] || c[3] != 2 {
-        return Err(OpsError::Shape { arg: "coords", expected: format!("[{},{},{},2] (grid of `flow`)", f[0], f[2], f[3]), got: c.to_vec() }.into());
+        return Err(OpsError::Shape {
+            arg: "coords",
+            expected: format!("[{},{},{},2] (grid of `flow`)", f[0], f[2], f[3]),
+            got: c.to_vec(),
+        }
+        .into());
     }
     Ok((coords + flow.permute((0, 2, 3, 1))?)?)
 }
@@ -39,14 +44,24 @@ pub fn add_flow_to_coords(coords: &Tensor, flow: &Tensor) -> Result<Tensor> {
 pub fn endpoint_error(pred: &Tensor, truth: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
     let d = check_flow(pred)?;
     if truth.dims() != d {
-        return Err(OpsError::Shape { arg: "truth", expected: format!("{d:?} (shape of `pred`)"), got: truth.dims().to_vec() }.into());
+        return Err(OpsError::Shape {
+            arg: "truth",
+            expected: format!("{d:?} (shape of `pred`)"),
+            got: truth.dims().to_vec(),
+        }
+        .into());
     }
     let epe = (pred - truth)?.sqr()?.sum_keepdim(1)?.sqrt()?;
     match mask {
         None => Ok(epe.mean_all()?),
         Some(m) => {
             if m.dims() != epe.dims() {
-                return Err(OpsError::Shape { arg: "mask", expected: format!("{:?}", epe.dims()), got: m.dims().to_vec() }.into());
+                return Err(OpsError::Shape {
+                    arg: "mask",
+                    expected: format!("{:?}", epe.dims()),
+                    got: m.dims().to_vec(),
+                }
+                .into());
             }
             let m = m.to_dtype(epe.dtype())?;
             Ok(((epe * &m)?.sum_all()? / m.sum_all()?.maximum(1.0)?)?)

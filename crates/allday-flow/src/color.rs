@@ -60,7 +60,9 @@ pub fn flow_to_image(flow: &Tensor, max_magnitude: Option<f64>) -> Result<RgbIma
     let (us, vs) = v.split_at(h * w);
     let max = match max_magnitude {
         Some(m) if m > 0.0 && m.is_finite() => m,
-        Some(m) => return Err(OpsError::invalid("max_magnitude", format!("must be positive and finite, got {m}")).into()),
+        Some(m) => {
+            return Err(OpsError::invalid("max_magnitude", format!("must be positive and finite, got {m}")).into());
+        }
         None => us.iter().zip(vs).map(|(a, b)| (a * a + b * b).sqrt()).filter(|m| m.is_finite()).fold(0.0, f64::max),
     };
     let wheel = wheel();

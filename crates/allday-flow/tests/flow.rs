@@ -1,6 +1,8 @@
 //! The sparsity loss against PyTorch, its invariants, and the flow helpers.
 
-use allday_flow::{add_flow_to_coords, color_wheel_legend, endpoint_error, flow_to_image, sparsity_loss, upsample_flow};
+use allday_flow::{
+    add_flow_to_coords, color_wheel_legend, endpoint_error, flow_to_image, sparsity_loss, upsample_flow,
+};
 use allday_ops::SeededRng;
 use allday_testkit::{assert_close, check_gradient, fixture, fixture_dir, values};
 use candle_core::{DType, Device, Tensor, Var};
@@ -20,7 +22,8 @@ fn sparsity_matches_pytorch() {
     assert_close(&loss.reshape(1).unwrap(), &fx("sparsity_out"), 1e-5, "loss").unwrap();
     let g = loss.backward().unwrap();
     for (s, v) in vars.iter().enumerate() {
-        assert_close(g.get(v.as_tensor()).unwrap(), &fx(&format!("sparsity_grad_{s}")), 1e-5, &format!("grad {s}")).unwrap();
+        assert_close(g.get(v.as_tensor()).unwrap(), &fx(&format!("sparsity_grad_{s}")), 1e-5, &format!("grad {s}"))
+            .unwrap();
     }
 }
 

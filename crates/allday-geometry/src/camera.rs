@@ -30,13 +30,19 @@ impl Intrinsics {
     /// Intrinsics with validated values: finite, positive focal lengths and image size.
     pub fn new(fx: f64, fy: f64, cx: f64, cy: f64, width: usize, height: usize) -> Result<Self> {
         if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0) {
-            return Err(GeometryError::invalid("fx/fy", format!("focal lengths must be finite and positive, got {fx}, {fy}")));
+            return Err(GeometryError::invalid(
+                "fx/fy",
+                format!("focal lengths must be finite and positive, got {fx}, {fy}"),
+            ));
         }
         if !(cx.is_finite() && cy.is_finite()) {
             return Err(GeometryError::invalid("cx/cy", format!("principal point must be finite, got {cx}, {cy}")));
         }
         if width == 0 || height == 0 {
-            return Err(GeometryError::invalid("width/height", format!("image size must be positive, got {width}x{height}")));
+            return Err(GeometryError::invalid(
+                "width/height",
+                format!("image size must be positive, got {width}x{height}"),
+            ));
         }
         Ok(Intrinsics { fx, fy, cx, cy, width, height })
     }
@@ -44,7 +50,10 @@ impl Intrinsics {
     /// The intrinsics after resizing the image to `width x height` (factors may differ).
     pub fn resized(&self, width: usize, height: usize) -> Result<Self> {
         if width == 0 || height == 0 {
-            return Err(GeometryError::invalid("width/height", format!("resize target must be positive, got {width}x{height}")));
+            return Err(GeometryError::invalid(
+                "width/height",
+                format!("resize target must be positive, got {width}x{height}"),
+            ));
         }
         let sx = width as f64 / self.width as f64;
         let sy = height as f64 / self.height as f64;
@@ -81,17 +90,7 @@ impl Intrinsics {
 
     /// `K^-1` in closed form.
     pub fn inverse_matrix(&self) -> Matrix3<f64> {
-        Matrix3::new(
-            1.0 / self.fx,
-            0.0,
-            -self.cx / self.fx,
-            0.0,
-            1.0 / self.fy,
-            -self.cy / self.fy,
-            0.0,
-            0.0,
-            1.0,
-        )
+        Matrix3::new(1.0 / self.fx, 0.0, -self.cx / self.fx, 0.0, 1.0 / self.fy, -self.cy / self.fy, 0.0, 0.0, 1.0)
     }
 
     /// The pixel at which camera point `p` (z forward) images, or `None` behind the camera.

@@ -100,7 +100,10 @@ pub fn transformation_from_parameters(axisangle: &Tensor, translation: &Tensor, 
         (rot, tr.unsqueeze(2)?)
     };
     let top = Tensor::cat(&[rot, t], 2)?; // [B,3,4]
-    let last = Tensor::new(&[0f64, 0., 0., 1.], aa.device())?.to_dtype(aa.dtype())?.reshape((1, 1, 4))?.broadcast_as((b, 1, 4))?;
+    let last = Tensor::new(&[0f64, 0., 0., 1.], aa.device())?
+        .to_dtype(aa.dtype())?
+        .reshape((1, 1, 4))?
+        .broadcast_as((b, 1, 4))?;
     Ok(Tensor::cat(&[top, last.contiguous()?], 1)?)
 }
 

@@ -28,11 +28,7 @@ pub fn in_bounds_mask(coords: &Tensor, width: usize, height: usize) -> Result<Te
     check::dim_eq(d, 3, 2, "coords", "[B,H,W,2]")?;
     let c = coords.detach();
     let (x, y) = (c.narrow(3, 0, 1)?, c.narrow(3, 1, 1)?);
-    let inside = x
-        .ge(-0.5)?
-        .mul(&x.lt(width as f64 - 0.5)?)?
-        .mul(&y.ge(-0.5)?)?
-        .mul(&y.lt(height as f64 - 0.5)?)?;
+    let inside = x.ge(-0.5)?.mul(&x.lt(width as f64 - 0.5)?)?.mul(&y.ge(-0.5)?)?.mul(&y.lt(height as f64 - 0.5)?)?;
     Ok(inside.to_dtype(coords.dtype())?.permute((0, 3, 1, 2))?.contiguous()?)
 }
 
@@ -56,7 +52,12 @@ pub fn reconstruct(
     if let Some(off) = offset {
         check::tensor(off, "offset", 4, "[B,H,W,2]")?;
         if off.dims() != coords.dims() {
-            return Err(OpsError::Shape { arg: "offset", expected: format!("{:?}", coords.dims()), got: off.dims().to_vec() }.into());
+            return Err(OpsError::Shape {
+                arg: "offset",
+                expected: format!("{:?}", coords.dims()),
+                got: off.dims().to_vec(),
+            }
+            .into());
         }
         coords = (coords + off)?;
     }

@@ -9,7 +9,12 @@ fn validate(image: &Tensor, coords: &Tensor) -> Result<()> {
     let i = check::tensor(image, "image", 4, "[B,C,H,W]")?;
     let c = check::tensor(coords, "coords", 4, "[B,Ho,Wo,2]")?;
     if c[0] != i[0] || c[3] != 2 {
-        return Err(OpsError::Shape { arg: "coords", expected: format!("[{},Ho,Wo,2] (batch of `image`)", i[0]), got: c.to_vec() }.into());
+        return Err(OpsError::Shape {
+            arg: "coords",
+            expected: format!("[{},Ho,Wo,2] (batch of `image`)", i[0]),
+            got: c.to_vec(),
+        }
+        .into());
     }
     check::same_dtype(image, coords, "coords")?;
     Ok(())
@@ -63,7 +68,9 @@ pub fn bilinear_sample_composed(image: &Tensor, coords: &Tensor, padding: Paddin
     let (gx, gy) = (fx.affine(-1.0, 1.0)?, fy.affine(-1.0, 1.0)?);
     let src = image.reshape((b, c, h * w))?;
     let mut out: Option<Tensor> = None;
-    for (dx, dy, wt) in [(0.0, 0.0, (&gx * &gy)?), (1.0, 0.0, (&fx * &gy)?), (0.0, 1.0, (&gx * &fy)?), (1.0, 1.0, (&fx * &fy)?)] {
+    for (dx, dy, wt) in
+        [(0.0, 0.0, (&gx * &gy)?), (1.0, 0.0, (&fx * &gy)?), (0.0, 1.0, (&gx * &fy)?), (1.0, 1.0, (&fx * &fy)?)]
+    {
         let (cx, cy) = ((&x0 + dx)?, (&y0 + dy)?);
         let inside = cx.ge(0.0)?.mul(&cx.le(wm1)?)?.mul(&cy.ge(0.0)?)?.mul(&cy.le(hm1)?)?;
         let idx = (cy.clamp(0.0, hm1)? * w as f64)?.add(&cx.clamp(0.0, wm1)?)?.to_dtype(DType::U32)?;

@@ -89,7 +89,10 @@ pub fn to_tensor(poses: &[Isometry3<f64>], device: &Device) -> Result<Tensor> {
     if poses.is_empty() {
         return Err(GeometryError::invalid("poses", "need at least one pose"));
     }
-    let v: Vec<f32> = poses.iter().flat_map(|p| p.to_homogeneous().transpose().iter().map(|&x| x as f32).collect::<Vec<_>>()).collect();
+    let v: Vec<f32> = poses
+        .iter()
+        .flat_map(|p| p.to_homogeneous().transpose().iter().map(|&x| x as f32).collect::<Vec<_>>())
+        .collect();
     Ok(Tensor::from_vec(v, (poses.len(), 4, 4), device)?)
 }
 
@@ -107,7 +110,9 @@ pub fn from_tensor(t: &Tensor) -> Result<Vec<Isometry3<f64>>> {
         .map(|(b, m)| {
             let m = Matrix4::from_row_slice(m);
             let last = m.row(3);
-            if (last[0].abs() + last[1].abs() + last[2].abs() + (last[3] - 1.0).abs()) > 1e-5 || m.iter().any(|x| !x.is_finite()) {
+            if (last[0].abs() + last[1].abs() + last[2].abs() + (last[3] - 1.0).abs()) > 1e-5
+                || m.iter().any(|x| !x.is_finite())
+            {
                 return Err(GeometryError::invalid("t", format!("item {b} is not a rigid transform")));
             }
             let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();

@@ -13,10 +13,12 @@ use proptest::prelude::*;
 const DEV: Device = Device::Cpu;
 
 fn camera() -> impl Strategy<Value = Intrinsics> {
-    (20.0..400.0f64, 20.0..400.0f64, 3usize..16, 3usize..12, -0.3..0.3f64, -0.3..0.3f64).prop_map(|(fx, fy, w, h, ox, oy)| {
-        let (cx, cy) = ((w as f64 - 1.0) * (0.5 + ox), (h as f64 - 1.0) * (0.5 + oy));
-        Intrinsics::new(fx, fy, cx, cy, w, h).unwrap()
-    })
+    (20.0..400.0f64, 20.0..400.0f64, 3usize..16, 3usize..12, -0.3..0.3f64, -0.3..0.3f64).prop_map(
+        |(fx, fy, w, h, ox, oy)| {
+            let (cx, cy) = ((w as f64 - 1.0) * (0.5 + ox), (h as f64 - 1.0) * (0.5 + oy));
+            Intrinsics::new(fx, fy, cx, cy, w, h).unwrap()
+        },
+    )
 }
 
 fn vec3(scale: f64) -> impl Strategy<Value = Vector3<f64>> {
@@ -219,9 +221,30 @@ fn sampler_gradients_match_finite_differences() {
     let up = rng.uniform((b, c, ho, wo), -1.0, 1.0, DType::F64, &DEV).unwrap();
     for padding in [Padding::Border, Padding::Zeros] {
         let (crd, u) = (coords.clone(), up.clone());
-        check_gradient(&img, |x| bilinear_sample(x, &crd, padding).map_err(|e| candle_core::Error::Msg(e.to_string()))?.mul(&u)?.sum_all(), 1e-6, 1e-6, "image").unwrap();
+        check_gradient(
+            &img,
+            |x| {
+                bilinear_sample(x, &crd, padding)
+                    .map_err(|e| candle_core::Error::Msg(e.to_string()))?
+                    .mul(&u)?
+                    .sum_all()
+            },
+            1e-6,
+            1e-6,
+            "image",
+        )
+        .unwrap();
         let (im, u) = (img.clone(), up.clone());
-        check_gradient(&coords, |x| bilinear_sample(&im, x, padding).map_err(|e| candle_core::Error::Msg(e.to_string()))?.mul(&u)?.sum_all(), 1e-6, 1e-6, "coords").unwrap();
+        check_gradient(
+            &coords,
+            |x| {
+                bilinear_sample(&im, x, padding).map_err(|e| candle_core::Error::Msg(e.to_string()))?.mul(&u)?.sum_all()
+            },
+            1e-6,
+            1e-6,
+            "coords",
+        )
+        .unwrap();
     }
 }
 
@@ -231,7 +254,12 @@ fn pure_translation_shifts_by_f_t_over_d() {
     let cam = Intrinsics::new(100.0, 80.0, 7.5, 4.5, 16, 10).unwrap();
     let d = Tensor::full(4f32, (1, 1, 10, 16), &DEV).unwrap();
     let pts = backproject(&d, &cam.inverse_to_tensor(1, &DEV).unwrap()).unwrap();
-    let pix = project(&pts, &cam.to_tensor(1, &DEV).unwrap(), &pose_tensor(&Vector3::zeros(), &Vector3::new(0.2, 0.0, 0.0), false)).unwrap();
+    let pix = project(
+        &pts,
+        &cam.to_tensor(1, &DEV).unwrap(),
+        &pose_tensor(&Vector3::zeros(), &Vector3::new(0.2, 0.0, 0.0), false),
+    )
+    .unwrap();
     let shift = (pix - pixel_grid(10, 16, DType::F32, &DEV).unwrap()).unwrap();
     let v = values(&shift).unwrap();
     assert!(v.chunks(2).all(|s| (s[0] - 5.0).abs() < 1e-4 && s[1].abs() < 1e-4), "{:?}", &v[..4]);
@@ -253,11 +281,19 @@ fn bad_inputs_name_the_argument() {
     assert!(e.contains("`coords`") && e.contains("batch"), "{e}");
     let e = msg(bilinear_sample(&img, &Tensor::zeros((2, 2, 2, 3), DType::F32, &DEV).unwrap(), Padding::Border));
     assert!(e.contains("`coords`"), "{e}");
-    let e = msg(bilinear_sample(&img.to_dtype(DType::F16).unwrap(), &Tensor::zeros((2, 2, 2, 2), DType::F32, &DEV).unwrap(), Padding::Zeros));
+    let e = msg(bilinear_sample(
+        &img.to_dtype(DType::F16).unwrap(),
+        &Tensor::zeros((2, 2, 2, 2), DType::F32, &DEV).unwrap(),
+        Padding::Zeros,
+    ));
     assert!(e.contains("`image`") && e.contains("dtype"), "{e}");
     let e = msg(bilinear_sample(&img, &Tensor::zeros((2, 2, 2, 2), DType::F64, &DEV).unwrap(), Padding::Zeros));
     assert!(e.contains("`coords`") && e.contains("dtype"), "{e}");
-    let e = msg(bilinear_sample(&Tensor::zeros((2, 3, 0, 5), DType::F32, &DEV).unwrap(), &Tensor::zeros((2, 2, 2, 2), DType::F32, &DEV).unwrap(), Padding::Zeros));
+    let e = msg(bilinear_sample(
+        &Tensor::zeros((2, 3, 0, 5), DType::F32, &DEV).unwrap(),
+        &Tensor::zeros((2, 2, 2, 2), DType::F32, &DEV).unwrap(),
+        Padding::Zeros,
+    ));
     assert!(e.contains("`image`") && e.contains("empty"), "{e}");
     let kk = Tensor::zeros((2, 3, 3), DType::F32, &DEV).unwrap();
     let e = msg(backproject(&Tensor::zeros((2, 2, 4, 5), DType::F32, &DEV).unwrap(), &kk));
@@ -270,13 +306,23 @@ fn bad_inputs_name_the_argument() {
     let pts = Tensor::zeros((2, 3, 4, 5), DType::F32, &DEV).unwrap();
     let e = msg(project(&pts, &kk, &Tensor::zeros((2, 3, 4), DType::F32, &DEV).unwrap()));
     assert!(e.contains("`t`") && e.contains("[2,4,4]"), "{e}");
-    let e = msg(transformation_from_parameters(&Tensor::zeros((2, 4), DType::F32, &DEV).unwrap(), &Tensor::zeros((2, 3), DType::F32, &DEV).unwrap(), false));
+    let e = msg(transformation_from_parameters(
+        &Tensor::zeros((2, 4), DType::F32, &DEV).unwrap(),
+        &Tensor::zeros((2, 3), DType::F32, &DEV).unwrap(),
+        false,
+    ));
     assert!(e.contains("`axisangle`"), "{e}");
-    let e = msg(transformation_from_parameters(&Tensor::zeros((2, 3), DType::F32, &DEV).unwrap(), &Tensor::zeros((3, 3), DType::F32, &DEV).unwrap(), false));
+    let e = msg(transformation_from_parameters(
+        &Tensor::zeros((2, 3), DType::F32, &DEV).unwrap(),
+        &Tensor::zeros((3, 3), DType::F32, &DEV).unwrap(),
+        false,
+    ));
     assert!(e.contains("`translation`"), "{e}");
     assert!(Intrinsics::new(-1.0, 1.0, 0.0, 0.0, 4, 4).unwrap_err().to_string().contains("fx"));
     assert!(Intrinsics::new(1.0, 1.0, f64::NAN, 0.0, 4, 4).unwrap_err().to_string().contains("cx"));
     let cam = Intrinsics::new(1.0, 1.0, 0.0, 0.0, 4, 4).unwrap();
     assert!(cam.cropped(2, 0, 3, 4).unwrap_err().to_string().contains("`crop`"));
-    assert!(se3::from_tensor(&Tensor::zeros((1, 4, 4), DType::F32, &DEV).unwrap()).unwrap_err().to_string().contains("`t`"));
+    assert!(
+        se3::from_tensor(&Tensor::zeros((1, 4, 4), DType::F32, &DEV).unwrap()).unwrap_err().to_string().contains("`t`")
+    );
 }

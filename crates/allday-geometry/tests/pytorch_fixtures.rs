@@ -1,6 +1,8 @@
 //! The contract functions against PyTorch reference values within 1e-5 (rel + abs).
 
-use allday_geometry::{Padding, backproject, bilinear_sample, bilinear_sample_composed, project, transformation_from_parameters};
+use allday_geometry::{
+    Padding, backproject, bilinear_sample, bilinear_sample_composed, project, transformation_from_parameters,
+};
 use allday_testkit::{assert_close, fixture, fixture_dir};
 use candle_core::{Tensor, Var};
 
@@ -22,8 +24,14 @@ fn backproject_and_project_match_pytorch() -> R {
         &(0..2)
             .map(|b| {
                 let kb = k.get(b)?.to_dtype(candle_core::DType::F64)?.to_vec2::<f64>()?;
-                let m = nalgebra::Matrix3::from_fn(|i, j| kb[i][j]).try_inverse().ok_or(candle_core::Error::Msg("singular".into()))?;
-                Tensor::from_vec(m.transpose().iter().map(|&v| v as f32).collect::<Vec<_>>(), (3, 3), &candle_core::Device::Cpu)
+                let m = nalgebra::Matrix3::from_fn(|i, j| kb[i][j])
+                    .try_inverse()
+                    .ok_or(candle_core::Error::Msg("singular".into()))?;
+                Tensor::from_vec(
+                    m.transpose().iter().map(|&v| v as f32).collect::<Vec<_>>(),
+                    (3, 3),
+                    &candle_core::Device::Cpu,
+                )
             })
             .collect::<candle_core::Result<Vec<_>>>()
             .map_err(s)?,
@@ -44,7 +52,8 @@ fn transformation_from_parameters_matches_pytorch() -> R {
     let mi = transformation_from_parameters(&aa, &tr, true).map_err(s)?;
     assert_close(&mi, &fx("pose_matrix_inv")?, TOL, "invert=true")?;
     // The decoder's [B,1,3] layout is accepted too.
-    let m1 = transformation_from_parameters(&aa.unsqueeze(1).map_err(s)?, &tr.unsqueeze(1).map_err(s)?, false).map_err(s)?;
+    let m1 =
+        transformation_from_parameters(&aa.unsqueeze(1).map_err(s)?, &tr.unsqueeze(1).map_err(s)?, false).map_err(s)?;
     assert_close(&m1, &fx("pose_matrix")?, TOL, "[B,1,3]")
 }
 

@@ -54,10 +54,18 @@ impl Default for LightingParams {
 impl LightingParams {
     fn validate(&self) -> Result<()> {
         if !(self.max_contrast.is_finite() && self.max_contrast > 1.0) {
-            return Err(OpsError::invalid("max_contrast", format!("must be finite and > 1, got {}", self.max_contrast)).into());
+            return Err(OpsError::invalid(
+                "max_contrast",
+                format!("must be finite and > 1, got {}", self.max_contrast),
+            )
+            .into());
         }
         if !(self.max_brightness.is_finite() && self.max_brightness > 0.0) {
-            return Err(OpsError::invalid("max_brightness", format!("must be finite and > 0, got {}", self.max_brightness)).into());
+            return Err(OpsError::invalid(
+                "max_brightness",
+                format!("must be finite and > 0, got {}", self.max_brightness),
+            )
+            .into());
         }
         Ok(())
     }
@@ -120,7 +128,12 @@ pub fn lighting_from_raw(raw: &Tensor, model: LightingModel, params: LightingPar
 fn check_map(map: &Tensor, arg: &'static str, image: &[usize]) -> Result<()> {
     let d = check::tensor(map, arg, 4, "[B,1,H,W]")?;
     if d[0] != image[0] || d[1] != 1 || d[2] != image[2] || d[3] != image[3] {
-        return Err(OpsError::Shape { arg, expected: format!("[{},1,{},{}] (size of `image`)", image[0], image[2], image[3]), got: d.to_vec() }.into());
+        return Err(OpsError::Shape {
+            arg,
+            expected: format!("[{},1,{},{}] (size of `image`)", image[0], image[2], image[3]),
+            got: d.to_vec(),
+        }
+        .into());
     }
     Ok(())
 }

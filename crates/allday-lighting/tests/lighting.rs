@@ -54,7 +54,21 @@ fn gradients_match_finite_differences() {
     let raw = rng.normal((1, 2, 3, 4), 0.0, 1.0, DType::F64, &DEV).unwrap();
     let up = rng.uniform((1, 3, 3, 4), -1.0, 1.0, DType::F64, &DEV).unwrap();
     let e = |e: allday_lighting::LightingError| candle_core::Error::Msg(e.to_string());
-    check_gradient(&raw, |r| lighting_from_raw(r, LightingModel::Affine, LightingParams::default()).map_err(e)?.apply(&img).map_err(e)?.mul(&up)?.sum_all(), 1e-6, 1e-6, "raw").unwrap();
+    check_gradient(
+        &raw,
+        |r| {
+            lighting_from_raw(r, LightingModel::Affine, LightingParams::default())
+                .map_err(e)?
+                .apply(&img)
+                .map_err(e)?
+                .mul(&up)?
+                .sum_all()
+        },
+        1e-6,
+        1e-6,
+        "raw",
+    )
+    .unwrap();
 }
 
 #[test]

@@ -27,7 +27,11 @@ macro_rules! with_real {
                 type $T = f64;
                 $body
             }
-            other => candle_core::bail!("{}: unsupported dtype {:?}", $op, candle_core::backend::BackendStorage::dtype(other)),
+            other => candle_core::bail!(
+                "{}: unsupported dtype {:?}",
+                $op,
+                candle_core::backend::BackendStorage::dtype(other)
+            ),
         }
     };
 }

@@ -10,7 +10,13 @@ use candle_core::{Device, Tensor};
 fn reflect(i: usize, n: usize, pad: usize) -> usize {
     let i = i as isize - pad as isize;
     let n = n as isize;
-    let r = if i < 0 { -i } else if i >= n { 2 * (n - 1) - i } else { i };
+    let r = if i < 0 {
+        -i
+    } else if i >= n {
+        2 * (n - 1) - i
+    } else {
+        i
+    };
     r as usize
 }
 
@@ -82,11 +88,7 @@ pub fn reflection_pad2d(x: &Tensor, pad: usize) -> Result<Tensor> {
     if pad == 0 {
         return Ok(x.clone());
     }
-    if x.device().is_cpu() {
-        Ok(plane::apply(x, ReflectPad { pad })?)
-    } else {
-        reflection_pad2d_composed(x, pad)
-    }
+    if x.device().is_cpu() { Ok(plane::apply(x, ReflectPad { pad })?) } else { reflection_pad2d_composed(x, pad) }
 }
 
 fn reflect_index(n: usize, pad: usize, device: &Device) -> Result<Tensor> {

@@ -7,8 +7,8 @@
 
 use crate::cpu::{slice, with_real, zeroed};
 use crate::real::Real;
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor, bail};
 use rayon::prelude::*;
 
 /// A plane-to-plane map with its hand-written adjoint.
@@ -56,9 +56,7 @@ impl<K: PlaneKernel> CustomOp1 for PlaneForward<K> {
         with_real!(storage, K::NAME, |T| {
             let src = slice::<T>(storage, layout, K::NAME)?;
             let mut dst = zeroed::<T>(src.len() / (h * w) * ho * wo);
-            dst.par_chunks_mut(ho * wo)
-                .zip(src.par_chunks(h * w))
-                .for_each(|(d, s)| self.0.forward(s, h, w, d));
+            dst.par_chunks_mut(ho * wo).zip(src.par_chunks(h * w)).for_each(|(d, s)| self.0.forward(s, h, w, d));
             Ok((T::to_cpu_storage_owned(dst), Shape::from(out_dims)))
         })
     }

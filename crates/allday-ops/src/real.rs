@@ -3,7 +3,16 @@
 use candle_core::WithDType;
 
 /// A float element type of the fused CPU kernels: f32 for training, f64 for verification.
-pub trait Real: WithDType + num_traits::Float + num_traits::AsPrimitive<usize> + num_traits::AsPrimitive<u32> + std::iter::Sum + Send + Sync {}
+pub trait Real:
+    WithDType
+    + num_traits::Float
+    + num_traits::AsPrimitive<usize>
+    + num_traits::AsPrimitive<u32>
+    + std::iter::Sum
+    + Send
+    + Sync
+{
+}
 impl Real for f32 {}
 impl Real for f64 {}
 

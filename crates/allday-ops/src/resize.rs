@@ -65,10 +65,7 @@ pub fn upsample_nearest_composed(x: &Tensor, factor: usize) -> Result<Tensor> {
         return Err(OpsError::invalid("factor", "must be positive"));
     }
     let f = factor;
-    Ok(x.reshape((b, c, h, 1, w, 1))?
-        .broadcast_as((b, c, h, f, w, f))?
-        .contiguous()?
-        .reshape((b, c, h * f, w * f))?)
+    Ok(x.reshape((b, c, h, 1, w, 1))?.broadcast_as((b, c, h, f, w, f))?.contiguous()?.reshape((b, c, h * f, w * f))?)
 }
 
 /// One output index of a bilinear resize along one axis: the two source indices and

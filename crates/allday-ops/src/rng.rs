@@ -75,7 +75,14 @@ impl SeededRng {
     }
 
     /// A tensor of `shape` with values uniform in `[lo, hi)`.
-    pub fn uniform(&mut self, shape: impl Into<Shape>, lo: f64, hi: f64, dtype: DType, device: &Device) -> Result<Tensor> {
+    pub fn uniform(
+        &mut self,
+        shape: impl Into<Shape>,
+        lo: f64,
+        hi: f64,
+        dtype: DType,
+        device: &Device,
+    ) -> Result<Tensor> {
         if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
             return Err(OpsError::invalid("lo/hi", format!("need finite lo <= hi, got [{lo}, {hi})")));
         }
@@ -85,7 +92,14 @@ impl SeededRng {
     }
 
     /// A tensor of `shape` with values normal with `mean` and standard deviation `std`.
-    pub fn normal(&mut self, shape: impl Into<Shape>, mean: f64, std: f64, dtype: DType, device: &Device) -> Result<Tensor> {
+    pub fn normal(
+        &mut self,
+        shape: impl Into<Shape>,
+        mean: f64,
+        std: f64,
+        dtype: DType,
+        device: &Device,
+    ) -> Result<Tensor> {
         if !(mean.is_finite() && std.is_finite() && std >= 0.0) {
             return Err(OpsError::invalid("std", format!("need finite mean and std >= 0, got {mean}, {std}")));
         }

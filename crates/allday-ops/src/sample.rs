@@ -5,8 +5,8 @@
 
 use crate::cpu::{View4, slice, threads, with_real, zeroed};
 use crate::real::{Real, clamp};
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use num_traits::{AsPrimitive, One, Zero};
 use rayon::prelude::*;
 
@@ -142,7 +142,14 @@ fn border_band_impl<T: Real>(img_b: &[T], h: usize, w: usize, crd: &[T], chans: 
                 // SAFETY: shown in bounds above; unchecked reads let the loop vectorise
                 // with gathers.
                 #[allow(unsafe_code)]
-                let v = unsafe { [*pl.get_unchecked(i00), *pl.get_unchecked(i00 + dx), *pl.get_unchecked(i10), *pl.get_unchecked(i10 + dx)] };
+                let v = unsafe {
+                    [
+                        *pl.get_unchecked(i00),
+                        *pl.get_unchecked(i00 + dx),
+                        *pl.get_unchecked(i10),
+                        *pl.get_unchecked(i10 + dx),
+                    ]
+                };
                 *o = v[0] * wts[0][p] + v[1] * wts[1][p] + v[2] * wts[2][p] + v[3] * wts[3][p];
             }
         }
@@ -205,8 +212,14 @@ fn border_grad_coords_row_impl<T: Real>(img_b: &[T], g_row: &[T], h: usize, w: u
                 debug_assert!(i10 + dx < plane);
                 // SAFETY: in bounds as in `border_band_impl`.
                 #[allow(unsafe_code)]
-                let (v00, v01, v10, v11) =
-                    unsafe { (*pl.get_unchecked(i00), *pl.get_unchecked(i00 + dx), *pl.get_unchecked(i10), *pl.get_unchecked(i10 + dx)) };
+                let (v00, v01, v10, v11) = unsafe {
+                    (
+                        *pl.get_unchecked(i00),
+                        *pl.get_unchecked(i00 + dx),
+                        *pl.get_unchecked(i10),
+                        *pl.get_unchecked(i10 + dx),
+                    )
+                };
                 let (fx, fy) = (fxs[p], fys[p]);
                 gxs[p] += g[p] * ((T::one() - fy) * (v01 - v00) + fy * (v11 - v10));
                 gys[p] += g[p] * ((T::one() - fx) * (v10 - v00) + fx * (v11 - v01));
@@ -257,7 +270,13 @@ impl CustomOp2 for SampleForward {
         "bilinear-sample"
     }
 
-    fn cpu_fwd(&self, s_img: &CpuStorage, l_img: &Layout, s_crd: &CpuStorage, l_crd: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s_img: &CpuStorage,
+        l_img: &Layout,
+        s_crd: &CpuStorage,
+        l_crd: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
         let d = dims(l_img, l_crd, self.name())?;
         with_real!(s_img, self.name(), |T| {
             let img = slice::<T>(s_img, l_img, self.name())?;
@@ -302,14 +321,17 @@ impl CustomOp2 for SampleForward {
         })
     }
 
-    fn bwd(&self, image: &Tensor, coords: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let g_img = if image.track_op() {
-            Some(image.apply_op3_no_bwd(coords, &grad, &SampleGradImage(self.0))?)
-        } else {
-            None
-        };
+    fn bwd(
+        &self,
+        image: &Tensor,
+        coords: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let g_img =
+            if image.track_op() { Some(image.apply_op3_no_bwd(coords, grad, &SampleGradImage(self.0))?) } else { None };
         let g_crd = if coords.track_op() {
-            Some(image.apply_op3_no_bwd(coords, &grad, &SampleGradCoords(self.0))?)
+            Some(image.apply_op3_no_bwd(coords, grad, &SampleGradCoords(self.0))?)
         } else {
             None
         };

@@ -14,8 +14,8 @@
 
 use crate::cpu::{View4, slice, threads, with_real, zeroed};
 use crate::real::{Real, clamp};
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use candle_core::WithDType;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use rayon::prelude::*;
 
 /// SSIM's stabilising constant for the means, `0.01^2`.
@@ -139,6 +139,7 @@ fn forward_band<T: Real>(x: &[T], y: &[T], h: usize, w: usize, r0: usize, out: &
 
 /// Backward for the padded rows `p0..p1` of one plane pair: accumulates their gradient,
 /// folded through the reflection, into `gx`, `gy`, which hold source rows `s0..`.
+#[allow(clippy::too_many_arguments)]
 fn backward_band<T: Real>(
     x: &[T],
     y: &[T],
@@ -209,6 +210,7 @@ fn backward_band<T: Real>(
         let r = refl(p, h);
         let (xr, yr) = (&x[r * w..][..w], &y[r * w..][..w]);
         let (gxr, gyr) = (&mut gx[(r - s0) * w..][..w], &mut gy[(r - s0) * w..][..w]);
+        #[allow(clippy::needless_range_loop)] // pj indexes five accumulators and maps to c
         for pj in 0..w + 2 {
             let c = refl(pj, w);
             let (a, b) = (xr[c], yr[c]);
@@ -231,7 +233,7 @@ fn bands(rows: usize, parts: usize) -> Vec<(usize, usize)> {
 /// first band, h-1..=h+1 the last, because reflection folds them onto the same rows).
 fn backward_bands(h: usize, parts: usize) -> Vec<(usize, usize, usize, usize)> {
     let hp = h + 2;
-    let mut cuts: Vec<usize> = bands(hp, parts).iter().map(|b| b.0).filter(|&c| c >= 3 && c <= h - 1).collect();
+    let mut cuts: Vec<usize> = bands(hp, parts).iter().map(|b| b.0).filter(|c| (3..h).contains(c)).collect();
     cuts.dedup();
     let mut edges = vec![0];
     edges.extend(cuts);
@@ -264,7 +266,13 @@ impl CustomOp2 for SsimForward {
         "ssim-loss"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (_, h, w) = plane_dims(l1, self.name())?;
         if l1.dims() != l2.dims() {
             bail!("{}: shapes differ {:?} {:?}", self.name(), l1.dims(), l2.dims())
@@ -274,16 +282,20 @@ impl CustomOp2 for SsimForward {
             let y = slice::<T>(s2, l2, self.name())?;
             let mut out = zeroed::<T>(x.len());
             let band = bands(h, parts_per_plane(x.len() / (h * w), h))[0].1;
-            out.par_chunks_mut(h * w)
-                .zip(x.par_chunks(h * w).zip(y.par_chunks(h * w)))
-                .for_each(|(o, (xp, yp))| {
-                    o.par_chunks_mut(band * w).enumerate().for_each(|(k, ob)| forward_band(xp, yp, h, w, k * band, ob));
-                });
+            out.par_chunks_mut(h * w).zip(x.par_chunks(h * w).zip(y.par_chunks(h * w))).for_each(|(o, (xp, yp))| {
+                o.par_chunks_mut(band * w).enumerate().for_each(|(k, ob)| forward_band(xp, yp, h, w, k * band, ob));
+            });
             Ok((T::to_cpu_storage_owned(out), l1.shape().clone()))
         })
     }
 
-    fn bwd(&self, x: &Tensor, y: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        y: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         if !x.track_op() && !y.track_op() {
             return Ok((None, None));
         }
@@ -321,26 +333,23 @@ impl CustomOp3 for SsimBackward {
             let (gx, gy) = out.split_at_mut(x.len());
             let channels = l1.dims()[1];
             let plan = backward_bands(h, parts_per_plane(x.len() / (h * w), h));
-            gx.par_chunks_mut(h * w)
-                .zip(gy.par_chunks_mut(h * w))
-                .enumerate()
-                .for_each(|(p, (gxp, gyp))| {
-                    let r = p * h * w..(p + 1) * h * w;
-                    let (xp, yp) = (&x[r.clone()], &y[r]);
-                    let (bi, ci) = (p / channels, p % channels);
-                    // Cut the plane's gradient rows into the bands' disjoint row ranges.
-                    let mut tasks = Vec::with_capacity(plan.len());
-                    let (mut rest_x, mut rest_y) = (gxp, gyp);
-                    for &(p0, p1, s0, s1) in &plan {
-                        let (bx, tx) = rest_x.split_at_mut((s1 - s0) * w);
-                        let (by, ty) = rest_y.split_at_mut((s1 - s0) * w);
-                        tasks.push((p0, p1, s0, bx, by));
-                        (rest_x, rest_y) = (tx, ty);
-                    }
-                    tasks
-                        .into_par_iter()
-                        .for_each(|(p0, p1, s0, bx, by)| backward_band(xp, yp, (&g, bi, ci), h, w, (p0, p1, s0), bx, by));
-                });
+            gx.par_chunks_mut(h * w).zip(gy.par_chunks_mut(h * w)).enumerate().for_each(|(p, (gxp, gyp))| {
+                let r = p * h * w..(p + 1) * h * w;
+                let (xp, yp) = (&x[r.clone()], &y[r]);
+                let (bi, ci) = (p / channels, p % channels);
+                // Cut the plane's gradient rows into the bands' disjoint row ranges.
+                let mut tasks = Vec::with_capacity(plan.len());
+                let (mut rest_x, mut rest_y) = (gxp, gyp);
+                for &(p0, p1, s0, s1) in &plan {
+                    let (bx, tx) = rest_x.split_at_mut((s1 - s0) * w);
+                    let (by, ty) = rest_y.split_at_mut((s1 - s0) * w);
+                    tasks.push((p0, p1, s0, bx, by));
+                    (rest_x, rest_y) = (tx, ty);
+                }
+                tasks
+                    .into_par_iter()
+                    .for_each(|(p0, p1, s0, bx, by)| backward_band(xp, yp, (&g, bi, ci), h, w, (p0, p1, s0), bx, by));
+            });
             let mut dims = vec![2];
             dims.extend_from_slice(l1.dims());
             Ok((T::to_cpu_storage_owned(out), Shape::from(dims)))

@@ -18,7 +18,8 @@ fn fused_equals_composed(x: &Tensor, seed: u64, fused: Op, composed: Op) -> std:
     let up = SeededRng::new(seed).uniform(yf.dims(), -1.0, 1.0, DType::F32, &Device::Cpu).map_err(e)?;
     let gf = (yf * &up).and_then(|t| t.sum_all()).and_then(|t| t.backward()).map_err(c)?;
     let gc = (yc * &up).and_then(|t| t.sum_all()).and_then(|t| t.backward()).map_err(c)?;
-    let (gf, gc) = (gf.get(var.as_tensor()).ok_or("no fused grad")?, gc.get(var.as_tensor()).ok_or("no composed grad")?);
+    let (gf, gc) =
+        (gf.get(var.as_tensor()).ok_or("no fused grad")?, gc.get(var.as_tensor()).ok_or("no composed grad")?);
     assert_close(gf, gc, 1e-5, "gradient")
 }
 
@@ -91,7 +92,8 @@ proptest! {
 fn weighted_sum(op: impl Fn(&Tensor) -> Result<Tensor>, seed: u64) -> impl Fn(&Tensor) -> candle_core::Result<Tensor> {
     move |x: &Tensor| {
         let y = op(x).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-        let w = SeededRng::new(seed).uniform(y.dims(), -1.0, 1.0, DType::F64, &Device::Cpu)
+        let w = SeededRng::new(seed)
+            .uniform(y.dims(), -1.0, 1.0, DType::F64, &Device::Cpu)
             .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         (y * w)?.sum_all()
     }

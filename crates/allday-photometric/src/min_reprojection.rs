@@ -37,7 +37,12 @@ fn validate(list: &[Tensor], arg: &'static str, shape: &mut Option<Vec<usize>>) 
         match shape {
             None => *shape = Some(d.to_vec()),
             Some(s) if s.as_slice() != d => {
-                return Err(OpsError::Shape { arg, expected: format!("{s:?} (all candidates alike)"), got: d.to_vec() }.into());
+                return Err(OpsError::Shape {
+                    arg,
+                    expected: format!("{s:?} (all candidates alike)"),
+                    got: d.to_vec(),
+                }
+                .into());
             }
             _ => {}
         }
@@ -73,7 +78,12 @@ pub fn invalid_to_infinity(error: &Tensor, mask: &Tensor) -> Result<Tensor> {
     check::tensor(error, "error", 4, "[B,1,H,W]")?;
     check::tensor(mask, "mask", 4, "[B,1,H,W]")?;
     if mask.dims() != error.dims() {
-        return Err(OpsError::Shape { arg: "mask", expected: format!("{:?}", error.dims()), got: mask.dims().to_vec() }.into());
+        return Err(OpsError::Shape {
+            arg: "mask",
+            expected: format!("{:?}", error.dims()),
+            got: mask.dims().to_vec(),
+        }
+        .into());
     }
     let inf = Tensor::full(f32::INFINITY, error.dims(), error.device())?.to_dtype(error.dtype())?;
     Ok(mask.ne(0.0)?.where_cond(error, &inf)?)

@@ -15,7 +15,12 @@ pub fn edge_aware_smoothness(disp: &Tensor, image: &Tensor) -> Result<Tensor> {
     }
     let i = check::tensor(image, "image", 4, "[B,C,H,W]")?;
     if i[0] != d[0] || i[2] != d[2] || i[3] != d[3] {
-        return Err(OpsError::Shape { arg: "image", expected: format!("[{},C,{},{}] (size of `disp`)", d[0], d[2], d[3]), got: i.to_vec() }.into());
+        return Err(OpsError::Shape {
+            arg: "image",
+            expected: format!("[{},C,{},{}] (size of `disp`)", d[0], d[2], d[3]),
+            got: i.to_vec(),
+        }
+        .into());
     }
     check::same_dtype(disp, image, "image")?;
     let (h, w) = (d[2], d[3]);

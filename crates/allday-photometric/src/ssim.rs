@@ -12,7 +12,12 @@ fn validate_pair(x: &Tensor, y: &Tensor, x_name: &'static str, y_name: &'static 
     }
     check::tensor(y, y_name, 4, "[B,C,H,W]")?;
     if y.dims() != d {
-        return Err(OpsError::Shape { arg: y_name, expected: format!("{d:?} (shape of `{x_name}`)"), got: y.dims().to_vec() }.into());
+        return Err(OpsError::Shape {
+            arg: y_name,
+            expected: format!("{d:?} (shape of `{x_name}`)"),
+            got: y.dims().to_vec(),
+        }
+        .into());
     }
     check::same_dtype(x, y, y_name)?;
     Ok(())
@@ -32,11 +37,7 @@ fn validate_pair(x: &Tensor, y: &Tensor, x_name: &'static str, y_name: &'static 
 /// ```
 pub fn ssim_loss(x: &Tensor, y: &Tensor) -> Result<Tensor> {
     validate_pair(x, y, "x", "y")?;
-    if x.device().is_cpu() {
-        Ok(ssim_loss_fused(x, y)?)
-    } else {
-        ssim_loss_composed(x, y)
-    }
+    if x.device().is_cpu() { Ok(ssim_loss_fused(x, y)?) } else { ssim_loss_composed(x, y) }
 }
 
 /// 3x3 mean of a padded `[B,C,H+2,W+2]` tensor -> `[B,C,H,W]` from shifted slices.

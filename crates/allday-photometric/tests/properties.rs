@@ -66,7 +66,7 @@ proptest! {
         let id = rng.uniform((1, 1, h, w), 0.0, 1.0, DType::F32, &DEV).unwrap();
         let mask = rng.uniform((1, 1, h, w), 0.0, 1.0, DType::F32, &DEV).unwrap().ge(0.3).unwrap().to_dtype(DType::F32).unwrap();
         let a_masked = invalid_to_infinity(&a, &mask).unwrap();
-        let m = min_reprojection(&[a_masked.clone(), b.clone()], &[id.clone()], &mut rng).unwrap();
+        let m = min_reprojection(&[a_masked.clone(), b.clone()], std::slice::from_ref(&id), &mut rng).unwrap();
         let (va, vb, vi, vm) = (values(&a).unwrap(), values(&b).unwrap(), values(&id).unwrap(), values(&mask).unwrap());
         let (loss, win) = (values(&m.loss).unwrap(), values(&m.winner.to_dtype(DType::F64).unwrap()).unwrap());
         for p in 0..h * w {
@@ -96,7 +96,8 @@ fn ssim_gradients_match_finite_differences() {
     let (xx, u) = (x.clone(), up.clone());
     check_gradient(&y, move |y| ssim_loss(&xx, y).map_err(e)?.mul(&u)?.sum_all(), 1e-6, 1e-5, "ssim y").unwrap();
     let yy = y.clone();
-    check_gradient(&x, move |x| photometric_error(x, &yy, 0.85).map_err(e)?.sum_all(), 1e-6, 1e-5, "photometric").unwrap();
+    check_gradient(&x, move |x| photometric_error(x, &yy, 0.85).map_err(e)?.sum_all(), 1e-6, 1e-5, "photometric")
+        .unwrap();
     let img = rng.uniform((1, 3, 5, 6), 0.0, 1.0, DType::F64, &DEV).unwrap();
     let disp = rng.uniform((1, 1, 5, 6), 0.1, 1.0, DType::F64, &DEV).unwrap();
     check_gradient(&disp, move |d| edge_aware_smoothness(d, &img).map_err(e), 1e-6, 1e-5, "smoothness").unwrap();
@@ -106,10 +107,15 @@ fn ssim_gradients_match_finite_differences() {
 fn tie_break_is_seeded() {
     let id = Tensor::full(0.5f32, (1, 1, 4, 4), &DEV).unwrap();
     let rep = Tensor::full(0.5f32, (1, 1, 4, 4), &DEV).unwrap();
-    let run = |seed| min_reprojection(&[rep.clone()], &[id.clone()], &mut SeededRng::new(seed)).unwrap();
+    let run = |seed| {
+        min_reprojection(std::slice::from_ref(&rep), std::slice::from_ref(&id), &mut SeededRng::new(seed)).unwrap()
+    };
     let (a, b) = (run(3), run(3));
     assert_close(&a.loss, &b.loss, 0.0, "same seed").unwrap();
-    assert_eq!(values(&a.winner.to_dtype(DType::F32).unwrap()).unwrap(), values(&b.winner.to_dtype(DType::F32).unwrap()).unwrap());
+    assert_eq!(
+        values(&a.winner.to_dtype(DType::F32).unwrap()).unwrap(),
+        values(&b.winner.to_dtype(DType::F32).unwrap()).unwrap()
+    );
     // Noise is ~1e-5: about half the tied pixels go each way.
     let won = values(&a.reprojection_won().unwrap()).unwrap().iter().sum::<f64>();
     assert!(won > 0.0 && won < 16.0, "{won}");
@@ -120,7 +126,12 @@ fn bad_inputs_name_the_argument() {
     let x = Tensor::zeros((2, 3, 4, 5), DType::F32, &DEV).unwrap();
     let e = ssim_loss(&x, &Tensor::zeros((2, 3, 4, 6), DType::F32, &DEV).unwrap()).unwrap_err().to_string();
     assert!(e.contains("`y`"), "{e}");
-    let e = ssim_loss(&Tensor::zeros((2, 3, 1, 5), DType::F32, &DEV).unwrap(), &Tensor::zeros((2, 3, 1, 5), DType::F32, &DEV).unwrap()).unwrap_err().to_string();
+    let e = ssim_loss(
+        &Tensor::zeros((2, 3, 1, 5), DType::F32, &DEV).unwrap(),
+        &Tensor::zeros((2, 3, 1, 5), DType::F32, &DEV).unwrap(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("`x`") && e.contains("H, W >= 2"), "{e}");
     let e = photometric_error(&x, &x, 1.5).unwrap_err().to_string();
     assert!(e.contains("`alpha`"), "{e}");
@@ -129,7 +140,13 @@ fn bad_inputs_name_the_argument() {
     let e = edge_aware_smoothness(&x, &x).unwrap_err().to_string();
     assert!(e.contains("`disp`") && e.contains("[B,1,H,W]"), "{e}");
     let one = Tensor::zeros((2, 1, 4, 5), DType::F32, &DEV).unwrap();
-    let e = min_reprojection(&[one.clone()], &[Tensor::zeros((1, 1, 4, 5), DType::F32, &DEV).unwrap()], &mut SeededRng::new(0)).unwrap_err().to_string();
+    let e = min_reprojection(
+        std::slice::from_ref(&one),
+        &[Tensor::zeros((1, 1, 4, 5), DType::F32, &DEV).unwrap()],
+        &mut SeededRng::new(0),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("`identity`"), "{e}");
     let e = min_reprojection(&[], &[one], &mut SeededRng::new(0)).unwrap_err().to_string();
     assert!(e.contains("`reprojection`"), "{e}");

@@ -20,11 +20,26 @@ fn ssim_matches_pytorch_fused_and_composed() -> R {
     for composed in [false, true] {
         let x = Var::from_tensor(&fx("ssim_x")?).map_err(s)?;
         let y = Var::from_tensor(&fx("ssim_y")?).map_err(s)?;
-        let out = if composed { ssim_loss_composed(x.as_tensor(), y.as_tensor()) } else { ssim_loss(x.as_tensor(), y.as_tensor()) }.map_err(s)?;
+        let out = if composed {
+            ssim_loss_composed(x.as_tensor(), y.as_tensor())
+        } else {
+            ssim_loss(x.as_tensor(), y.as_tensor())
+        }
+        .map_err(s)?;
         assert_close(&out, &fx("ssim_out")?, TOL, &format!("ssim out composed={composed}"))?;
         let g = (out * fx("ssim_upstream")?).and_then(|t| t.sum_all()).and_then(|t| t.backward()).map_err(s)?;
-        assert_close(g.get(x.as_tensor()).ok_or("no grad x")?, &fx("ssim_grad_x")?, TOL, &format!("grad x composed={composed}"))?;
-        assert_close(g.get(y.as_tensor()).ok_or("no grad y")?, &fx("ssim_grad_y")?, TOL, &format!("grad y composed={composed}"))?;
+        assert_close(
+            g.get(x.as_tensor()).ok_or("no grad x")?,
+            &fx("ssim_grad_x")?,
+            TOL,
+            &format!("grad x composed={composed}"),
+        )?;
+        assert_close(
+            g.get(y.as_tensor()).ok_or("no grad y")?,
+            &fx("ssim_grad_y")?,
+            TOL,
+            &format!("grad y composed={composed}"),
+        )?;
     }
     Ok(())
 }

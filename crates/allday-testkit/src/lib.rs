@@ -13,9 +13,7 @@ fn err(e: impl std::fmt::Display) -> String {
 /// Reads `<dir>/<name>.npy` as an f32 tensor on the CPU.
 pub fn fixture(dir: impl AsRef<Path>, name: &str) -> Result<Tensor> {
     let path: PathBuf = dir.as_ref().join(format!("{name}.npy"));
-    Tensor::read_npy(&path)
-        .and_then(|t| t.to_dtype(DType::F32))
-        .map_err(|e| format!("fixture {}: {e}", path.display()))
+    Tensor::read_npy(&path).and_then(|t| t.to_dtype(DType::F32)).map_err(|e| format!("fixture {}: {e}", path.display()))
 }
 
 /// Flattened f64 values of a tensor.
@@ -33,7 +31,7 @@ pub fn assert_close(a: &Tensor, b: &Tensor, tol: f64, what: &str) -> Result<()> 
     let mut worst: Option<(usize, f64)> = None;
     for (i, (x, y)) in va.iter().zip(&vb).enumerate() {
         let excess = (x - y).abs() - (tol + tol * y.abs());
-        if !(excess <= 0.0) && worst.is_none_or(|(_, e)| excess > e || excess.is_nan()) {
+        if (excess > 0.0 || excess.is_nan()) && worst.is_none_or(|(_, e)| excess > e || excess.is_nan()) {
             worst = Some((i, excess));
         }
     }
@@ -65,7 +63,11 @@ pub fn check_gradient(
     let dims = x.dims().to_vec();
     let eval = |v: &[f64]| -> Result<f64> {
         let t = Tensor::from_vec(v.to_vec(), dims.as_slice(), &Device::Cpu).map_err(err)?;
-        f(&t).and_then(|y| y.to_dtype(DType::F64)).and_then(|y| y.sum_all()).and_then(|y| y.to_scalar::<f64>()).map_err(err)
+        f(&t)
+            .and_then(|y| y.to_dtype(DType::F64))
+            .and_then(|y| y.sum_all())
+            .and_then(|y| y.to_scalar::<f64>())
+            .map_err(err)
     };
     let mut v = base.clone();
     for i in 0..base.len() {
