@@ -62,11 +62,11 @@ pub(crate) struct View4<'a, T> {
     data: &'a [T],
     offset: usize,
     strides: [usize; 4],
-    dims: [usize; 4],
 }
 
 impl<'a, T: Real> View4<'a, T> {
-    pub(crate) fn new(storage: &'a CpuStorage, layout: &Layout, op: &str) -> Result<Self> {
+    /// A view of `storage` under `layout`, which must have exactly `expect` dims.
+    pub(crate) fn new(storage: &'a CpuStorage, layout: &Layout, expect: [usize; 4], op: &str) -> Result<Self> {
         let data = T::cpu_storage_as_slice(storage)?;
         let (dims, strides) = match (layout.dims(), layout.stride()) {
             (&[a, b, c, d], &[sa, sb, sc, sd]) => ([a, b, c, d], [sa, sb, sc, sd]),
@@ -76,11 +76,10 @@ impl<'a, T: Real> View4<'a, T> {
         if last >= data.len() {
             bail!("{op}: gradient layout exceeds its storage")
         }
-        Ok(View4 { data, offset: layout.start_offset(), strides, dims })
-    }
-
-    pub(crate) fn dims(&self) -> [usize; 4] {
-        self.dims
+        if dims != expect {
+            bail!("{op}: gradient shape {dims:?} does not match {expect:?}")
+        }
+        Ok(View4 { data, offset: layout.start_offset(), strides })
     }
 
     /// Copies row `(b, c, h, ..)` into `out` (length = last dim).

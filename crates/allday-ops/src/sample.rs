@@ -357,10 +357,7 @@ impl CustomOp3 for SampleGradCoords {
         with_real!(s_img, self.name(), |T| {
             let img = slice::<T>(s_img, l_img, self.name())?;
             let crd = slice::<T>(s_crd, l_crd, self.name())?;
-            let g = View4::<T>::new(s_g, l_g, self.name())?;
-            if g.dims() != [d.b, d.c, d.ho, d.wo] {
-                bail!("{}: gradient shape {:?} does not match", self.name(), g.dims())
-            }
+            let g = View4::<T>::new(s_g, l_g, [d.b, d.c, d.ho, d.wo], self.name())?;
             let mut out = zeroed::<T>(crd.len());
             let band = band_rows(d.ho, d.b);
             let (plane_in, plane_out) = (d.h * d.w, d.ho * d.wo);
@@ -417,10 +414,7 @@ impl CustomOp3 for SampleGradImage {
         let d = dims(l_img, l_crd, self.name())?;
         with_real!(s_img, self.name(), |T| {
             let crd = slice::<T>(s_crd, l_crd, self.name())?;
-            let g = View4::<T>::new(s_g, l_g, self.name())?;
-            if g.dims() != [d.b, d.c, d.ho, d.wo] {
-                bail!("{}: gradient shape {:?} does not match", self.name(), g.dims())
-            }
+            let g = View4::<T>::new(s_g, l_g, [d.b, d.c, d.ho, d.wo], self.name())?;
             let (plane_in, plane_out) = (d.h * d.w, d.ho * d.wo);
             let mut out = zeroed::<T>(d.b * d.c * plane_in);
             // One task per image plane: the scatter of a plane never races with another.

@@ -324,10 +324,7 @@ impl CustomOp3 for SsimBackward {
         with_real!(s1, self.name(), |T| {
             let x = slice::<T>(s1, l1, self.name())?;
             let y = slice::<T>(s2, l2, self.name())?;
-            let g = View4::<T>::new(s3, l3, self.name())?;
-            if g.dims() != [l1.dims()[0], l1.dims()[1], h, w] {
-                bail!("{}: gradient shape {:?} does not match", self.name(), g.dims())
-            }
+            let g = View4::<T>::new(s3, l3, [l1.dims()[0], l1.dims()[1], h, w], self.name())?;
             // Output packs [grad_x; grad_y] as [2, B, C, H, W].
             let mut out = zeroed::<T>(2 * x.len());
             let (gx, gy) = out.split_at_mut(x.len());

@@ -84,6 +84,17 @@ pub fn check_gradient(
     Ok(())
 }
 
+/// Reads fixture `name` from the `tests/fixtures` of the crate at `manifest_dir` (pass
+/// `env!("CARGO_MANIFEST_DIR")`).
+pub fn crate_fixture(manifest_dir: &str, name: &str) -> Result<Tensor> {
+    fixture(fixture_dir(manifest_dir), name)
+}
+
+/// Any error as the `String` the helpers' `Result` carries (for `map_err`).
+pub fn msg<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
+}
+
 /// The directory `tests/fixtures` of the crate being tested.
 pub fn fixture_dir(manifest_dir: &str) -> PathBuf {
     Path::new(manifest_dir).join("tests").join("fixtures")
