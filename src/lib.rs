@@ -13,6 +13,7 @@
 //! | [`lighting`] | `allday-lighting` | the lighting-change model (affine / scale-only) |
 //! | [`flow`] | `allday-flow` | residual-flow sparsity loss, upsampling, colour rendering |
 //! | [`eval`] | `allday-eval` | depth metrics and the evaluation protocol |
+//! | [`nets`] | `allday-nets` | ResNet encoders, depth / pose decoders, MotionNet with flow and lighting heads |
 //!
 //! ```
 //! use allday::{geometry, photometric};
@@ -34,5 +35,6 @@ pub use allday_eval as eval;
 pub use allday_flow as flow;
 pub use allday_geometry as geometry;
 pub use allday_lighting as lighting;
+pub use allday_nets as nets;
 pub use allday_ops as ops;
 pub use allday_photometric as photometric;

@@ -1,0 +1,122 @@
+//! The building blocks shared by the networks, named as their PyTorch modules.
+
+use crate::error::Result;
+use crate::params::{Builder, InitKind};
+use candle_core::{Module, ModuleT, Tensor};
+use candle_nn::{BatchNorm, Conv2d, Conv2dConfig};
+
+/// `nn.Conv2d` (zero padding), with its init rule.
+#[derive(Clone, Debug)]
+pub struct Conv {
+    conv: Conv2d,
+}
+
+/// How a conv's weight starts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ConvInit {
+    /// torchvision ResNet: Kaiming normal, fan-out.
+    Kaiming,
+    /// PyTorch's default `nn.Conv2d` init.
+    Default,
+    /// All zero (weight and bias): the last layer of a head that must start as a no-op.
+    Zero,
+}
+
+impl Conv {
+    /// `nn.Conv2d(cin, cout, k, stride, padding, bias)` under `b` (tensors `weight`, `bias`).
+    pub fn new(
+        b: &Builder,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        padding: usize,
+        bias: bool,
+        init: ConvInit,
+    ) -> Result<Self> {
+        let fan_in = cin * k * k;
+        let (w_init, b_init) = match init {
+            ConvInit::Kaiming => (InitKind::KaimingNormalFanOut, InitKind::Const(0.0)),
+            ConvInit::Default => (InitKind::PytorchDefault { fan_in }, InitKind::PytorchDefault { fan_in }),
+            ConvInit::Zero => (InitKind::Const(0.0), InitKind::Const(0.0)),
+        };
+        let weight = b.get(&[cout, cin, k, k], "weight", w_init)?;
+        let bias = if bias { Some(b.get(&[cout], "bias", b_init)?) } else { None };
+        let cfg = Conv2dConfig { padding, stride, dilation: 1, groups: 1, cudnn_fwd_algo: None };
+        Ok(Conv { conv: Conv2d::new(weight, bias, cfg) })
+    }
+
+    /// Applies the convolution.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(self.conv.forward(x)?)
+    }
+}
+
+/// `nn.BatchNorm2d(c)`: eps 1e-5, momentum 0.1; running statistics updated in training
+/// mode with the unbiased batch variance, as PyTorch.
+#[derive(Clone, Debug)]
+pub struct Norm {
+    bn: BatchNorm,
+}
+
+impl Norm {
+    /// Batch norm over `c` channels under `b` (`weight`, `bias`, `running_mean`, `running_var`).
+    pub fn new(b: &Builder, c: usize) -> Result<Self> {
+        let weight = b.get(&[c], "weight", InitKind::Const(1.0))?;
+        let bias = b.get(&[c], "bias", InitKind::Const(0.0))?;
+        let mean = b.get(&[c], "running_mean", InitKind::Const(0.0))?;
+        let var = b.get(&[c], "running_var", InitKind::Const(1.0))?;
+        Ok(Norm { bn: BatchNorm::new(c, mean, var, weight, bias, 1e-5)? })
+    }
+
+    /// Batch statistics (and a running-statistics update) when `train`, else running ones.
+    pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        Ok(self.bn.forward_t(x, train)?)
+    }
+
+    /// The running mean.
+    pub fn running_mean(&self) -> &Tensor {
+        self.bn.running_mean()
+    }
+
+    /// The running variance.
+    pub fn running_var(&self) -> &Tensor {
+        self.bn.running_var()
+    }
+}
+
+/// Monodepth2's `Conv3x3`: reflection padding 1, then a 3x3 conv with bias (`conv.*`).
+#[derive(Clone, Debug)]
+pub struct Conv3x3 {
+    conv: Conv,
+}
+
+impl Conv3x3 {
+    /// Under `b`, the conv's tensors are `conv.weight` / `conv.bias`.
+    pub fn new(b: &Builder, cin: usize, cout: usize, init: ConvInit) -> Result<Self> {
+        Ok(Conv3x3 { conv: Conv::new(&b.pp("conv"), cin, cout, 3, 1, 0, true, init)? })
+    }
+
+    /// Pads by reflection and convolves.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.conv.forward(&allday_ops::reflection_pad2d(x, 1)?)
+    }
+}
+
+/// Monodepth2's `ConvBlock`: `Conv3x3` then ELU (`conv.conv.*`).
+#[derive(Clone, Debug)]
+pub struct ConvBlock {
+    conv: Conv3x3,
+}
+
+impl ConvBlock {
+    /// Under `b`, the tensors are `conv.conv.weight` / `conv.conv.bias`.
+    pub fn new(b: &Builder, cin: usize, cout: usize) -> Result<Self> {
+        Ok(ConvBlock { conv: Conv3x3::new(&b.pp("conv"), cin, cout, ConvInit::Default)? })
+    }
+
+    /// Conv, then ELU(1).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(self.conv.forward(x)?.elu(1.0)?)
+    }
+}
