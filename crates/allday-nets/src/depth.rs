@@ -126,7 +126,7 @@ impl DepthNet {
     /// image [B,3,H,W] in [0,1] -> sigmoid disparities at scales 0..3, [B,1,H/2^s,W/2^s].
     /// `train` = batch norm in training mode (batch statistics; running stats updated).
     pub fn forward(&self, image: &Tensor, train: bool) -> Result<Vec<Tensor>> {
-        self.encoder.check_input(image, "image")?;
+        self.encoder.check_decodable(image, "image")?;
         self.decoder.forward(&self.encoder.forward(image, train)?)
     }
 

@@ -97,7 +97,11 @@ impl MotionNet {
             }
             .into());
         }
-        let feats = self.encoder.forward(&Tensor::cat(&[target, source], 1)?, train)?;
+        let pair = Tensor::cat(&[target, source], 1)?;
+        if self.flow.is_some() || self.lighting.is_some() {
+            self.encoder.check_decodable(&pair, "target")?;
+        }
+        let feats = self.encoder.forward(&pair, train)?;
         let (aa, t) = self.pose.forward(&feats[4])?;
         let b = d[0];
         let flow = self.flow.as_ref().map(|f| f.forward(&feats)).transpose()?;

@@ -182,6 +182,18 @@ impl ResnetEncoder {
         Ok(())
     }
 
+    /// [`check_input`](Self::check_input) plus the decoders' minimum size: their
+    /// reflection-padded 3x3 convs at 1/32 resolution need at least 2 pixels, so H and W
+    /// must be at least 64 (as in PyTorch, where `ReflectionPad2d` fails otherwise).
+    pub fn check_decodable(&self, x: &Tensor, arg: &'static str) -> Result<()> {
+        self.check_input(x, arg)?;
+        let d = x.dims();
+        if d[2] < 64 || d[3] < 64 {
+            return Err(NetsError::invalid(arg, format!("the decoders need at least 64x64 pixels, got {}x{}", d[2], d[3])));
+        }
+        Ok(())
+    }
+
     /// The five feature maps of `x` `[B,3N,H,W]` in [0, 1]: after the stem's ReLU (H/2)
     /// and after each of the four layers (H/4 .. H/32).
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Vec<Tensor>> {
