@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
-"""Alternates the Rust criterion bench (benches/sampler_ssim.rs) and its PyTorch
-counterpart (benches/pytorch/bench_ops.py) for several rounds on this machine and prints
-a Markdown table: the median over rounds of each round's median, and the ratio.
-A benchmarking aid; needs a Python with torch (see docs/benchmarks.md).
+"""Alternates a Rust criterion bench with its PyTorch counterpart for several rounds on
+this machine and prints a Markdown table: the median over rounds of each round's median,
+and the ratio. A benchmarking aid; needs a Python with torch (see docs/benchmarks.md).
 
-Usage: python benches/compare.py [--rounds 3] [--python PATH_TO_TORCH_PYTHON]
+Suites: `ops` (benches/sampler_ssim.rs vs benches/pytorch/bench_ops.py) and `nets`
+(benches/nets.rs vs benches/pytorch/torch_bench.py, which also needs torchvision).
+
+Usage: python benches/compare.py [--suite ops|nets] [--rounds 3] [--python PATH]
 """
 import argparse
 import json
@@ -23,10 +25,15 @@ PAIRS = [  # (row label, criterion id, pytorch key)
 COMPOSED = [("grid_sample fwd+bwd, candle-composed", "grid_sample/composed_fwdbwd/{s}"),
             ("SSIM fwd+bwd, candle-composed", "ssim/composed_fwdbwd/{s}")]
 SHAPES = ["4x3x96x320", "1x3x192x640"]
+NETS = [  # (row label, criterion id, torch_bench result name)
+    ("DepthNet inference", "depthnet_infer/b1_640x192", "depthnet_infer_b1_640x192", "B=1, 640x192"),
+    ("DepthNet inference", "depthnet_infer/b4_320x96", "depthnet_infer_b4_320x96", "B=4, 320x96"),
+    ("DepthNet + MotionNet (pose) fwd + bwd", "depth_motion_fwdbwd/pose_b4_320x96", "depth_motion_fwdbwd_b4_320x96", "B=4, 320x96"),
+]
 
 
-def criterion_round():
-    subprocess.run(["cargo", "bench", "--bench", "sampler_ssim", "--", "--warm-up-time", "1",
+def criterion_round(bench="sampler_ssim"):
+    subprocess.run(["cargo", "bench", "--bench", bench, "--", "--warm-up-time", "1",
                     "--measurement-time", "3", "--noplot"], cwd=ROOT, check=True,
                    stdout=subprocess.DEVNULL)
     out = {}
@@ -43,11 +50,42 @@ def torch_round(python):
         return json.loads(pathlib.Path(f.name).read_text())
 
 
+def torch_nets_round(python):
+    with tempfile.NamedTemporaryFile(suffix=".json") as f:
+        only = ",".join(n[2] for n in NETS)
+        subprocess.run([python, str(ROOT / "benches" / "pytorch" / "torch_bench.py"), "--only", only, "--runs", "5",
+                        "--out", f.name], check=True, stdout=subprocess.DEVNULL)
+        res = json.loads(pathlib.Path(f.name).read_text())
+        return {"torch": res["torch"], "threads": res["threads"],
+                "median_ms": {k: v["median_ms"] for k, v in res["results"].items()}}
+
+
+def nets(args):
+    ours, theirs = [], []
+    for r in range(args.rounds):
+        print(f"round {r + 1}/{args.rounds}", file=sys.stderr, flush=True)
+        ours.append(criterion_round("nets"))
+        t = torch_nets_round(args.python)
+        theirs.append(t["median_ms"])
+    med = lambda rows, key: statistics.median(r[key] for r in rows)
+    print(f"torch {t['torch']}, {t['threads']} threads; {args.rounds} alternating rounds; ms, median of round medians\n")
+    print("| benchmark | shape | allday | PyTorch | PyTorch / allday |")
+    print("|---|---|---:|---:|---:|")
+    for label, ck, tk, shape in NETS:
+        a, b = med(ours, ck), med(theirs, tk)
+        print(f"| {label} | {shape} | {a:.0f} | {b:.0f} | {b / a:.2f}x |")
+    full = med(ours, "depth_motion_fwdbwd/full_b4_320x96")
+    print(f"\nallday DepthNet + MotionNet with flow and lighting heads, fwd + bwd, B=4 320x96: {full:.0f} ms")
+
+
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--suite", choices=["ops", "nets"], default="ops")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--python", default=sys.executable)
     args = ap.parse_args()
+    if args.suite == "nets":
+        return nets(args)
     ours, theirs, meta = [], [], {}
     for r in range(args.rounds):
         print(f"round {r + 1}/{args.rounds}", file=sys.stderr, flush=True)
