@@ -49,7 +49,9 @@ fn training(c: &mut Criterion) {
     let dev = Device::Cpu;
     let depth = DepthNet::new(ResnetDepth::R18, &dev, 0).unwrap();
     let frames = [input(4, 96, 320, 2), input(4, 96, 320, 3), input(4, 96, 320, 4)];
-    let pose_only = MotionNet::new(MotionNetConfig { residual_flow: false, lighting: None, ..Default::default() }, &dev, 1).unwrap();
+    let pose_only =
+        MotionNet::new(MotionNetConfig { residual_flow: false, lighting: None, ..Default::default() }, &dev, 1)
+            .unwrap();
     group.bench_function(BenchmarkId::from_parameter("pose_b4_320x96"), |bench| {
         bench.iter(|| black_box(train_step(&depth, &pose_only, &frames)))
     });

@@ -123,7 +123,7 @@ impl DepthNet {
         crate::checkpoint::load_torchvision(&self.params, "encoder.", self.encoder.frames(), path)
     }
 
-    /// image [B,3,H,W] in [0,1] -> sigmoid disparities at scales 0..3, [B,1,H/2^s,W/2^s].
+    /// image `[B,3,H,W]` in `[0,1]` -> sigmoid disparities at scales 0..3, `[B,1,H/2^s,W/2^s]`.
     /// `train` = batch norm in training mode (batch statistics; running stats updated).
     pub fn forward(&self, image: &Tensor, train: bool) -> Result<Vec<Tensor>> {
         self.encoder.check_decodable(image, "image")?;

@@ -23,7 +23,9 @@ pub enum ConvInit {
 }
 
 impl Conv {
-    /// `nn.Conv2d(cin, cout, k, stride, padding, bias)` under `b` (tensors `weight`, `bias`).
+    /// `nn.Conv2d(cin, cout, k, stride, padding, bias)` under `b` (tensors `weight`, `bias`),
+    /// argument for argument as PyTorch's constructor.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         b: &Builder,
         cin: usize,

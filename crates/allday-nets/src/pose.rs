@@ -99,7 +99,7 @@ impl PoseNet {
         self.decoder.forward(&feats[4])
     }
 
-    /// (earlier, later) frames [B,3,H,W] -> (axisangle [B,1,3], translation [B,1,3]) of the
+    /// (earlier, later) frames `[B,3,H,W]` -> (axisangle `[B,1,3]`, translation `[B,1,3]`) of the
     /// first predicted frame, as Monodepth2's trainer uses it (x0.01 applied).
     pub fn forward(&self, earlier: &Tensor, later: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
         let d = check::tensor(earlier, "earlier", 4, "[B,3,H,W]")?;

@@ -189,7 +189,10 @@ impl ResnetEncoder {
         self.check_input(x, arg)?;
         let d = x.dims();
         if d[2] < 64 || d[3] < 64 {
-            return Err(NetsError::invalid(arg, format!("the decoders need at least 64x64 pixels, got {}x{}", d[2], d[3])));
+            return Err(NetsError::invalid(
+                arg,
+                format!("the decoders need at least 64x64 pixels, got {}x{}", d[2], d[3]),
+            ));
         }
         Ok(())
     }

@@ -39,7 +39,11 @@ fn untrained_heads_are_exact_no_ops() {
 /// A loss that uses every output of the MotionNet.
 fn loss(net: &MotionNet, t: &Tensor, s: &Tensor, w: &[Tensor]) -> Tensor {
     let out = net.forward(t, s, true).unwrap();
-    let mut total = ((&out.axisangle.sqr().unwrap().sum_all().unwrap() + out.translation.sqr().unwrap().sum_all().unwrap()).unwrap() * 10.0).unwrap();
+    let mut total = ((&out.axisangle.sqr().unwrap().sum_all().unwrap()
+        + out.translation.sqr().unwrap().sum_all().unwrap())
+    .unwrap()
+        * 10.0)
+        .unwrap();
     for (f, wf) in out.flow.unwrap().iter().zip(w) {
         total = (total + (f * wf).unwrap().sum_all().unwrap()).unwrap();
     }
@@ -53,10 +57,13 @@ fn gradients_reach_every_head_parameter_after_one_step() {
     let net = MotionNet::new(MotionNetConfig::default(), &DEV, 5).unwrap();
     let (t, s) = images(2, 1, 64, 64);
     let mut rng = SeededRng::new(7);
-    let w: Vec<Tensor> = (0..4).map(|k| rng.uniform((1, 2, 64 >> k, 64 >> k), -1.0, 1.0, DType::F32, &DEV).unwrap()).collect();
+    let w: Vec<Tensor> =
+        (0..4).map(|k| rng.uniform((1, 2, 64 >> k, 64 >> k), -1.0, 1.0, DType::F32, &DEV).unwrap()).collect();
     let named = net.params().named();
     let head = |k: &str| (k.starts_with("flow.") || k.starts_with("lighting.")) && !k.contains("running_");
-    let grad_max = |g: &candle_core::backprop::GradStore, v: &Var| g.get(v.as_tensor()).map(|g| g.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()).unwrap_or(0.0);
+    let grad_max = |g: &candle_core::backprop::GradStore, v: &Var| {
+        g.get(v.as_tensor()).map(|g| g.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()).unwrap_or(0.0)
+    };
 
     let g0 = loss(&net, &t, &s, &w).backward().unwrap();
     for (k, v) in &named {
@@ -94,7 +101,8 @@ fn heads_are_switchable() {
     assert!(out.flow.is_none());
     let light = out.lighting.unwrap();
     assert!(light.brightness.is_none());
-    let none = MotionNet::new(MotionNetConfig { residual_flow: false, lighting: None, ..Default::default() }, &DEV, 0).unwrap();
+    let none = MotionNet::new(MotionNetConfig { residual_flow: false, lighting: None, ..Default::default() }, &DEV, 0)
+        .unwrap();
     let o = none.forward(&t, &s, false).unwrap();
     assert!(o.flow.is_none() && o.lighting.is_none());
 }
@@ -103,7 +111,13 @@ fn heads_are_switchable() {
 fn resnet50_builds_with_torchvisions_size() {
     let net = DepthNet::new(ResnetDepth::R50, &DEV, 0).unwrap();
     // torchvision's resnet50 has 25,557,032 parameters, 2,049,000 of them in fc.
-    let encoder: usize = net.params().named().iter().filter(|(k, _)| k.starts_with("encoder.") && !k.contains("running_")).map(|(_, v)| v.elem_count()).sum();
+    let encoder: usize = net
+        .params()
+        .named()
+        .iter()
+        .filter(|(k, _)| k.starts_with("encoder.") && !k.contains("running_"))
+        .map(|(_, v)| v.elem_count())
+        .sum();
     assert_eq!(encoder, 25_557_032 - 2_049_000);
     let (t, _) = images(4, 1, 64, 64);
     let disps = net.forward(&t, false).unwrap();
@@ -138,8 +152,21 @@ fn bad_input_is_a_named_error() {
     let e = pose.forward(&a, &Tensor::zeros((2, 3, 64, 64), DType::F32, &DEV).unwrap(), false).unwrap_err().to_string();
     assert!(e.contains("`later`"), "{e}");
     let motion = MotionNet::new(MotionNetConfig::default(), &DEV, 0).unwrap();
-    let e = motion.forward(&a, &Tensor::zeros((1, 3, 64, 96), DType::F32, &DEV).unwrap(), false).unwrap_err().to_string();
+    let e =
+        motion.forward(&a, &Tensor::zeros((1, 3, 64, 96), DType::F32, &DEV).unwrap(), false).unwrap_err().to_string();
     assert!(e.contains("`source`"), "{e}");
     let e = DepthNet::load_monodepth2("/nonexistent/depth.safetensors", &DEV).unwrap_err().to_string();
     assert!(e.contains("depth.safetensors"), "{e}");
+}
+
+#[test]
+fn disparity_maps_to_the_depth_range() {
+    let disp = Tensor::new(&[0f32, 0.5, 1.0], &DEV).unwrap();
+    let d = values(&allday_nets::disp_to_depth(&disp, 0.1, 100.0).unwrap()).unwrap();
+    // 1 / (1/100 + (10 - 1/100) * disp)
+    let expect = [100.0, 1.0 / (0.01 + 9.99 * 0.5), 0.1];
+    for (g, e) in d.iter().zip(expect) {
+        assert!((g - e).abs() < 1e-5 * e, "{d:?}");
+    }
+    assert!(allday_nets::disp_to_depth(&disp, 1.0, 0.5).unwrap_err().to_string().contains("min_depth"));
 }
