@@ -2,13 +2,17 @@
 
 use crate::error::Result;
 use crate::params::{Builder, InitKind};
-use candle_core::{Module, ModuleT, Tensor};
-use candle_nn::{BatchNorm, Conv2d, Conv2dConfig};
+use allday_ops::{ConvSpec, conv2d};
+use candle_core::{ModuleT, Tensor};
+use candle_nn::BatchNorm;
 
-/// `nn.Conv2d` (zero padding), with its init rule.
+/// `nn.Conv2d` with its init rule, run by `allday_ops::conv2d` (the fast CPU path unless
+/// switched off).
 #[derive(Clone, Debug)]
 pub struct Conv {
-    conv: Conv2d,
+    weight: Tensor,
+    bias: Option<Tensor>,
+    spec: ConvSpec,
 }
 
 /// How a conv's weight starts.
@@ -44,13 +48,18 @@ impl Conv {
         };
         let weight = b.get(&[cout, cin, k, k], "weight", w_init)?;
         let bias = if bias { Some(b.get(&[cout], "bias", b_init)?) } else { None };
-        let cfg = Conv2dConfig { padding, stride, dilation: 1, groups: 1, cudnn_fwd_algo: None };
-        Ok(Conv { conv: Conv2d::new(weight, bias, cfg) })
+        Ok(Conv { weight, bias, spec: ConvSpec::zeros(stride, padding) })
+    }
+
+    /// The same layer reading a reflection-padded input (padding folded into the gather).
+    fn reflecting(mut self, padding: usize) -> Self {
+        self.spec = ConvSpec::reflect(padding);
+        self
     }
 
     /// Applies the convolution.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.conv.forward(x)?)
+        Ok(conv2d(x, &self.weight, self.bias.as_ref(), self.spec)?)
     }
 }
 
@@ -96,12 +105,12 @@ pub struct Conv3x3 {
 impl Conv3x3 {
     /// Under `b`, the conv's tensors are `conv.weight` / `conv.bias`.
     pub fn new(b: &Builder, cin: usize, cout: usize, init: ConvInit) -> Result<Self> {
-        Ok(Conv3x3 { conv: Conv::new(&b.pp("conv"), cin, cout, 3, 1, 0, true, init)? })
+        Ok(Conv3x3 { conv: Conv::new(&b.pp("conv"), cin, cout, 3, 1, 0, true, init)?.reflecting(1) })
     }
 
     /// Pads by reflection and convolves.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.conv.forward(&allday_ops::reflection_pad2d(x, 1)?)
+        self.conv.forward(x)
     }
 }
 

@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 pub mod check;
+mod conv;
 mod cpu;
 mod error;
 mod pad;
@@ -12,6 +13,7 @@ mod rng;
 pub mod sample;
 pub mod ssim;
 
+pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, fast_conv_enabled, set_fast_conv};
 pub use error::{OpsError, Result};
 pub use pad::{reflection_pad2d, reflection_pad2d_composed};
 pub use pool::{MaxPool2d, max_pool2d, max_pool2d_composed};
