@@ -263,15 +263,28 @@ impl CustomOp1 for Im2Col {
     }
 }
 
+/// The run of output columns whose sources are consecutive in-bounds columns, as
+/// `(first output column, length, first source column)`: it is copied as one slice.
+fn contiguous_run(cols: &[Option<usize>]) -> Option<(usize, usize, usize)> {
+    let f = cols.iter().position(Option::is_some)?;
+    let c0 = cols[f]?;
+    let len = cols[f..].iter().enumerate().take_while(|(t, c)| **c == Some(c0 + t)).count();
+    Some((f, len, c0))
+}
+
 /// The `k k` rows of one channel: row (i, j), column (oh, ow) = x[rows(i, oh), cols(j, ow)].
 fn gather_channel<T: Real>(plane: &[T], g: &Geometry, k: usize, stride: usize, block: &mut [T]) {
     let n = g.ho * g.wo;
+    let read = |src: &[T], d: &mut [T], cols: &[Option<usize>]| {
+        for (dv, cv) in d.iter_mut().zip(cols) {
+            *dv = cv.map_or(T::zero(), |c| src[c]);
+        }
+    };
     for i in 0..k {
         for j in 0..k {
             let dst = &mut block[(i * k + j) * n..][..n];
             let cols = &g.cols[j * g.wo..][..g.wo];
-            // The in-bounds run of output columns reads a contiguous (stride 1) source run.
-            let first = cols.iter().position(Option::is_some);
+            let run = if stride == 1 { contiguous_run(cols) } else { None };
             for oh in 0..g.ho {
                 let d = &mut dst[oh * g.wo..][..g.wo];
                 let Some(r) = g.rows[i * g.ho + oh] else {
@@ -279,24 +292,13 @@ fn gather_channel<T: Real>(plane: &[T], g: &Geometry, k: usize, stride: usize, b
                     continue;
                 };
                 let src = &plane[r * g.w..][..g.w];
-                if stride == 1 {
-                    if let Some(f) = first {
-                        let len = cols[f..].iter().take_while(|c| c.is_some()).count();
-                        let c0 = cols[f].unwrap_or(0);
-                        if cols[f..f + len].iter().enumerate().all(|(t, c)| *c == Some(c0 + t)) {
-                            for (dv, cv) in d[..f].iter_mut().zip(&cols[..f]) {
-                                *dv = cv.map_or(T::zero(), |c| src[c]);
-                            }
-                            d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
-                            for (dv, cv) in d[f + len..].iter_mut().zip(&cols[f + len..]) {
-                                *dv = cv.map_or(T::zero(), |c| src[c]);
-                            }
-                            continue;
-                        }
+                match run {
+                    Some((f, len, c0)) => {
+                        read(src, &mut d[..f], &cols[..f]);
+                        d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
+                        read(src, &mut d[f + len..], &cols[f + len..]);
                     }
-                }
-                for (dv, cv) in d.iter_mut().zip(cols) {
-                    *dv = cv.map_or(T::zero(), |c| src[c]);
+                    None => read(src, d, cols),
                 }
             }
         }

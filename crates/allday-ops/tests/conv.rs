@@ -9,6 +9,7 @@ use proptest::prelude::*;
 
 const DEV: Device = Device::Cpu;
 
+#[allow(clippy::too_many_arguments)]
 fn case(
     seed: u64,
     b: usize,
