@@ -1,10 +1,10 @@
 //! Monodepth2's depth decoder and the depth network (ResNet encoder + decoder).
 
 use crate::error::{NetsError, Result};
-use crate::layers::{Conv3x3, ConvBlock, ConvInit};
+use crate::layers::{Conv3x3, ConvInit, UpconvStack};
 use crate::params::{Builder, Params};
 use crate::resnet::{ResnetDepth, ResnetEncoder};
-use allday_ops::{check, upsample_nearest};
+use allday_ops::check;
 use candle_core::{DType, Device, Tensor};
 use std::path::Path;
 
@@ -17,24 +17,15 @@ pub const DECODER_CHANNELS: [usize; 5] = [16, 32, 64, 128, 256];
 /// (`upconv(i, j)` is `N = 2 (4 - i) + j`, `dispconv(s)` is `N = 10 + s`).
 #[derive(Clone, Debug)]
 pub struct DepthDecoder {
-    upconvs: Vec<[ConvBlock; 2]>, // index 4 - i
-    dispconvs: Vec<Conv3x3>,      // index s
+    upconvs: UpconvStack,
+    dispconvs: Vec<Conv3x3>, // index s
 }
 
 impl DepthDecoder {
     /// Builds the decoder under `b` (whose names are then `N.conv.conv.weight`, ...) for an
     /// encoder with feature channels `enc`.
     pub fn new(b: &Builder, enc: [usize; 5]) -> Result<Self> {
-        let mut upconvs = Vec::new();
-        for i in (0..5).rev() {
-            let n = 2 * (4 - i);
-            let cin0 = if i == 4 { enc[4] } else { DECODER_CHANNELS[i + 1] };
-            let cin1 = DECODER_CHANNELS[i] + if i > 0 { enc[i - 1] } else { 0 };
-            upconvs.push([
-                ConvBlock::new(&b.pp(n), cin0, DECODER_CHANNELS[i])?,
-                ConvBlock::new(&b.pp(n + 1), cin1, DECODER_CHANNELS[i])?,
-            ]);
-        }
+        let upconvs = UpconvStack::new(b, enc, true, |i, j| (2 * (4 - i) + j).to_string())?;
         let dispconvs = (0..4)
             .map(|s| Conv3x3::new(&b.pp(10 + s), DECODER_CHANNELS[s], 1, ConvInit::Default))
             .collect::<Result<_>>()?;
@@ -43,22 +34,13 @@ impl DepthDecoder {
 
     /// Sigmoid disparities at scales 0..3 from the encoder's five feature maps.
     pub fn forward(&self, feats: &[Tensor]) -> Result<Vec<Tensor>> {
-        if feats.len() != 5 {
-            return Err(NetsError::invalid("feats", format!("need the 5 encoder feature maps, got {}", feats.len())));
-        }
-        let mut x = feats[4].clone();
         let mut disps = vec![None, None, None, None];
-        for i in (0..5).rev() {
-            let [c0, c1] = &self.upconvs[4 - i];
-            x = upsample_nearest(&c0.forward(&x)?, 2)?;
-            if i > 0 {
-                x = Tensor::cat(&[&x, &feats[i - 1]], 1)?;
-            }
-            x = c1.forward(&x)?;
+        self.upconvs.forward(feats, |i, x| {
             if i < 4 {
-                disps[i] = Some(candle_nn::ops::sigmoid(&self.dispconvs[i].forward(&x)?)?);
+                disps[i] = Some(candle_nn::ops::sigmoid(&self.dispconvs[i].forward(x)?)?);
             }
-        }
+            Ok(())
+        })?;
         disps.into_iter().map(|d| d.ok_or_else(|| NetsError::invalid("feats", "missing scale"))).collect()
     }
 }
