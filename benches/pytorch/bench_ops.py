@@ -15,33 +15,13 @@ import statistics
 import time
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+
+from torch_bench import SSIM  # Monodepth2's module, from the yardstick beside this file
 
 torch.set_num_threads(2)
 torch.manual_seed(0)
 SHAPES = [(4, 3, 96, 320), (1, 3, 192, 640)]
-
-
-class SSIM(nn.Module):
-    def __init__(self):
-        super().__init__()
-        self.pool = nn.AvgPool2d(3, 1)
-        self.refl = nn.ReflectionPad2d(1)
-        self.C1 = 0.01 ** 2
-        self.C2 = 0.03 ** 2
-
-    def forward(self, x, y):
-        x = self.refl(x)
-        y = self.refl(y)
-        mu_x = self.pool(x)
-        mu_y = self.pool(y)
-        sigma_x = self.pool(x ** 2) - mu_x ** 2
-        sigma_y = self.pool(y ** 2) - mu_y ** 2
-        sigma_xy = self.pool(x * y) - mu_x * mu_y
-        n = (2 * mu_x * mu_y + self.C1) * (2 * sigma_xy + self.C2)
-        d = (mu_x ** 2 + mu_y ** 2 + self.C1) * (sigma_x + sigma_y + self.C2)
-        return torch.clamp((1 - n / d) / 2, 0, 1)
 
 
 def bench(fn, warmup, runs):
