@@ -4,6 +4,8 @@
 //! Poses are `Isometry3<f64>` named by frames: `a_from_b` maps points in frame b to
 //! frame a (the design's `T_{a<-b}`). Tangent vectors are `(omega, upsilon)`: rotation
 //! (axis-angle, radians) and the translational part, kept as two named vectors.
+//! Composition and inversion are nalgebra's own: `a_from_b * b_from_c` is `a_from_c`, and
+//! `a_from_b.inverse()` is `b_from_a` (both property-tested with [`relative`]).
 
 use crate::error::{GeometryError, Result};
 use allday_ops::{OpsError, check};
