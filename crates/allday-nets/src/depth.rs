@@ -2,7 +2,7 @@
 
 use crate::error::{NetsError, Result};
 use crate::layers::{Conv3x3, ConvInit, UpconvStack};
-use crate::params::{Builder, Params};
+use crate::params::{Builder, Network, Params};
 use crate::resnet::{ResnetDepth, ResnetEncoder};
 use allday_ops::check;
 use candle_core::{DType, Device, Tensor};
@@ -77,16 +77,7 @@ impl DepthNet {
 
     /// [`new`](Self::new) with parameters of `dtype` (f64 to verify numerics).
     pub fn new_in(depth: ResnetDepth, device: &Device, dtype: DType, seed: u64) -> Result<Self> {
-        let net = Self::build(depth, device, dtype)?;
-        net.params.initialise(seed)?;
-        Ok(net)
-    }
-
-    fn build(depth: ResnetDepth, device: &Device, dtype: DType) -> Result<Self> {
-        let (params, b) = Params::new(device, dtype);
-        let encoder = ResnetEncoder::new(&b.pp("encoder"), depth, 1)?;
-        let decoder = DepthDecoder::new(&b.pp("decoder"), depth.channels())?;
-        Ok(DepthNet { params, encoder, decoder })
+        Self::initialised(depth, device, dtype, seed)
     }
 
     /// Monodepth2's depth network (ResNet-18 encoder + depth decoder) from one safetensors
@@ -94,9 +85,7 @@ impl DepthNet {
     /// ("decoder.*"), unrenamed; other keys (encoder.fc.*, height, width, use_stereo,
     /// num_batches_tracked) ignored.
     pub fn load_monodepth2(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
-        let net = Self::build(ResnetDepth::R18, device, DType::F32)?;
-        net.params.load(path)?;
-        Ok(net)
+        Self::loaded(path, device)
     }
 
     /// Initialises the encoder from torchvision ResNet weights (keys `conv1.weight`, ...,
@@ -119,6 +108,19 @@ impl DepthNet {
 
     /// The parameters (names as Monodepth2's).
     pub fn params(&self) -> &Params {
+        &self.params
+    }
+}
+
+impl Network for DepthNet {
+    fn build(depth: ResnetDepth, device: &Device, dtype: DType) -> Result<Self> {
+        let (params, b) = Params::new(device, dtype);
+        let encoder = ResnetEncoder::new(&b.pp("encoder"), depth, 1)?;
+        let decoder = DepthDecoder::new(&b.pp("decoder"), depth.channels())?;
+        Ok(DepthNet { params, encoder, decoder })
+    }
+
+    fn params(&self) -> &Params {
         &self.params
     }
 }

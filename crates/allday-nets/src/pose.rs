@@ -2,7 +2,7 @@
 
 use crate::error::{NetsError, Result};
 use crate::layers::{Conv, ConvInit};
-use crate::params::{Builder, Params};
+use crate::params::{Builder, Network, Params};
 use crate::resnet::{ResnetDepth, ResnetEncoder};
 use allday_ops::{OpsError, check};
 use candle_core::{DType, Device, Tensor};
@@ -66,24 +66,13 @@ impl PoseNet {
 
     /// [`new`](Self::new) with parameters of `dtype` (f64 to verify numerics).
     pub fn new_in(depth: ResnetDepth, device: &Device, dtype: DType, seed: u64) -> Result<Self> {
-        let net = Self::build(depth, device, dtype)?;
-        net.params.initialise(seed)?;
-        Ok(net)
-    }
-
-    fn build(depth: ResnetDepth, device: &Device, dtype: DType) -> Result<Self> {
-        let (params, b) = Params::new(device, dtype);
-        let encoder = ResnetEncoder::new(&b.pp("encoder"), depth, 2)?;
-        let decoder = PoseDecoder::new(&b, depth.channels()[4], 2)?;
-        Ok(PoseNet { params, encoder, decoder })
+        Self::initialised(depth, device, dtype, seed)
     }
 
     /// Monodepth2's separate pose network: `pose_encoder.pth` ("encoder.*", 6 input
     /// channels) + `pose.pth` ("net.*") in one safetensors file.
     pub fn load_monodepth2(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
-        let net = Self::build(ResnetDepth::R18, device, DType::F32)?;
-        net.params.load(path)?;
-        Ok(net)
+        Self::loaded(path, device)
     }
 
     /// Initialises the encoder from torchvision ResNet weights; conv1 is repeated over
@@ -127,6 +116,19 @@ impl PoseNet {
 
     /// The parameters (names as Monodepth2's).
     pub fn params(&self) -> &Params {
+        &self.params
+    }
+}
+
+impl Network for PoseNet {
+    fn build(depth: ResnetDepth, device: &Device, dtype: DType) -> Result<Self> {
+        let (params, b) = Params::new(device, dtype);
+        let encoder = ResnetEncoder::new(&b.pp("encoder"), depth, 2)?;
+        let decoder = PoseDecoder::new(&b, depth.channels()[4], 2)?;
+        Ok(PoseNet { params, encoder, decoder })
+    }
+
+    fn params(&self) -> &Params {
         &self.params
     }
 }
