@@ -17,7 +17,8 @@ const SEGMENTS: [(usize, [u8; 3], [u8; 3]); 6] = [
     (6, [255, 0, 255], [255, 0, 0]),
 ];
 
-fn wheel() -> Vec<[f64; 3]> {
+/// The colour wheel's 55 RGB entries (0-255), for [`flow_color`].
+pub fn color_wheel() -> Vec<[f64; 3]> {
     let mut colours = Vec::with_capacity(55);
     for (n, from, to) in SEGMENTS {
         for i in 0..n {
@@ -65,7 +66,7 @@ pub fn flow_to_image(flow: &Tensor, max_magnitude: Option<f64>) -> Result<RgbIma
         }
         None => us.iter().zip(vs).map(|(a, b)| (a * a + b * b).sqrt()).filter(|m| m.is_finite()).fold(0.0, f64::max),
     };
-    let wheel = wheel();
+    let wheel = color_wheel();
     let width = u32::try_from(w).map_err(|_| OpsError::invalid("flow", "too wide"))?;
     let height = u32::try_from(h).map_err(|_| OpsError::invalid("flow", "too tall"))?;
     Ok(RgbImage::from_fn(width, height, |x, y| {
@@ -76,7 +77,7 @@ pub fn flow_to_image(flow: &Tensor, max_magnitude: Option<f64>) -> Result<RgbIma
 
 /// The colour wheel itself: a `size x size` legend of every direction and magnitude.
 pub fn color_wheel_legend(size: u32) -> RgbImage {
-    let wheel = wheel();
+    let wheel = color_wheel();
     let c = (size as f64 - 1.0) / 2.0;
     RgbImage::from_fn(size, size, |x, y| {
         let (u, v) = (x as f64 - c, y as f64 - c);

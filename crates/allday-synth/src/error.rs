@@ -1,0 +1,48 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+/// Errors of `allday-synth`.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// A configuration value that cannot be rendered; `key` names it as in the TOML file.
+    #[error("config `{key}`: {reason}")]
+    Config {
+        /// The configuration key, e.g. `speed.max`.
+        key: String,
+        /// What is wrong with its value.
+        reason: String,
+    },
+    /// A configuration file that does not parse (unknown key, wrong type, bad syntax).
+    #[error("{path}: {reason}")]
+    ConfigFile {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, which names the key and line.
+        reason: String,
+    },
+    /// A file that cannot be written or read.
+    #[error("{path}: {reason}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// An error from `allday-geometry` (intrinsics, keyframes, `.npy`).
+    #[error(transparent)]
+    Geometry(#[from] allday_geometry::GeometryError),
+}
+
+impl SynthError {
+    pub(crate) fn config(key: &str, reason: impl Into<String>) -> Self {
+        SynthError::Config { key: key.to_string(), reason: reason.into() }
+    }
+
+    pub(crate) fn file(path: &std::path::Path, reason: impl std::fmt::Display) -> Self {
+        SynthError::File { path: path.to_path_buf(), reason: reason.to_string() }
+    }
+}
+
+/// `Result` with [`SynthError`].
+pub type Result<T> = std::result::Result<T, SynthError>;
