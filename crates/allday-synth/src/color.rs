@@ -60,7 +60,31 @@ pub fn response(signal: f32) -> f32 {
     shouldered.powf(1.0 / 2.2).min(1.0)
 }
 
+/// The inverse of [`response`] for values below 1 (1 and above map to infinity: saturated).
+pub fn inverse_response(value: f32) -> f32 {
+    if value >= 1.0 {
+        return f32::INFINITY;
+    }
+    let y = value.max(0.0).powf(2.2) as f64;
+    (y / (1.0 - y.powi(8)).powf(0.125)) as f32
+}
+
 /// Quantises an image value in [0, 1] to 8 bits.
 pub fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inverse_response_inverts_response() {
+        for i in 0..200 {
+            let x = i as f32 * 0.01;
+            let back = inverse_response(response(x));
+            assert!((back - x).abs() < 2e-4 * (1.0 + x * x * x * x), "{x} -> {back}");
+        }
+        assert!(response(0.18) > 0.4 && response(0.18) < 0.5);
+    }
 }

@@ -197,6 +197,8 @@ pub struct SynthConfig {
     pub vignetting: f64,
     /// Bloom strength around saturated light sources; 0 turns it off.
     pub bloom: f64,
+    /// Standard deviation of the lens's point-spread function, pixels (0 = perfectly sharp).
+    pub optical_blur_px: f64,
     /// Scale of the specular term (1 = default materials, 0 = purely diffuse).
     pub specular: f64,
     /// Other road users.
@@ -221,6 +223,7 @@ impl Default for SynthConfig {
             motion_blur: BlurConfig::default(),
             vignetting: 0.25,
             bloom: 0.15,
+            optical_blur_px: 0.6,
             specular: 1.0,
             traffic: TrafficConfig::default(),
             split: SplitConfig::default(),
@@ -292,6 +295,7 @@ impl SynthConfig {
         }
         finite_in("vignetting", self.vignetting, 0.0, 0.9)?;
         finite_in("bloom", self.bloom, 0.0, 10.0)?;
+        finite_in("optical_blur_px", self.optical_blur_px, 0.0, 10.0)?;
         finite_in("specular", self.specular, 0.0, 10.0)?;
         let t = &self.traffic;
         finite_in("traffic.oncoming_per_km", t.oncoming_per_km, 0.0, 200.0)?;

@@ -13,10 +13,12 @@ pub mod route;
 pub mod sensor;
 mod sequence;
 pub mod shapes;
+pub mod splits;
 pub mod street;
 pub mod traffic;
 pub mod trajectory;
 pub mod world;
+pub mod write;
 
 pub use camera::robotcar_intrinsics;
 pub use config::{Condition, SynthConfig};

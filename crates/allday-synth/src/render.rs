@@ -78,11 +78,11 @@ pub struct Hit {
 }
 
 impl Hit {
-    /// The object id: 1 the ground, static primitives from 2, moving cars from [`MOVING_ID_BASE`].
-    pub fn object_id(&self) -> u32 {
+    /// The object id: 1 the ground, static objects from 2, moving cars from [`MOVING_ID_BASE`].
+    pub fn object_id(&self, street: &Street) -> u32 {
         match self.kind {
             HitKind::Ground => GROUND_ID,
-            HitKind::Static(i) => Street::object_id(i),
+            HitKind::Static(i) => street.object_id(i),
             HitKind::Car { car, .. } => MOVING_ID_BASE + car as u32,
         }
     }

@@ -67,34 +67,44 @@ pub fn vignetting(strength: f64, width: usize, height: usize, x: usize, y: usize
     (1.0 - strength * (dx * dx + dy * dy) / (hx * hx + hy * hy)) as f32
 }
 
-/// Adds a Gaussian glow of the signal above saturation (sigma scales with the image width).
-pub fn add_bloom(signal: &mut [Rgb], width: usize, height: usize, strength: f32) {
-    if strength <= 0.0 || !signal.iter().any(|s| s.0.iter().any(|&v| v > 1.0)) {
-        return;
+/// A separable Gaussian blur of `sigma` pixels (edges clamped), returning a new image.
+pub fn gaussian_blur(src: &[Rgb], width: usize, height: usize, sigma: f32) -> Vec<Rgb> {
+    if sigma <= 0.0 {
+        return src.to_vec();
     }
-    let sigma = (0.006 * width as f32).max(0.7);
-    let radius = (3.0 * sigma).ceil() as isize;
-    let kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let radius = (3.0 * sigma).ceil().max(1.0) as isize;
+    let mut kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
     let norm: f32 = kernel.iter().sum();
-    let excess: Vec<Rgb> = signal.iter().map(|s| Rgb(s.0.map(|v| (v - 1.0).max(0.0)))).collect();
-    let blur = |src: &[Rgb], horizontal: bool| -> Vec<Rgb> {
+    kernel.iter_mut().for_each(|k| *k /= norm);
+    let pass = |src: &[Rgb], horizontal: bool| -> Vec<Rgb> {
         let mut out = vec![Rgb::BLACK; src.len()];
         for y in 0..height {
             for x in 0..width {
                 let mut acc = Rgb::BLACK;
                 for (k, w) in kernel.iter().enumerate() {
                     let o = k as isize - radius;
-                    let (sx, sy) = if horizontal { (x as isize + o, y as isize) } else { (x as isize, y as isize + o) };
-                    if sx >= 0 && sy >= 0 && (sx as usize) < width && (sy as usize) < height {
-                        acc += src[sy as usize * width + sx as usize] * *w;
-                    }
+                    let (sx, sy) = if horizontal {
+                        ((x as isize + o).clamp(0, width as isize - 1), y as isize)
+                    } else {
+                        (x as isize, (y as isize + o).clamp(0, height as isize - 1))
+                    };
+                    acc += src[sy as usize * width + sx as usize] * *w;
                 }
-                out[y * width + x] = acc * (1.0 / norm);
+                out[y * width + x] = acc;
             }
         }
         out
     };
-    let glow = blur(&blur(&excess, true), false);
+    pass(&pass(src, true), false)
+}
+
+/// Adds a Gaussian glow of the signal above saturation (sigma scales with the image width).
+pub fn add_bloom(signal: &mut [Rgb], width: usize, height: usize, strength: f32) {
+    if strength <= 0.0 || !signal.iter().any(|s| s.0.iter().any(|&v| v > 1.0)) {
+        return;
+    }
+    let excess: Vec<Rgb> = signal.iter().map(|s| Rgb(s.0.map(|v| (v - 1.0).max(0.0)))).collect();
+    let glow = gaussian_blur(&excess, width, height, (0.006 * width as f32).max(0.7));
     for (s, g) in signal.iter_mut().zip(glow) {
         *s += g * strength;
     }

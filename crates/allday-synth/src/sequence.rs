@@ -5,7 +5,7 @@
 use crate::color::{Rgb, response};
 use crate::error::Result;
 use crate::render::{PixelSample, Scene, sample_pixel};
-use crate::sensor::{Exposure, NoiseModel, add_bloom, converged_exposure, next_exposure, vignetting};
+use crate::sensor::{Exposure, NoiseModel, add_bloom, gaussian_blur, converged_exposure, next_exposure, vignetting};
 use crate::world::World;
 use crate::config::SynthConfig;
 use allday_geometry::Intrinsics;
@@ -45,6 +45,8 @@ pub mod status {
     pub const OCCLUDED: u8 = 16;
     /// Saturated or too dark for a ratio.
     pub const OUT_OF_RANGE: u8 = 32;
+    /// Within a pixel of an occlusion boundary or a crease, where the image mixes surfaces.
+    pub const MIXED: u8 = 64;
 }
 
 /// One rendered frame with all its ground truth.
@@ -225,6 +227,7 @@ fn render<'a>(world: &'a World, index: usize, previous: Option<&Rendered>) -> Re
         acc.into_iter().map(|a| a * (1.0 / subframes as f32)).collect()
     };
     let (w, h) = (k.width, k.height);
+    let radiance = gaussian_blur(&radiance, w, h, config.optical_blur_px as f32);
     let mut signal: Vec<Rgb> = radiance
         .iter()
         .enumerate()
@@ -341,11 +344,38 @@ fn pixel_truth(world: &World, cur: &Rendered, next: &Rendered, x: usize, y: usiz
         depth: hit.t as f32,
         normal: [hit.normal.x as f32, hit.normal.y as f32, hit.normal.z as f32],
         albedo: sample.surface.albedo.0,
-        id: hit.object_id(),
+        id: hit.object_id(&world.street),
         flow,
         c_img,
         c_lin,
         status: st,
+    }
+}
+
+/// Flags pixels within one pixel of a change of object or face: the lens blur and any
+/// interpolation mix two surfaces there, so neither C* nor photometric consistency holds.
+fn mark_mixed(truth: &mut [PixelTruth], w: usize, h: usize) {
+    let same_surface = |a: &PixelTruth, b: &PixelTruth| {
+        a.id == b.id && a.normal.iter().zip(&b.normal).map(|(x, y)| x * y).sum::<f32>() > 0.999
+    };
+    let edge: Vec<bool> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let right = x + 1 < w && !same_surface(&truth[i], &truth[i + 1]);
+            let down = y + 1 < h && !same_surface(&truth[i], &truth[i + w]);
+            right || down
+        })
+        .collect();
+    for i in 0..w * h {
+        let (x, y) = (i % w, i / w);
+        let near = (y.saturating_sub(1)..(y + 2).min(h))
+            .any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| edge[yy * w + xx]));
+        if near && truth[i].status & status::SKY == 0 {
+            let t = &mut truth[i];
+            t.status |= status::MIXED;
+            t.c_img = [f32::NAN; 3];
+            t.c_lin = [f32::NAN; 3];
+        }
     }
 }
 
@@ -356,7 +386,9 @@ fn plane<T>(k: &Intrinsics, data: Vec<T>) -> Plane<T> {
 fn ground_truth(world: &World, cur: &Rendered, next: &Rendered) -> Frame {
     let k = &world.intrinsics;
     let (w, h) = (k.width, k.height);
-    let truth: Vec<PixelTruth> = (0..w * h).into_par_iter().map(|i| pixel_truth(world, cur, next, i % w, i / w)).collect();
+    let mut truth: Vec<PixelTruth> =
+        (0..w * h).into_par_iter().map(|i| pixel_truth(world, cur, next, i % w, i / w)).collect();
+    mark_mixed(&mut truth, w, h);
     Frame {
         index: cur.index,
         timestamp_us: world.timestamp_us(cur.index),

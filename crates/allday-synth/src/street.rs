@@ -113,6 +113,8 @@ pub struct Street {
     pub shapes: Vec<Shape>,
     /// The material of each primitive.
     pub materials: Vec<Material>,
+    /// The object each primitive belongs to (a building, a lamp, a car, one side's pavement).
+    pub objects: Vec<u32>,
     /// Hierarchy over `shapes`.
     pub bvh: Bvh,
     /// Building styles referenced by [`Material::Facade`].
@@ -167,12 +169,20 @@ struct Builder<'a> {
     route: &'a Route,
     shapes: Vec<Shape>,
     materials: Vec<Material>,
+    objects: Vec<u32>,
+    object: u32,
 }
 
 impl Builder<'_> {
+    /// Starts a new object: the primitives added next belong to it.
+    fn next_object(&mut self) {
+        self.object += 1;
+    }
+
     fn add(&mut self, shape: Shape, material: Material) {
         self.shapes.push(shape);
         self.materials.push(material);
+        self.objects.push(self.object);
     }
 
     /// A box centred at route position (s, l), `base` metres above the ground.
@@ -200,12 +210,13 @@ impl Street {
     pub fn along(route: Route, root: &SeededRng, s_from: f64, s_to: f64, parked_fraction: f64) -> Street {
         let mut rng = root.fork(2);
         let mut u = move |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64();
-        let mut b = Builder { route: &route, shapes: Vec::new(), materials: Vec::new() };
+        let mut b = Builder { route: &route, shapes: Vec::new(), materials: Vec::new(), objects: Vec::new(), object: GROUND_ID };
         let mut buildings = Vec::new();
         let mut lamps = Vec::new();
         let lamp_colour = if u(0.0, 1.0) < 0.6 { Rgb([1.0, 0.62, 0.28]) } else { Rgb([0.92, 0.95, 1.0]) };
         for side in [1.0f64, -1.0] {
             let pavement = u(2.5, 4.0);
+            b.next_object();
             // Kerb + pavement in 3 m chunks (slightly overlapping so curves have no gaps).
             let mut s = s_from;
             while s < s_to {
@@ -246,6 +257,7 @@ impl Street {
                     seed: (u(0.0, 1.0) * u32::MAX as f64) as u32,
                 };
                 buildings.push(style);
+                b.next_object();
                 let index = (buildings.len() - 1) as u16;
                 b.route_box(s + width / 2.0, side * (front + setback + depth / 2.0), 0.0,
                             Vector3::new(width, depth, height), Material::Facade(index));
@@ -255,6 +267,7 @@ impl Street {
             let mut s = s_from + u(0.0, 30.0);
             let mut lamp_s = Vec::new();
             while s < s_to {
+                b.next_object();
                 let l_pole = side * (KERB_OFFSET + 0.45);
                 b.cylinder(s, l_pole, KERB_HEIGHT, 0.09, 6.5, Material::Metal);
                 b.route_box(s, side * (KERB_OFFSET + 0.45 - 0.8), 6.35, Vector3::new(0.1, 1.7, 0.1), Material::Metal);
@@ -269,6 +282,7 @@ impl Street {
             let mut s = s_from + u(0.0, 15.0);
             while s < s_to {
                 if lamp_s.iter().all(|&ls| (ls - s).abs() > 3.5) {
+                    b.next_object();
                     if u(0.0, 1.0) < 0.6 {
                         let l = side * (front - 0.9);
                         b.cylinder(s, l, KERB_HEIGHT, u(0.12, 0.2), 2.6, Material::Bark);
@@ -285,6 +299,7 @@ impl Street {
             let mut s = s_from + u(0.0, 6.0);
             while s < s_to {
                 if u(0.0, 1.0) < parked_fraction {
+                    b.next_object();
                     let p = route.offset(s, side * 4.55);
                     let yaw = route.heading(s) + if side > 0.0 { 0.0 } else { std::f64::consts::PI };
                     let colour = CAR_COLOURS[(u(0.0, 1.0) * CAR_COLOURS.len() as f64) as usize % CAR_COLOURS.len()];
@@ -296,14 +311,14 @@ impl Street {
             }
         }
         lamps.sort_by(|a, b| a.s.total_cmp(&b.s));
-        let Builder { shapes, materials, .. } = b;
+        let Builder { shapes, materials, objects, .. } = b;
         let bvh = Bvh::build(&shapes);
         let texture_seed = (u(0.0, 1.0) * u32::MAX as f64) as u32;
-        Street { route, shapes, materials, bvh, buildings, lamps, lamp_colour, texture_seed }
+        Street { route, shapes, materials, objects, bvh, buildings, lamps, lamp_colour, texture_seed }
     }
 
-    /// The object id of static primitive `index`.
-    pub fn object_id(index: usize) -> u32 {
-        GROUND_ID + 1 + index as u32
+    /// The object id of static primitive `index` (ids start after [`GROUND_ID`]).
+    pub fn object_id(&self, index: usize) -> u32 {
+        self.objects.get(index).copied().unwrap_or(0)
     }
 }
