@@ -129,6 +129,76 @@ fn build_node(bounds: &[Aabb], order: &mut [u32], first: usize, count: usize, no
     if count <= LEAF_SIZE {
         return index;
     }
+    let mid = sah_split(bounds, slice).unwrap_or_else(|| median_split(bounds, slice));
+    build_node(bounds, order, first, mid, nodes);
+    let right = build_node(bounds, order, first + mid, count - mid, nodes);
+    nodes[index].first = right as u32;
+    nodes[index].count = 0;
+    index
+}
+
+fn surface_area(b: &Aabb) -> f64 {
+    let e = (b.max - b.min).map(|v| v.max(0.0));
+    e.x * e.y + e.y * e.z + e.z * e.x
+}
+
+const BINS: usize = 16;
+
+/// Partitions `slice` where the surface-area heuristic is lowest; `None` if no split beats a leaf.
+fn sah_split(bounds: &[Aabb], slice: &mut [u32]) -> Option<usize> {
+    let centres = slice.iter().fold(Aabb::empty(), |b, &i| {
+        let c = bounds[i as usize].centre();
+        b.union(&Aabb { min: c, max: c })
+    });
+    let mut best: Option<(f64, usize, usize)> = None; // cost, axis, bins on the left
+    for axis in 0..3 {
+        let (lo, hi) = (centres.min[axis], centres.max[axis]);
+        if hi - lo < 1e-9 {
+            continue;
+        }
+        let bin_of = |i: u32| (((bounds[i as usize].centre()[axis] - lo) / (hi - lo) * BINS as f64) as usize).min(BINS - 1);
+        let mut bin_bounds = [Aabb::empty(); BINS];
+        let mut bin_count = [0usize; BINS];
+        for &i in slice.iter() {
+            let b = bin_of(i);
+            bin_bounds[b] = bin_bounds[b].union(&bounds[i as usize]);
+            bin_count[b] += 1;
+        }
+        for split in 1..BINS {
+            let (mut left, mut nl) = (Aabb::empty(), 0);
+            for b in 0..split {
+                left = left.union(&bin_bounds[b]);
+                nl += bin_count[b];
+            }
+            let (mut right, mut nr) = (Aabb::empty(), 0);
+            for b in split..BINS {
+                right = right.union(&bin_bounds[b]);
+                nr += bin_count[b];
+            }
+            if nl == 0 || nr == 0 {
+                continue;
+            }
+            let cost = surface_area(&left) * nl as f64 + surface_area(&right) * nr as f64;
+            if best.is_none_or(|(c, _, _)| cost < c) {
+                best = Some((cost, axis, split));
+            }
+        }
+    }
+    let (_, axis, split) = best?;
+    let (lo, hi) = (centres.min[axis], centres.max[axis]);
+    let mut left = 0;
+    for j in 0..slice.len() {
+        let b = (((bounds[slice[j] as usize].centre()[axis] - lo) / (hi - lo) * BINS as f64) as usize).min(BINS - 1);
+        if b < split {
+            slice.swap(left, j);
+            left += 1;
+        }
+    }
+    (left > 0 && left < slice.len()).then_some(left)
+}
+
+/// Splits at the median centre along the longest axis of the centres.
+fn median_split(bounds: &[Aabb], slice: &mut [u32]) -> usize {
     let centres = slice.iter().fold(Aabb::empty(), |b, &i| {
         let c = bounds[i as usize].centre();
         b.union(&Aabb { min: c, max: c })
@@ -141,15 +211,11 @@ fn build_node(bounds: &[Aabb], order: &mut [u32], first: usize, count: usize, no
     } else {
         2
     };
-    let mid = count / 2;
+    let mid = slice.len() / 2;
     slice.select_nth_unstable_by(mid, |&a, &b| {
         bounds[a as usize].centre()[axis].total_cmp(&bounds[b as usize].centre()[axis]).then(a.cmp(&b))
     });
-    build_node(bounds, order, first, mid, nodes);
-    let right = build_node(bounds, order, first + mid, count - mid, nodes);
-    nodes[index].first = right as u32;
-    nodes[index].count = 0;
-    index
+    mid
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ mod error;
 pub mod lights;
 pub mod materials;
 pub mod pattern;
+pub mod recording;
 pub mod render;
 pub mod route;
 pub mod sensor;

@@ -76,6 +76,9 @@ impl Emitter {
             Emitter::Lamp { position, intensity } => {
                 let d = position - p;
                 let d2 = d.norm_squared().max(1e-4);
+                if d2 >= LAMP_RANGE * LAMP_RANGE {
+                    return (d, d2, Rgb::BLACK);
+                }
                 let down = (d.z / d2.sqrt()).max(0.0) as f32;
                 let shape = 0.04 + 0.96 * (down * down) * (down * down);
                 (d, d2, intensity * (shape * smooth_window(d2, LAMP_RANGE) / d2 as f32))
@@ -83,6 +86,9 @@ impl Emitter {
             Emitter::Spot { position, axis, intensity } => {
                 let d = position - p;
                 let d2 = d.norm_squared().max(1e-4);
+                if d2 >= HEADLIGHT_RANGE * HEADLIGHT_RANGE || d.dot(&axis) >= 0.0 {
+                    return (d, d2, Rgb::BLACK);
+                }
                 let to_point = -d / d2.sqrt();
                 // A dipped beam: wide horizontally (full within 12 degrees of the axis, gone
                 // by 35), cut off sharply just above the horizontal, spill elsewhere.

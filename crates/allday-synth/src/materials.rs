@@ -17,7 +17,7 @@ pub struct Surface {
     pub emission: Rgb,
     /// Specular coefficient k_s.
     pub specular: f32,
-    /// Specular exponent k_n.
+    /// Specular exponent k_n (used as an integer).
     pub shininess: f32,
 }
 

@@ -103,11 +103,15 @@ pub struct Scene<'a> {
     pub camera: Isometry3<f64>,
     /// Moving cars (index = car number in the traffic).
     pub cars: Vec<PlacedCar>,
+    /// The cars near enough to the camera to be seen or cast shadows on what is seen.
+    near_cars: Vec<usize>,
     /// Lights.
     pub light: Illumination,
 }
 
 const SHADOW_EPS: f64 = 2e-4;
+/// Cars further than this from the camera are not traced (they would cover under a pixel).
+const NEAR_CARS_M: f64 = 250.0;
 
 impl<'a> Scene<'a> {
     /// The scene at `time` seconds.
@@ -125,12 +129,13 @@ impl<'a> Scene<'a> {
             }
             cars.push(PlacedCar { shapes, bounds, ground, yaw, colour: car.colour });
         }
+        let eye = Point3::from(camera.translation.vector);
+        let near_cars = (0..cars.len()).filter(|&i| (cars[i].ground - eye).norm() < NEAR_CARS_M).collect();
         if condition.lights_on() {
-            let eye = Point3::from(camera.translation.vector);
             light.emitters.extend(lamps_near(&world.street, &eye, 160.0));
             light.emitters.extend(ego_headlights(&camera));
         }
-        Scene { world, time, camera, cars, light }
+        Scene { world, time, camera, cars, near_cars, light }
     }
 
     /// The nearest hit with `t_min < t < t_max`.
@@ -159,7 +164,8 @@ impl<'a> Scene<'a> {
             });
         }
         let inv = inverse_direction(&ray.dir);
-        for (c, car) in self.cars.iter().enumerate() {
+        for &c in &self.near_cars {
+            let car = &self.cars[c];
             if car.bounds.hit(&ray.origin, &inv, limit).is_none() {
                 continue;
             }
@@ -194,7 +200,7 @@ impl<'a> Scene<'a> {
             return true;
         }
         let inv = inverse_direction(&ray.dir);
-        self.cars.iter().any(|car| {
+        self.near_cars.iter().map(|&c| &self.cars[c]).any(|car| {
             car.bounds.hit(&ray.origin, &inv, t_max).is_some()
                 && car.shapes.iter().any(|(s, _)| s.intersect(ray, t_min, t_max).is_some())
         })
@@ -237,7 +243,7 @@ impl<'a> Scene<'a> {
                 let r = normal * (2.0 * cos) - l;
                 let rv = r.dot(&view);
                 if rv > 0.0 {
-                    specular += irradiance * (ks * (rv as f32).powf(s.shininess));
+                    specular += irradiance * (ks * (rv as f32).powi(s.shininess as i32));
                 }
             }
         };
@@ -247,12 +253,17 @@ impl<'a> Scene<'a> {
         {
             add(sun.towards, sun.irradiance);
         }
+        // Lights adding under 2 % of the ambient term are not worth a shadow ray.
+        let negligible = 0.02 * light.ambient.luminance();
         for e in &light.emitters {
             let (to_light, _, irradiance) = e.towards(point);
             if irradiance.0 == [0.0; 3] || normal.dot(&to_light) <= 0.0 {
                 continue;
             }
-            if e.casts_shadows() && self.blocked(&Ray { origin, dir: to_light }, 0.0, 1.0 - 1e-4) {
+            if e.casts_shadows()
+                && irradiance.luminance() > negligible
+                && self.blocked(&Ray { origin, dir: to_light }, 0.0, 1.0 - 1e-4)
+            {
                 continue;
             }
             add(to_light, irradiance);
