@@ -30,10 +30,13 @@ fn depth_tile(frame: &Frame) -> RgbImage {
 fn flow_tile(frame: &Frame) -> RgbImage {
     let f = &frame.flow;
     let wheel = allday_flow::color_wheel();
-    let max = f.data.iter().filter(|v| v[0].is_finite()).map(|v| (v[0].hypot(v[1])) as f64).fold(1.0, f64::max);
+    // Saturate at the 95th percentile of the magnitudes, so the motion field reads.
+    let mut magnitudes: Vec<f64> = f.data.iter().filter(|v| v[0].is_finite()).map(|v| v[0].hypot(v[1]) as f64).collect();
+    magnitudes.sort_by(f64::total_cmp);
+    let max = magnitudes.get(magnitudes.len() * 95 / 100).copied().unwrap_or(1.0).max(0.5);
     RgbImage::from_fn(f.width as u32, f.height as u32, |x, y| {
         let [u, v] = f.at(x as usize, y as usize);
-        Rgb(allday_flow::flow_color(u as f64, v as f64, max.min(40.0), &wheel))
+        Rgb(allday_flow::flow_color(u as f64, v as f64, max, &wheel))
     })
 }
 
@@ -71,6 +74,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = args.get(1).cloned().unwrap_or_else(|| "docs/images/synth-contact-sheet.png".into());
     let seed: u64 = args.get(2).map_or(Ok(7), |s| s.parse())?;
     let index: usize = args.get(3).map_or(Ok(48), |s| s.parse())?;
+    if std::env::var_os("SCAN").is_some() {
+        // Lists candidate frames: speed and moving-car pixels, to pick an informative one.
+        let config = SynthConfig { seed, width: 160, height: 96, frames: index + 1, ..Default::default() };
+        for f in Sequence::new(&config)?.frames() {
+            let moving = f.moving.data.iter().filter(|m| **m).count();
+            println!("{} speed {:.1} moving {moving}", f.index, f.speed);
+        }
+        return Ok(());
+    }
     let (w, h) = (320u32, 192u32);
     let columns = 5u32;
     let gap = 4u32;

@@ -9,9 +9,9 @@ use crate::street::{Lamp, Street};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// Headlight intensity (radiant intensity units: irradiance at 1 m on the axis).
-const HEADLIGHT_INTENSITY: f32 = 10.0;
+const HEADLIGHT_INTENSITY: f32 = 4.0;
 /// Street lamp intensity straight down.
-const LAMP_INTENSITY: f32 = 0.9;
+const LAMP_INTENSITY: f32 = 0.4;
 /// Lamps and headlights are windowed to zero at these distances (metres), so only nearby
 /// lights need evaluating; the window is smooth, so nothing pops.
 const LAMP_RANGE: f64 = 45.0;
@@ -176,9 +176,9 @@ impl Illumination {
             },
             Condition::Night => Illumination {
                 sun: None,
-                sky_zenith: Rgb([0.0003, 0.0004, 0.0008]),
-                sky_horizon: Rgb([0.0025, 0.0018, 0.0012]),
-                ambient: Rgb([0.0004, 0.0004, 0.0005]),
+                sky_zenith: Rgb([0.0001, 0.00015, 0.0003]),
+                sky_horizon: Rgb([0.001, 0.0007, 0.0005]),
+                ambient: Rgb([0.00015, 0.00015, 0.0002]),
                 emitters: Vec::new(),
             },
         }

@@ -151,7 +151,7 @@ fn facade(street: &Street, index: u16, condition: Condition, sp: &SurfacePoint) 
     };
     let lit = hash(iu, iv, seed ^ 0x34);
     let emission = if window > 0.0 && lit < lit_fraction {
-        Rgb([1.0, 0.78, 0.5]) * (0.004 * window * (0.5 + hash(iu, iv, seed ^ 0x35)))
+        Rgb([1.0, 0.78, 0.5]) * (0.002 * window * (0.5 + hash(iu, iv, seed ^ 0x35)))
     } else {
         Rgb::BLACK
     };

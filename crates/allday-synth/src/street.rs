@@ -206,15 +206,22 @@ impl Street {
         Self::along(route, &root, s_from, s_to, parked_fraction)
     }
 
-    /// Generates the street of `seed` along a given route.
+    /// Generates the street of `seed` along a given route. Every kind of element on each
+    /// side draws from its own random stream, so a longer street only adds to a shorter one.
     pub fn along(route: Route, root: &SeededRng, s_from: f64, s_to: f64, parked_fraction: f64) -> Street {
-        let mut rng = root.fork(2);
-        let mut u = move |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64();
+        let stream = |n: u64| {
+            let mut rng = root.fork(n);
+            move |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64()
+        };
+        let mut u = stream(2);
         let mut b = Builder { route: &route, shapes: Vec::new(), materials: Vec::new(), objects: Vec::new(), object: GROUND_ID };
         let mut buildings = Vec::new();
         let mut lamps = Vec::new();
         let lamp_colour = if u(0.0, 1.0) < 0.6 { Rgb([1.0, 0.62, 0.28]) } else { Rgb([0.92, 0.95, 1.0]) };
-        for side in [1.0f64, -1.0] {
+        let texture_seed = (u(0.0, 1.0) * u32::MAX as f64) as u32;
+        for (side_index, side) in [1.0f64, -1.0].into_iter().enumerate() {
+            let streams = 10 + 10 * side_index as u64;
+            let mut u = stream(streams);
             let pavement = u(2.5, 4.0);
             b.next_object();
             // Kerb + pavement in 3 m chunks (slightly overlapping so curves have no gaps).
@@ -226,6 +233,7 @@ impl Street {
             }
             // Buildings with set-backs, gaps and varied heights.
             let front = KERB_OFFSET + pavement;
+            let mut u = stream(streams + 1);
             let mut s = s_from + u(0.0, 10.0);
             while s < s_to {
                 if u(0.0, 1.0) < 0.15 {
@@ -264,6 +272,7 @@ impl Street {
                 s += width + if u(0.0, 1.0) < 0.7 { 0.0 } else { u(1.0, 4.0) };
             }
             // Street lamps every 20-35 m, on this side.
+            let mut u = stream(streams + 2);
             let mut s = s_from + u(0.0, 30.0);
             let mut lamp_s = Vec::new();
             while s < s_to {
@@ -279,6 +288,7 @@ impl Street {
                 s += u(20.0, 35.0);
             }
             // Trees and sign poles on the pavement, clear of the lamps.
+            let mut u = stream(streams + 3);
             let mut s = s_from + u(0.0, 15.0);
             while s < s_to {
                 if lamp_s.iter().all(|&ls| (ls - s).abs() > 3.5) {
@@ -296,6 +306,7 @@ impl Street {
                 s += u(8.0, 25.0);
             }
             // Parked cars in the parking strip, facing the direction of traffic on their side.
+            let mut u = stream(streams + 4);
             let mut s = s_from + u(0.0, 6.0);
             while s < s_to {
                 if u(0.0, 1.0) < parked_fraction {
@@ -313,7 +324,6 @@ impl Street {
         lamps.sort_by(|a, b| a.s.total_cmp(&b.s));
         let Builder { shapes, materials, objects, .. } = b;
         let bvh = Bvh::build(&shapes);
-        let texture_seed = (u(0.0, 1.0) * u32::MAX as f64) as u32;
         Street { route, shapes, materials, objects, bvh, buildings, lamps, lamp_colour, texture_seed }
     }
 

@@ -33,38 +33,38 @@ impl MovingCar {
     }
 }
 
-/// Seeded traffic for a drive starting at `ego_s0` and covering `ego_span` metres in
-/// `duration` seconds; cars ahead drive faster than `max_ego_speed` so they never meet the ego car.
+/// Seeded traffic for a drive of `duration` seconds starting at `ego_s0`; cars ahead drive
+/// faster than `max_ego_speed` so they never meet the ego car.
 pub fn generate(
-    rng: &mut SeededRng,
+    root: &SeededRng,
     config: &TrafficConfig,
     ego_s0: f64,
-    ego_span: f64,
     duration: f64,
     max_ego_speed: f64,
 ) -> Vec<MovingCar> {
-    let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64();
+    let stream = |n: u64| {
+        let mut rng = root.fork(n);
+        move |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64()
+    };
+    let mut u = stream(1);
     let mut cars = Vec::new();
     let colour = |u: &mut dyn FnMut(f64, f64) -> f64| CAR_COLOURS[(u(0.0, 8.0) as usize).min(7)];
-    // Oncoming cars are met anywhere along the drive. They share one speed and keep at least
-    // 10 m apart, so they never pass through each other.
-    let reach = ego_span + 13.0 * duration + 150.0;
+    // Oncoming cars are met anywhere along the drive: one met at time t at the ego position
+    // s_e(t) <= ego_s0 + 13 t started at s_e(t) + v t. They share one speed and keep at least
+    // 10 m apart, so they never pass through each other. Positions are drawn in order, so a
+    // longer drive only adds cars.
     if config.oncoming_per_km > 0.0 {
         let speed = u(7.0, 12.0);
+        let reach = ego_s0 + (13.0 + speed) * duration + 150.0;
         let mean_gap = 1000.0 / config.oncoming_per_km;
-        let mut s_mid = ego_s0 - 50.0 + u(0.0, mean_gap);
-        while s_mid < ego_s0 + reach {
+        let mut s0 = ego_s0 - 50.0 + u(0.0, mean_gap);
+        while s0 < reach {
             let colour = colour(&mut u);
-            cars.push(MovingCar {
-                s0: s_mid + speed * duration / 2.0,
-                speed,
-                direction: -1.0,
-                lateral: -LANE_OFFSET,
-                colour,
-            });
-            s_mid += 10.0 - (mean_gap - 10.0).max(0.0) * (1.0 - u(0.0, 1.0)).ln();
+            cars.push(MovingCar { s0, speed, direction: -1.0, lateral: -LANE_OFFSET, colour });
+            s0 += 10.0 - (mean_gap - 10.0).max(0.0) * (1.0 - u(0.0, 1.0)).ln();
         }
     }
+    let mut u = stream(2);
     let speed_ahead = max_ego_speed + u(1.5, 4.0);
     let mut gap = ego_s0 + u(18.0, 30.0);
     for _ in 0..config.ahead {

@@ -40,6 +40,8 @@ impl Trajectory {
     pub fn generate(rng: &mut SeededRng, speed: &SpeedConfig, duration: f64, s0: f64) -> Trajectory {
         let dt = 1.0 / 256.0;
         let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64();
+        // Drawn first, so that a longer drive starts exactly like a shorter one.
+        let phases = [u(0.0, TAU), u(0.0, TAU), u(0.0, TAU), u(0.0, TAU)];
         let steps = (duration / dt).ceil() as usize + 2;
         let mut distance = Vec::with_capacity(steps);
         let mut v = u(speed.min, speed.max);
@@ -67,7 +69,6 @@ impl Trajectory {
             v += (target - v).clamp(-DECELERATION * dt, ACCELERATION * dt);
             s += v * dt;
         }
-        let phases = [u(0.0, TAU), u(0.0, TAU), u(0.0, TAU), u(0.0, TAU)];
         Trajectory { dt, distance, phases, s0 }
     }
 

@@ -43,14 +43,7 @@ impl World {
         let trajectory = Trajectory::generate(&mut root.fork(3), &config.speed, duration, START_S);
         let reach = trajectory.distance(duration);
         let street = Street::generate(config.seed, 0.0, reach + LOOK_AHEAD, config.traffic.parked_fraction);
-        let traffic = traffic::generate(
-            &mut root.fork(4),
-            &config.traffic,
-            START_S,
-            reach - START_S,
-            duration,
-            config.speed.max,
-        );
+        let traffic = traffic::generate(&root.fork(4), &config.traffic, START_S, duration, config.speed.max);
         let sun_azimuth = root.fork(5).next_f64() * std::f64::consts::TAU;
         Ok(World { config: config.clone(), intrinsics, street, trajectory, traffic, sun_azimuth })
     }
