@@ -155,7 +155,7 @@ pub struct SplitConfig {
     pub val_fraction: f64,
     /// Fraction of the travelled distance for test (at the end).
     pub test_fraction: f64,
-    /// Metres of route left out between consecutive splits.
+    /// Metres of route left out between consecutive splits (at most a tenth of the route).
     pub gap_m: f64,
     /// Keyframes are at least this far apart by travelled distance, metres.
     pub min_keyframe_distance: f64,

@@ -84,6 +84,10 @@ pub struct Frame {
     pub lighting_image: Plane<[f32; 3]>,
     /// C*_lin: linear radiance ratio B_t / B_t+1 times e_t / e_t+1 (NaN where undefined).
     pub lighting_linear: Plane<[f32; 3]>,
+    /// Single-channel C*_img: the ratio of channel sums (the scalar C* of the paper's supplementary).
+    pub lighting_image_scalar: Plane<f32>,
+    /// Single-channel C*_lin: the ratio of channel sums of e B.
+    pub lighting_linear_scalar: Plane<f32>,
     /// Bits of [`status`]; 0 where C* is defined.
     pub status: Plane<u8>,
 }
@@ -273,6 +277,8 @@ struct PixelTruth {
     flow: [f32; 2],
     c_img: [f32; 3],
     c_lin: [f32; 3],
+    c_img_scalar: f32,
+    c_lin_scalar: f32,
     status: u8,
 }
 
@@ -291,7 +297,18 @@ fn pixel_truth(world: &World, cur: &Rendered, next: &Rendered, x: usize, y: usiz
         let dir = cur.scene.pixel_ray(k, x as f64, y as f64).dir;
         let flow = project(next_from_world.rotation * dir)
             .map_or([f32::NAN; 2], |(u, v)| [(u - x as f64) as f32, (v - y as f64) as f32]);
-        return PixelTruth { depth: 0.0, normal: [0.0; 3], albedo: [0.0; 3], id: 0, flow, c_img: nan3, c_lin: nan3, status: status::SKY };
+        return PixelTruth {
+            depth: 0.0,
+            normal: [0.0; 3],
+            albedo: [0.0; 3],
+            id: 0,
+            flow,
+            c_img: nan3,
+            c_lin: nan3,
+            c_img_scalar: f32::NAN,
+            c_lin_scalar: f32::NAN,
+            status: status::SKY,
+        };
     };
     let mut st = 0u8;
     let point_next: Point3<f64> = match hit.kind {
@@ -321,6 +338,7 @@ fn pixel_truth(world: &World, cur: &Rendered, next: &Rendered, x: usize, y: usiz
         }
     }
     let (mut c_img, mut c_lin) = (nan3, nan3);
+    let (mut c_img_scalar, mut c_lin_scalar) = (f32::NAN, f32::NAN);
     if st == 0
         && let Some((u, v)) = inside
     {
@@ -335,7 +353,11 @@ fn pixel_truth(world: &World, cur: &Rendered, next: &Rendered, x: usize, y: usiz
             c_lin[c] = ratio_e * bt / bn;
             c_img[c] = here[c] / there[c];
         }
-        if !ok {
+        if ok {
+            let sum = |v: [f32; 3]| v[0] + v[1] + v[2];
+            c_img_scalar = sum(here) / sum(there);
+            c_lin_scalar = ratio_e * sum(sample.radiance.0) / sum(b_next.0);
+        } else {
             st |= status::OUT_OF_RANGE;
             (c_img, c_lin) = (nan3, nan3);
         }
@@ -348,6 +370,8 @@ fn pixel_truth(world: &World, cur: &Rendered, next: &Rendered, x: usize, y: usiz
         flow,
         c_img,
         c_lin,
+        c_img_scalar,
+        c_lin_scalar,
         status: st,
     }
 }
@@ -375,6 +399,8 @@ fn mark_mixed(truth: &mut [PixelTruth], w: usize, h: usize) {
             t.status |= status::MIXED;
             t.c_img = [f32::NAN; 3];
             t.c_lin = [f32::NAN; 3];
+            t.c_img_scalar = f32::NAN;
+            t.c_lin_scalar = f32::NAN;
         }
     }
 }
@@ -406,6 +432,8 @@ fn ground_truth(world: &World, cur: &Rendered, next: &Rendered) -> Frame {
         flow: plane(k, truth.iter().map(|t| t.flow).collect()),
         lighting_image: plane(k, truth.iter().map(|t| t.c_img).collect()),
         lighting_linear: plane(k, truth.iter().map(|t| t.c_lin).collect()),
+        lighting_image_scalar: plane(k, truth.iter().map(|t| t.c_img_scalar).collect()),
+        lighting_linear_scalar: plane(k, truth.iter().map(|t| t.c_lin_scalar).collect()),
         status: plane(k, truth.iter().map(|t| t.status).collect()),
     }
 }

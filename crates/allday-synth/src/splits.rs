@@ -20,15 +20,16 @@ pub struct Splits {
 }
 
 /// Splits the drive through `positions` (camera centres per frame): train first, then
-/// val, then test, each a fraction of the travelled distance, with `gap_m` metres unused
-/// between them; a triplet belongs to a split only if all three frames lie inside it.
+/// val, then test, each a fraction of the travelled distance, with `gap_m` metres (at most
+/// a tenth of the route) unused between them; a triplet belongs to a split only if all three frames lie inside it.
 pub fn split(positions: &[Point3<f64>], config: &SplitConfig) -> Result<Splits> {
     let distance = travelled_distance(positions)?;
     let total = distance.last().copied().unwrap_or(0.0);
     let keyframes = keyframes_by_distance(positions, config.min_keyframe_distance)?;
     let train_end = total * (1.0 - config.val_fraction - config.test_fraction);
     let val_end = total * (1.0 - config.test_fraction);
-    let half_gap = config.gap_m / 2.0;
+    // Short drives keep all three splits: a gap is at most a tenth of the route.
+    let half_gap = config.gap_m.min(0.1 * total) / 2.0;
     let ranges = [
         (f64::NEG_INFINITY, train_end - half_gap),
         (train_end + half_gap, val_end - half_gap),

@@ -72,10 +72,9 @@ pub fn write_frame(dir: &Path, frame: &Frame) -> Result<()> {
     write_npy(&file("flow", "npy"), &[h, w, 2], &flow)?;
     write_gray(&file("mask", "png"), w, h, |i| if frame.moving.data[i] { 255 } else { 0 })?;
     write_gray(&file("status", "png"), w, h, |i| frame.status.data[i])?;
-    let c_img: Vec<f32> = frame.lighting_image.data.iter().flatten().copied().collect();
-    write_npy(&file("lighting_image", "npy"), &[h, w, 3], &c_img)?;
-    let c_lin: Vec<f32> = frame.lighting_linear.data.iter().flatten().copied().collect();
-    write_npy(&file("lighting_linear", "npy"), &[h, w, 3], &c_lin)?;
+    // The single-channel C* (what the network's C predicts); per-channel values stay in memory.
+    write_npy(&file("lighting_image", "npy"), &[h, w], &frame.lighting_image_scalar.data)?;
+    write_npy(&file("lighting_linear", "npy"), &[h, w], &frame.lighting_linear_scalar.data)?;
     Ok(())
 }
 

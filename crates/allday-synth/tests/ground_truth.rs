@@ -97,8 +97,9 @@ fn warping_with_true_depth_and_pose_reproduces_the_day_frame() {
 }
 
 /// Measured at seed 3, 160x96, frame 5 (fixed exposure, no noise): all valid pixels
-/// 0.0160 raw, 0.0036 after C*_lin; on the road ahead (bottom 40 %, where the headlights
-/// fall) 0.0252 raw, 0.0032 after C*_lin. By day the same warp leaves 0.0056. Scaling by C*_img gives ~1e-6: C*_img was computed by
+/// 0.0153 raw, 0.0036 after C*_lin (0.0040 with the single-channel C*_lin); on the road ahead
+/// (bottom 40 %, where the headlights fall) 0.0240 raw, 0.0030 after C*_lin. By day the same
+/// warp leaves 0.0035. Scaling by C*_img gives ~1e-6: C*_img was computed by
 /// this crate from its own flow and sampler, so this checks that `reconstruct` lands on the
 /// same coordinates.
 #[test]
@@ -117,14 +118,20 @@ fn at_night_the_lighting_change_explains_the_warp_error() {
     let by_image = |i: usize, c: usize, v: f32| v * t.lighting_image.data[i][c];
     // From the independently shaded linear ratio, applied in the linear domain through the response.
     let by_linear = |i: usize, c: usize, v: f32| response(inverse_response(v) * t.lighting_linear.data[i][c]);
+    // The single-channel C* the network's C stands for.
+    let by_scalar = |i: usize, _: usize, v: f32| response(inverse_response(v) * t.lighting_linear_scalar.data[i]);
     let road = H * 3 / 5..H;
     let (all_raw, all_lin) = (error(0..H, &raw), error(0..H, &by_linear));
     let (road_raw, road_lin) = (error(road.clone(), &raw), error(road.clone(), &by_linear));
     let all_img = error(0..H, &by_image);
-    eprintln!("night: all {all_raw:.5} -> C*_lin {all_lin:.5} (C*_img {all_img:.2e}); road {road_raw:.5} -> {road_lin:.5}");
+    let all_scalar = error(0..H, &by_scalar);
+    eprintln!(
+        "night: all {all_raw:.5} -> C*_lin {all_lin:.5}, scalar C*_lin {all_scalar:.5} (C*_img {all_img:.2e}); road {road_raw:.5} -> {road_lin:.5}"
+    );
     assert!(all_raw > 0.01, "night warp error {all_raw} should be large: the headlights move with the camera");
     assert!(road_raw > all_raw, "the error should concentrate on the lit road ({road_raw} vs {all_raw})");
     assert!(all_lin < 0.35 * all_raw && road_lin < 0.35 * road_raw, "C*_lin leaves {all_lin} / {road_lin}");
+    assert!(all_scalar < 0.5 * all_raw, "the scalar C*_lin leaves {all_scalar}");
     assert!(all_img < 1e-4, "reconstruct and the true flow disagree: {all_img}");
 }
 

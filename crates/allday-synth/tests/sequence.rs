@@ -141,6 +141,9 @@ fn written_sequences_read_back() {
     assert_eq!(depth, first.depth.data);
     let (fshape, _) = allday_geometry::npy::read_npy(&dir.join("flow").join(format!("{ts}.npy"))).unwrap();
     assert_eq!(fshape, vec![32, 48, 2]);
+    let (cshape, c) = allday_geometry::npy::read_npy(&dir.join("lighting_image").join(format!("{ts}.npy"))).unwrap();
+    assert_eq!(cshape, vec![32, 48]);
+    assert_eq!(c.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), first.lighting_image_scalar.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
     let rgb = image::open(dir.join("rgb").join(format!("{ts}.png"))).unwrap().to_rgb8();
     assert_eq!(rgb.dimensions(), (48, 32));
     let meta: toml::Table = std::fs::read_to_string(dir.join("sequence.toml")).unwrap().parse().unwrap();
