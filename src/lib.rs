@@ -14,6 +14,7 @@
 //! | [`flow`] | `allday-flow` | residual-flow sparsity loss, upsampling, colour rendering |
 //! | [`eval`] | `allday-eval` | depth metrics and the evaluation protocol |
 //! | [`nets`] | `allday-nets` | ResNet encoders, depth / pose decoders, MotionNet with flow and lighting heads |
+//! | [`synth`] | `allday-synth` | the synthetic all-day benchmark with exact depth, pose, flow and lighting change |
 //!
 //! ```
 //! use allday::{geometry, photometric};
@@ -38,3 +39,4 @@ pub use allday_lighting as lighting;
 pub use allday_nets as nets;
 pub use allday_ops as ops;
 pub use allday_photometric as photometric;
+pub use allday_synth as synth;

@@ -64,7 +64,10 @@ pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
     };
     let descr = field("'descr'")?;
     if !descr.starts_with("'<f4'") {
-        return Err(format_error(path, format!("dtype must be '<f4', header says {}", descr.split(',').next().unwrap_or(""))));
+        return Err(format_error(
+            path,
+            format!("dtype must be '<f4', header says {}", descr.split(',').next().unwrap_or("")),
+        ));
     }
     if !field("'fortran_order'")?.starts_with("False") {
         return Err(format_error(path, "Fortran-order arrays are not supported"));

@@ -31,7 +31,8 @@ fn flow_tile(frame: &Frame) -> RgbImage {
     let f = &frame.flow;
     let wheel = allday_flow::color_wheel();
     // Saturate at the 95th percentile of the magnitudes, so the motion field reads.
-    let mut magnitudes: Vec<f64> = f.data.iter().filter(|v| v[0].is_finite()).map(|v| v[0].hypot(v[1]) as f64).collect();
+    let mut magnitudes: Vec<f64> =
+        f.data.iter().filter(|v| v[0].is_finite()).map(|v| v[0].hypot(v[1]) as f64).collect();
     magnitudes.sort_by(f64::total_cmp);
     let max = magnitudes.get(magnitudes.len() * 95 / 100).copied().unwrap_or(1.0).max(0.5);
     RgbImage::from_fn(f.width as u32, f.height as u32, |x, y| {
@@ -101,7 +102,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let frame = sequence.frames().last().ok_or("no frames")?;
         let tiles = [rgb_tile(&frame), depth_tile(&frame), flow_tile(&frame), mask_tile(&frame), lighting_tile(&frame)];
         for (col, tile) in tiles.iter().enumerate() {
-            image::imageops::replace(&mut sheet, tile, (col as u32 * (w + gap)) as i64, (row as u32 * (h + gap)) as i64);
+            image::imageops::replace(
+                &mut sheet,
+                tile,
+                (col as u32 * (w + gap)) as i64,
+                (row as u32 * (h + gap)) as i64,
+            );
         }
         eprintln!(
             "{condition}: exposure {:.3} (time {:.1} ms, gain {:.2}), speed {:.1} m/s",

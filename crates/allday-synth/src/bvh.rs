@@ -156,7 +156,8 @@ fn sah_split(bounds: &[Aabb], slice: &mut [u32]) -> Option<usize> {
         if hi - lo < 1e-9 {
             continue;
         }
-        let bin_of = |i: u32| (((bounds[i as usize].centre()[axis] - lo) / (hi - lo) * BINS as f64) as usize).min(BINS - 1);
+        let bin_of =
+            |i: u32| (((bounds[i as usize].centre()[axis] - lo) / (hi - lo) * BINS as f64) as usize).min(BINS - 1);
         let mut bin_bounds = [Aabb::empty(); BINS];
         let mut bin_count = [0usize; BINS];
         for &i in slice.iter() {

@@ -39,10 +39,9 @@ impl Condition {
 impl std::str::FromStr for Condition {
     type Err = SynthError;
     fn from_str(s: &str) -> Result<Self> {
-        Condition::ALL
-            .into_iter()
-            .find(|c| c.name() == s)
-            .ok_or_else(|| SynthError::config("condition", format!("unknown condition {s:?} (expected day, dusk or night)")))
+        Condition::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
+            SynthError::config("condition", format!("unknown condition {s:?} (expected day, dusk or night)"))
+        })
     }
 }
 
@@ -324,7 +323,8 @@ mod tests {
         let c = SynthConfig { condition: Condition::Night, seed: 7, ..Default::default() };
         let back = SynthConfig::from_toml(&c.to_toml(), Path::new("x.toml")).unwrap();
         assert_eq!(back, c);
-        let partial = SynthConfig::from_toml("condition = \"dusk\"\n[speed]\nmax = 9.0\n", Path::new("p.toml")).unwrap();
+        let partial =
+            SynthConfig::from_toml("condition = \"dusk\"\n[speed]\nmax = 9.0\n", Path::new("p.toml")).unwrap();
         assert_eq!((partial.condition, partial.speed.max, partial.speed.min), (Condition::Dusk, 9.0, 3.0));
 
         let unknown = SynthConfig::from_toml("[speed]\nmaximum = 3.0\n", Path::new("u.toml")).unwrap_err().to_string();
@@ -335,7 +335,8 @@ mod tests {
         assert!(zero.contains("width"), "{zero}");
         let fast = SynthConfig { speed: SpeedConfig { max: 90.0, ..Default::default() }, ..Default::default() };
         assert!(fast.validate().unwrap_err().to_string().contains("speed.max"));
-        let inverted = SynthConfig { speed: SpeedConfig { min: 10.0, max: 5.0, ..Default::default() }, ..Default::default() };
+        let inverted =
+            SynthConfig { speed: SpeedConfig { min: 10.0, max: 5.0, ..Default::default() }, ..Default::default() };
         assert!(inverted.validate().unwrap_err().to_string().contains("speed.min"));
         assert!("night".parse::<Condition>().is_ok());
         assert!("evening".parse::<Condition>().unwrap_err().to_string().contains("evening"));

@@ -142,10 +142,11 @@ pub fn ego_headlights(world_from_camera: &Isometry3<f64>) -> [Emitter; 2] {
 pub fn lamps_near<'a>(street: &'a Street, camera: &Point3<f64>, reach: f64) -> impl Iterator<Item = Emitter> + 'a {
     let colour = street.lamp_colour;
     let camera = *camera;
-    street.lamps.iter().filter(move |l: &&Lamp| (l.position - camera).norm() < reach).map(move |l| Emitter::Lamp {
-        position: l.position,
-        intensity: colour * LAMP_INTENSITY,
-    })
+    street
+        .lamps
+        .iter()
+        .filter(move |l: &&Lamp| (l.position - camera).norm() < reach)
+        .map(move |l| Emitter::Lamp { position: l.position, intensity: colour * LAMP_INTENSITY })
 }
 
 impl Illumination {

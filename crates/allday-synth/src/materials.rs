@@ -115,11 +115,8 @@ fn facade(street: &Street, index: u16, condition: Condition, sp: &SurfacePoint) 
             let mortar_v = pulse(u + stagger, 0.225, 0.012, w);
             let mortar = 1.0 - (1.0 - mortar_h) * (1.0 - mortar_v);
             let k = keep(1.0 / 0.225, w);
-            let brick = if k > 0.0 {
-                (hash(((u + stagger) / 0.225).floor() as i64, row, seed) - 0.5) * 0.35 * k
-            } else {
-                0.0
-            };
+            let brick =
+                if k > 0.0 { (hash(((u + stagger) / 0.225).floor() as i64, row, seed) - 0.5) * 0.35 * k } else { 0.0 };
             let brick_colour = style.tint * (1.0 + 0.45 * large + 0.25 * fbm(u, v, seed ^ 0x36, 2.0, 5, w) + brick);
             brick_colour.lerp(Rgb([0.55, 0.53, 0.5]), mortar)
         }

@@ -146,7 +146,11 @@ impl Sequence {
         let vehicle_at = |t: f64| world.trajectory.pose(&world.street.route, t) * camera_from_vehicle;
         let frames = self
             .frames()
-            .map(|f| RecordedFrame { timestamp_us: f.timestamp_us, world_from_camera: f.world_from_camera, image: f.rgb })
+            .map(|f| RecordedFrame {
+                timestamp_us: f.timestamp_us,
+                world_from_camera: f.world_from_camera,
+                image: f.rgb,
+            })
             .collect();
         let vehicle_poses = sample_times(start, duration, POSE_RATE_HZ, 0)
             .map(|(timestamp_us, t)| PoseSample { timestamp_us, world_from_vehicle: vehicle_at(t) })
@@ -192,8 +196,15 @@ mod tests {
         // FORMAT.md §4 lists R of lms_front as computed by the SDK.
         let r = pose_from_xyzrpy(LMS_FRONT_EXTRINSICS).rotation.to_rotation_matrix();
         let sdk = Matrix3::new(
-            0.1132803527, 0.0078185274, -0.9935323006, 0.0040344851, 0.9999571737, 0.0083290905, 0.9935548725,
-            -0.0049519136, 0.1132439576,
+            0.1132803527,
+            0.0078185274,
+            -0.9935323006,
+            0.0040344851,
+            0.9999571737,
+            0.0083290905,
+            0.9935548725,
+            -0.0049519136,
+            0.1132439576,
         );
         assert!((r.matrix() - sdk).abs().max() < 1e-9, "{r}");
     }
@@ -211,7 +222,8 @@ mod tests {
         for (scan, pose) in rec.lidar.iter().zip(&rec.vehicle_poses) {
             // Scans are 3.111 ms after the pose samples; recompute the scanner pose at scan time.
             let t = (scan.timestamp_us - config.start_timestamp_us) as f64 * 1e-6;
-            let world_from_lidar = world.trajectory.pose(&world.street.route, t) * rec.camera_from_vehicle * rec.vehicle_from_lidar;
+            let world_from_lidar =
+                world.trajectory.pose(&world.street.route, t) * rec.camera_from_vehicle * rec.vehicle_from_lidar;
             let _ = pose;
             for p in &scan.points {
                 let w = world_from_lidar * Point3::new(p[0], p[1], 0.0);

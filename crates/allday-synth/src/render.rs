@@ -148,7 +148,15 @@ impl<'a> Scene<'a> {
             if t > t_min && t < limit {
                 let point = ray.origin + ray.dir * t;
                 limit = t;
-                best = Some(Hit { t, point, normal: Vector3::z(), kind: HitKind::Ground, u: point.x, v: point.y, cap: true });
+                best = Some(Hit {
+                    t,
+                    point,
+                    normal: Vector3::z(),
+                    kind: HitKind::Ground,
+                    u: point.x,
+                    v: point.y,
+                    cap: true,
+                });
             }
         }
         if let Some((i, h)) = street.bvh.nearest(&street.shapes, ray, t_min, limit) {
@@ -213,7 +221,11 @@ impl<'a> Scene<'a> {
             HitKind::Static(i) => Some(self.world.street.materials[i]),
             HitKind::Car { car, part } => {
                 let c = &self.cars[car];
-                Some(Material::Car { part: c.shapes[part].1, colour: c.colour, lit: self.world.config.condition.lights_on() })
+                Some(Material::Car {
+                    part: c.shapes[part].1,
+                    colour: c.colour,
+                    lit: self.world.config.condition.lights_on(),
+                })
             }
         }
     }

@@ -3,11 +3,11 @@
 //! change C*.
 
 use crate::color::{Rgb, response};
+use crate::config::SynthConfig;
 use crate::error::Result;
 use crate::render::{PixelSample, Scene, sample_pixel};
-use crate::sensor::{Exposure, NoiseModel, add_bloom, gaussian_blur, converged_exposure, next_exposure, vignetting};
+use crate::sensor::{Exposure, NoiseModel, add_bloom, converged_exposure, gaussian_blur, next_exposure, vignetting};
 use crate::world::World;
-use crate::config::SynthConfig;
 use allday_geometry::Intrinsics;
 use allday_ops::SeededRng;
 use nalgebra::{Isometry3, Point3};
@@ -181,10 +181,8 @@ impl Iterator for Frames<'_> {
 
 fn render_radiance(scene: &Scene, k: &Intrinsics) -> Vec<PixelSample> {
     let w = k.width;
-    let mut out = vec![
-        PixelSample { hit: None, surface: Default::default(), radiance: Rgb::BLACK };
-        k.width * k.height
-    ];
+    let mut out =
+        vec![PixelSample { hit: None, surface: Default::default(), radiance: Rgb::BLACK }; k.width * k.height];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, px) in row.iter_mut().enumerate() {
             *px = sample_pixel(scene, k, x, y);
@@ -213,7 +211,7 @@ fn render<'a>(world: &'a World, index: usize, previous: Option<&Rendered>) -> Re
         let wanted = 1 + (speed * exposure.time / 0.02).floor() as usize;
         let cap = config.motion_blur.subframes;
         subframes = wanted.min(cap);
-        if subframes % 2 == 0 {
+        if subframes.is_multiple_of(2) {
             subframes = if subframes < cap { subframes + 1 } else { subframes - 1 };
         }
     }
@@ -223,7 +221,8 @@ fn render<'a>(world: &'a World, index: usize, previous: Option<&Rendered>) -> Re
         let mut acc = vec![Rgb::BLACK; centre.len()];
         for j in 0..subframes {
             let offset = exposure.time * ((j as f64 + 0.5) / subframes as f64 - 0.5);
-            let sub = if j == subframes / 2 { None } else { Some(render_radiance(&Scene::at(world, time + offset), k)) };
+            let sub =
+                if j == subframes / 2 { None } else { Some(render_radiance(&Scene::at(world, time + offset), k)) };
             for (i, a) in acc.iter_mut().enumerate() {
                 *a += sub.as_ref().map_or(centre[i], |s| s[i].radiance);
             }
@@ -390,12 +389,11 @@ fn mark_mixed(truth: &mut [PixelTruth], w: usize, h: usize) {
             right || down
         })
         .collect();
-    for i in 0..w * h {
+    for (i, t) in truth.iter_mut().enumerate() {
         let (x, y) = (i % w, i / w);
         let near = (y.saturating_sub(1)..(y + 2).min(h))
             .any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| edge[yy * w + xx]));
-        if near && truth[i].status & status::SKY == 0 {
-            let t = &mut truth[i];
+        if near && t.status & status::SKY == 0 {
             t.status |= status::MIXED;
             t.c_img = [f32::NAN; 3];
             t.c_lin = [f32::NAN; 3];

@@ -114,10 +114,9 @@ impl Shape {
                 let e = Vector3::new(ex, ey, half.z);
                 Aabb { min: centre - e, max: centre + e }
             }
-            Shape::Cylinder { base, radius, height } => Aabb {
-                min: base - Vector3::new(radius, radius, 0.0),
-                max: base + Vector3::new(radius, radius, height),
-            },
+            Shape::Cylinder { base, radius, height } => {
+                Aabb { min: base - Vector3::new(radius, radius, 0.0), max: base + Vector3::new(radius, radius, height) }
+            }
         }
     }
 
@@ -166,7 +165,8 @@ impl Shape {
                 let sign = if local[axis] > 0.0 { 1.0 } else { -1.0 };
                 let mut n_local = Vector3::zeros();
                 n_local[axis] = sign;
-                let normal = Vector3::new(cos * n_local.x - sin * n_local.y, sin * n_local.x + cos * n_local.y, n_local.z);
+                let normal =
+                    Vector3::new(cos * n_local.x - sin * n_local.y, sin * n_local.x + cos * n_local.y, n_local.z);
                 let world_z = centre.z + local.z;
                 let (u, v) = match axis {
                     0 => (local.y * sign, world_z),

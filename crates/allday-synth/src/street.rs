@@ -214,7 +214,13 @@ impl Street {
             move |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64()
         };
         let mut u = stream(2);
-        let mut b = Builder { route: &route, shapes: Vec::new(), materials: Vec::new(), objects: Vec::new(), object: GROUND_ID };
+        let mut b = Builder {
+            route: &route,
+            shapes: Vec::new(),
+            materials: Vec::new(),
+            objects: Vec::new(),
+            object: GROUND_ID,
+        };
         let mut buildings = Vec::new();
         let mut lamps = Vec::new();
         let lamp_colour = if u(0.0, 1.0) < 0.6 { Rgb([1.0, 0.62, 0.28]) } else { Rgb([0.92, 0.95, 1.0]) };
@@ -227,8 +233,13 @@ impl Street {
             // Kerb + pavement in 3 m chunks (slightly overlapping so curves have no gaps).
             let mut s = s_from;
             while s < s_to {
-                b.route_box(s + 1.5, side * (KERB_OFFSET + pavement / 2.0), 0.0,
-                            Vector3::new(3.06, pavement, KERB_HEIGHT), Material::Pavement);
+                b.route_box(
+                    s + 1.5,
+                    side * (KERB_OFFSET + pavement / 2.0),
+                    0.0,
+                    Vector3::new(3.06, pavement, KERB_HEIGHT),
+                    Material::Pavement,
+                );
                 s += 3.0;
             }
             // Buildings with set-backs, gaps and varied heights.
@@ -267,8 +278,13 @@ impl Street {
                 buildings.push(style);
                 b.next_object();
                 let index = (buildings.len() - 1) as u16;
-                b.route_box(s + width / 2.0, side * (front + setback + depth / 2.0), 0.0,
-                            Vector3::new(width, depth, height), Material::Facade(index));
+                b.route_box(
+                    s + width / 2.0,
+                    side * (front + setback + depth / 2.0),
+                    0.0,
+                    Vector3::new(width, depth, height),
+                    Material::Facade(index),
+                );
                 s += width + if u(0.0, 1.0) < 0.7 { 0.0 } else { u(1.0, 4.0) };
             }
             // Street lamps every 20-35 m, on this side.

@@ -52,8 +52,10 @@ fn every_condition_renders_the_same_street_and_drive() {
     for (d, n) in day.iter().zip(&night) {
         assert_eq!(d.depth.data, n.depth.data);
         assert_eq!(d.world_from_camera, n.world_from_camera);
-        assert_eq!(d.flow.data.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                   n.flow.data.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>());
+        assert_eq!(
+            d.flow.data.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            n.flow.data.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
         let mean = |f: &Frame| f.clean.data.iter().flatten().sum::<f32>() / (3 * f.clean.data.len()) as f32;
         assert!(mean(d) > mean(n) + 0.05, "night should be darker: {} vs {}", mean(d), mean(n));
     }
@@ -111,7 +113,10 @@ fn bad_configuration_is_refused_with_the_key_named() {
     check(SynthConfig { width: 0, ..Default::default() }, "width");
     check(SynthConfig { frames: 0, ..Default::default() }, "frames");
     check(SynthConfig { speed: SpeedConfig { max: 120.0, ..Default::default() }, ..Default::default() }, "speed.max");
-    check(SynthConfig { speed: SpeedConfig { min: f64::NAN, ..Default::default() }, ..Default::default() }, "speed.min");
+    check(
+        SynthConfig { speed: SpeedConfig { min: f64::NAN, ..Default::default() }, ..Default::default() },
+        "speed.min",
+    );
     check(SynthConfig { frame_rate: 0.0, ..Default::default() }, "frame_rate");
     let unknown = SynthConfig::from_toml("condition = \"twilight\"", std::path::Path::new("synth.toml")).unwrap_err();
     assert!(unknown.to_string().contains("twilight") && unknown.to_string().contains("synth.toml"), "{unknown}");
@@ -143,7 +148,10 @@ fn written_sequences_read_back() {
     assert_eq!(fshape, vec![32, 48, 2]);
     let (cshape, c) = allday_geometry::npy::read_npy(&dir.join("lighting_image").join(format!("{ts}.npy"))).unwrap();
     assert_eq!(cshape, vec![32, 48]);
-    assert_eq!(c.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), first.lighting_image_scalar.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+    assert_eq!(
+        c.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        first.lighting_image_scalar.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
     let rgb = image::open(dir.join("rgb").join(format!("{ts}.png"))).unwrap().to_rgb8();
     assert_eq!(rgb.dimensions(), (48, 32));
     let meta: toml::Table = std::fs::read_to_string(dir.join("sequence.toml")).unwrap().parse().unwrap();
@@ -158,7 +166,10 @@ fn written_sequences_read_back() {
         let text = std::fs::read_to_string(dir.join("splits").join(name)).unwrap();
         for l in text.lines() {
             let t: Vec<u64> = l.split_whitespace().map(|v| v.parse().unwrap()).collect();
-            assert!(t.len() == 3 && t.iter().all(|x| timestamps.contains(x)) && t[0] < t[1] && t[1] < t[2], "{name}: {l}");
+            assert!(
+                t.len() == 3 && t.iter().all(|x| timestamps.contains(x)) && t[0] < t[1] && t[1] < t[2],
+                "{name}: {l}"
+            );
         }
     }
     std::fs::remove_dir_all(&dir).unwrap();
@@ -166,7 +177,8 @@ fn written_sequences_read_back() {
 
 #[test]
 fn a_longer_sequence_starts_with_the_shorter_one() {
-    let short = SynthConfig { width: 48, height: 32, frames: 3, condition: Condition::Night, seed: 21, ..Default::default() };
+    let short =
+        SynthConfig { width: 48, height: 32, frames: 3, condition: Condition::Night, seed: 21, ..Default::default() };
     let long = SynthConfig { frames: 40, ..short.clone() };
     let a = render(&short);
     let b: Vec<Frame> = Sequence::new(&long).unwrap().frames().take(3).collect();
