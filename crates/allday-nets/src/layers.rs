@@ -24,6 +24,8 @@ pub enum ConvInit {
     Default,
     /// All zero (weight and bias): the last layer of a head that must start as a no-op.
     Zero,
+    /// Kaiming normal over the fan-in times a scale, zero bias (Neighbor2Neighbor's UNet: 0.1).
+    KaimingFanIn(f64),
 }
 
 impl Conv {
@@ -45,6 +47,7 @@ impl Conv {
             ConvInit::Kaiming => (InitKind::KaimingNormalFanOut, InitKind::Const(0.0)),
             ConvInit::Default => (InitKind::PytorchDefault { fan_in }, InitKind::PytorchDefault { fan_in }),
             ConvInit::Zero => (InitKind::Const(0.0), InitKind::Const(0.0)),
+            ConvInit::KaimingFanIn(scale) => (InitKind::KaimingNormalFanIn { scale }, InitKind::Const(0.0)),
         };
         let weight = b.get(&[cout, cin, k, k], "weight", w_init)?;
         let bias = if bias { Some(b.get(&[cout], "bias", b_init)?) } else { None };
@@ -55,6 +58,12 @@ impl Conv {
     fn reflecting(mut self, padding: usize) -> Self {
         self.spec = ConvSpec::reflect(padding);
         self
+    }
+
+    /// The same layer with its tensors detached from the parameters: a frozen copy whose
+    /// outputs never track gradients (and whose convolutions keep nothing for a backward).
+    pub fn detached(&self) -> Self {
+        Conv { weight: self.weight.detach(), bias: self.bias.as_ref().map(Tensor::detach), spec: self.spec }
     }
 
     /// Applies the convolution.

@@ -25,6 +25,13 @@ pub enum InitKind {
         /// The layer's fan-in (`in_channels * k * k`).
         fan_in: usize,
     },
+    /// Kaiming normal over the fan-in (`dims[1] * k * k`, PyTorch's rule for both
+    /// `Conv2d` and `ConvTranspose2d` weights), times `scale`: std `scale * sqrt(2 / fan_in)`
+    /// (Neighbor2Neighbor's UNet uses scale 0.1).
+    KaimingNormalFanIn {
+        /// Multiplies the standard deviation.
+        scale: f64,
+    },
     /// A constant (batch-norm weights 1, biases 0, running statistics 0 and 1, and the
     /// zero-initialised last layers of the flow and lighting heads).
     Const(f64),
@@ -128,6 +135,10 @@ impl Params {
                 InitKind::KaimingNormalFanOut => {
                     let fan_out = dims[0] * dims[2..].iter().product::<usize>();
                     rng.normal(dims.as_slice(), 0.0, (2.0 / fan_out as f64).sqrt(), DType::F32, &self.device)?
+                }
+                InitKind::KaimingNormalFanIn { scale } => {
+                    let fan_in = dims.get(1).copied().unwrap_or(1) * dims[2..].iter().product::<usize>();
+                    rng.normal(dims.as_slice(), 0.0, scale * (2.0 / fan_in.max(1) as f64).sqrt(), DType::F32, &self.device)?
                 }
                 InitKind::PytorchDefault { fan_in } => {
                     let b = 1.0 / (fan_in.max(1) as f64).sqrt();

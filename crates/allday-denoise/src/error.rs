@@ -1,0 +1,46 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+/// Errors of `allday-denoise`.
+#[derive(Debug, thiserror::Error)]
+pub enum DenoiseError {
+    /// A bad argument or configuration value; the message names it.
+    #[error("`{arg}`: {reason}")]
+    Invalid {
+        /// The argument or configuration key.
+        arg: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A file that cannot be read or written.
+    #[error("{path}: {reason}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// An error from the network crate (parameters, checkpoints).
+    #[error(transparent)]
+    Nets(#[from] allday_nets::NetsError),
+    /// An error from an `allday-ops` kernel.
+    #[error(transparent)]
+    Ops(#[from] allday_ops::OpsError),
+    /// An error raised by candle.
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+}
+
+impl DenoiseError {
+    pub(crate) fn invalid(arg: &'static str, reason: impl Into<String>) -> Self {
+        DenoiseError::Invalid { arg, reason: reason.into() }
+    }
+
+    pub(crate) fn file(path: &std::path::Path, reason: impl std::fmt::Display) -> Self {
+        DenoiseError::File { path: path.to_path_buf(), reason: reason.to_string() }
+    }
+}
+
+/// `Result` with [`DenoiseError`].
+pub type Result<T> = std::result::Result<T, DenoiseError>;

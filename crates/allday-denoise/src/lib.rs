@@ -1,0 +1,18 @@
+#![doc = include_str!("../README.md")]
+
+mod error;
+pub mod image;
+pub mod infer;
+pub mod loss;
+pub mod quality;
+pub mod subsample;
+pub mod train;
+pub mod unet;
+
+pub use error::{DenoiseError, Result};
+pub use image::Image;
+pub use infer::Denoiser;
+pub use loss::{N2nLoss, n2n_loss};
+pub use subsample::{NeighbourChoice, PAIRS};
+pub use train::{Noise, StepLog, TrainConfig, Trainer};
+pub use unet::Unet;
