@@ -14,6 +14,7 @@
 //! | [`flow`] | `allday-flow` | residual-flow sparsity loss, upsampling, colour rendering |
 //! | [`eval`] | `allday-eval` | depth metrics and the evaluation protocol |
 //! | [`nets`] | `allday-nets` | ResNet encoders, depth / pose decoders, MotionNet with flow and lighting heads |
+//! | [`denoise`] | `allday-denoise` | Neighbor2Neighbor denoising of the loss images (training and frozen inference) |
 //! | [`synth`] | `allday-synth` | the synthetic all-day benchmark with exact depth, pose, flow and lighting change |
 //!
 //! ```
@@ -32,6 +33,9 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod config;
+
+pub use allday_denoise as denoise;
 pub use allday_eval as eval;
 pub use allday_flow as flow;
 pub use allday_geometry as geometry;

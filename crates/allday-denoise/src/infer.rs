@@ -162,3 +162,54 @@ mod tests {
         assert_eq!(reflect_indices(1, 3), vec![0, 0, 0, 0]);
     }
 }
+
+/// Denoises every PNG / JPEG of `input` into `output` (same file names, PNG), `batch`
+/// images of one size at a time; files already in `output` are kept, so an interrupted
+/// run resumes and a dataset's denoised frames are computed once and cached. Returns the
+/// number of images written.
+pub fn denoise_folder(
+    denoiser: &Denoiser,
+    input: &std::path::Path,
+    output: &std::path::Path,
+    batch: usize,
+    device: &candle_core::Device,
+) -> Result<usize> {
+    if batch == 0 {
+        return Err(DenoiseError::invalid("batch", "must be at least 1"));
+    }
+    std::fs::create_dir_all(output).map_err(|e| DenoiseError::file(output, e))?;
+    let entries = std::fs::read_dir(input).map_err(|e| DenoiseError::file(input, e))?;
+    let mut todo: Vec<std::path::PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+        })
+        .filter(|p| !output.join(p.with_extension("png").file_name().unwrap_or_default()).exists())
+        .collect();
+    todo.sort();
+    let mut written = 0;
+    for chunk in todo.chunks(batch) {
+        let images = chunk.iter().map(|p| crate::image::Image::open(p)).collect::<Result<Vec<_>>>()?;
+        // Images of one size go through the network together.
+        let mut groups: Vec<(usize, usize, Vec<usize>)> = Vec::new();
+        for (i, img) in images.iter().enumerate() {
+            match groups.iter_mut().find(|g| (g.0, g.1) == (img.width, img.height)) {
+                Some(g) => g.2.push(i),
+                None => groups.push((img.width, img.height, vec![i])),
+            }
+        }
+        for (_, _, members) in groups {
+            let tensors = members.iter().map(|&i| images[i].to_tensor(device)).collect::<Result<Vec<_>>>()?;
+            let out = denoiser.denoise(&Tensor::cat(&tensors, 0)?)?;
+            for (k, &i) in members.iter().enumerate() {
+                let name = chunk[i].with_extension("png");
+                let path = output.join(name.file_name().unwrap_or_default());
+                crate::image::Image::from_tensor(&out, k)?.save_png(&path)?;
+                written += 1;
+            }
+        }
+    }
+    Ok(written)
+}

@@ -11,7 +11,7 @@ pub mod unet;
 
 pub use error::{DenoiseError, Result};
 pub use image::Image;
-pub use infer::Denoiser;
+pub use infer::{Denoiser, denoise_folder};
 pub use loss::{N2nLoss, n2n_loss};
 pub use subsample::{NeighbourChoice, PAIRS};
 pub use train::{Noise, StepLog, TrainConfig, Trainer};

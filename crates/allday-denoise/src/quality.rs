@@ -42,13 +42,21 @@ fn separable(plane: &[f64], w: usize, h: usize, kernel: &[f64]) -> Vec<f64> {
     let mut tmp = vec![0.0; w * h];
     tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, out) in row.iter_mut().enumerate() {
-            *out = kernel.iter().enumerate().map(|(k, v)| v * plane[y * w + (x as isize + k as isize - r).clamp(0, w as isize - 1) as usize]).sum();
+            *out = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, v)| v * plane[y * w + (x as isize + k as isize - r).clamp(0, w as isize - 1) as usize])
+                .sum();
         }
     });
     let mut out = vec![0.0; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, o) in row.iter_mut().enumerate() {
-            *o = kernel.iter().enumerate().map(|(k, v)| v * tmp[(y as isize + k as isize - r).clamp(0, h as isize - 1) as usize * w + x]).sum();
+            *o = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, v)| v * tmp[(y as isize + k as isize - r).clamp(0, h as isize - 1) as usize * w + x])
+                .sum();
         }
     });
     out
@@ -94,7 +102,8 @@ pub fn gaussian_blur(img: &Image, sigma: f64) -> Image {
     }
     let kernel = gaussian_kernel(sigma);
     let planes: Vec<Vec<f64>> = (0..3).map(|c| separable(&channel(img, c), img.width, img.height, &kernel)).collect();
-    let pixels = (0..img.pixels.len()).map(|i| [planes[0][i] as f32, planes[1][i] as f32, planes[2][i] as f32]).collect();
+    let pixels =
+        (0..img.pixels.len()).map(|i| [planes[0][i] as f32, planes[1][i] as f32, planes[2][i] as f32]).collect();
     Image { width: img.width, height: img.height, pixels }
 }
 
@@ -104,7 +113,9 @@ pub fn bilateral(img: &Image, sigma_space: f64, sigma_range: f64) -> Image {
     let (w, h) = (img.width, img.height);
     let r = (2.0 * sigma_space).ceil() as isize;
     let spatial: Vec<f32> = (-r..=r)
-        .flat_map(|dy| (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f64) / (2.0 * sigma_space * sigma_space)).exp() as f32))
+        .flat_map(|dy| {
+            (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f64) / (2.0 * sigma_space * sigma_space)).exp() as f32)
+        })
         .collect();
     let inv_range = (1.0 / (2.0 * sigma_range * sigma_range)) as f32;
     let mut pixels = vec![[0f32; 3]; w * h];
@@ -136,7 +147,8 @@ mod tests {
     use super::*;
 
     fn ramp(w: usize, h: usize) -> Image {
-        Image::new(w, h, (0..w * h).map(|i| [(i % w) as f32 / w as f32, (i / w) as f32 / h as f32, 0.5]).collect()).unwrap()
+        Image::new(w, h, (0..w * h).map(|i| [(i % w) as f32 / w as f32, (i / w) as f32 / h as f32, 0.5]).collect())
+            .unwrap()
     }
 
     #[test]

@@ -77,7 +77,8 @@ impl NeighbourChoice {
             .reshape((b, c, self.rows, self.cols, 4))?
             .contiguous()?;
         let pick = |which: usize| -> Result<Tensor> {
-            let index = self.slot_index(which, y.device())?.broadcast_as((b, c, self.rows, self.cols, 1))?.contiguous()?;
+            let index =
+                self.slot_index(which, y.device())?.broadcast_as((b, c, self.rows, self.cols, 1))?.contiguous()?;
             Ok(cells.gather(&index, 4)?.squeeze(4)?)
         };
         Ok((pick(0)?, pick(1)?))

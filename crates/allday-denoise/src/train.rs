@@ -67,7 +67,10 @@ impl TrainConfig {
             return Err(DenoiseError::invalid("crop", format!("must be a positive multiple of 64, got {}", self.crop)));
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return Err(DenoiseError::invalid("learning_rate", format!("must be positive, got {}", self.learning_rate)));
+            return Err(DenoiseError::invalid(
+                "learning_rate",
+                format!("must be positive, got {}", self.learning_rate),
+            ));
         }
         if !(self.gamma_max.is_finite() && self.gamma_max >= 0.0) {
             return Err(DenoiseError::invalid("gamma_max", format!("must be >= 0, got {}", self.gamma_max)));
@@ -77,7 +80,8 @@ impl TrainConfig {
 
     /// The learning rate at `step` (0-based): halved at each of 20, 40, 60, 80 % of the steps.
     pub fn learning_rate_at(&self, step: usize) -> f64 {
-        let halvings = [0.2, 0.4, 0.6, 0.8].iter().filter(|&&m| step >= (m * self.steps as f64).round() as usize).count();
+        let halvings =
+            [0.2, 0.4, 0.6, 0.8].iter().filter(|&&m| step >= (m * self.steps as f64).round() as usize).count();
         self.learning_rate * 0.5f64.powi(halvings as i32)
     }
 

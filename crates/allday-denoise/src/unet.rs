@@ -138,7 +138,11 @@ impl Unet {
         let net = Self::build(device, N2N_INIT_SCALE)?;
         let file = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| DenoiseError::file(path, e))?;
         let prefixed = file.keys().any(|k| k.starts_with("module."));
-        net.params.load_from(path, |k| Some(if prefixed { format!("module.{k}") } else { k.to_string() }), |_, t, _| Ok(t))?;
+        net.params.load_from(
+            path,
+            |k| Some(if prefixed { format!("module.{k}") } else { k.to_string() }),
+            |_, t, _| Ok(t),
+        )?;
         Ok(net)
     }
 
@@ -165,14 +169,16 @@ impl Unet {
 
     /// Runs the network on `[B,3,H,W]` with H and W multiples of [`SIDE_MULTIPLE`].
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (_, c, h, w) = x.dims4().map_err(|_| DenoiseError::invalid("x", format!("must be [B,3,H,W], got {:?}", x.dims())))?;
+        let (_, c, h, w) =
+            x.dims4().map_err(|_| DenoiseError::invalid("x", format!("must be [B,3,H,W], got {:?}", x.dims())))?;
         if c != 3 || h % SIDE_MULTIPLE != 0 || w % SIDE_MULTIPLE != 0 || h == 0 || w == 0 {
             return Err(DenoiseError::invalid(
                 "x",
                 format!("must be [B,3,H,W] with H, W positive multiples of {SIDE_MULTIPLE}, got {:?}", x.dims()),
             ));
         }
-        let pool = |t: &Tensor| -> Result<Tensor> { Ok(max_pool2d(t, MaxPool2d { kernel: 2, stride: 2, padding: 0 })?) };
+        let pool =
+            |t: &Tensor| -> Result<Tensor> { Ok(max_pool2d(t, MaxPool2d { kernel: 2, stride: 2, padding: 0 })?) };
         let mut skips = vec![x.clone()];
         let mut t = leaky(&self.enc[0].forward(x)?)?;
         t = pool(&leaky(&self.enc[1].forward(&t)?)?)?;

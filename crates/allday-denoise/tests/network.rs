@@ -90,10 +90,13 @@ fn a_short_training_run_lowers_the_loss_and_checkpoints_round_trip() {
     let images = noisy_images(3);
     let net = Unet::initialised_scaled(1, 1.0, &dev).unwrap();
     // The loss on a fixed batch with a fixed neighbour choice, before and after training.
-    let fixed: Vec<Tensor> = images.iter().map(|i| {
-        let crop = Image::new(64, 64, i.crop(32, 0, 64, false, false)).unwrap();
-        crop.to_tensor(&dev).unwrap()
-    }).collect();
+    let fixed: Vec<Tensor> = images
+        .iter()
+        .map(|i| {
+            let crop = Image::new(64, 64, i.crop(32, 0, 64, false, false)).unwrap();
+            crop.to_tensor(&dev).unwrap()
+        })
+        .collect();
     let fixed = Tensor::cat(&fixed, 0).unwrap();
     let eval = |net: &Unet| allday_denoise::n2n_loss(net, &fixed, 1.0, &mut SeededRng::new(77)).unwrap().reconstruction;
     let before = eval(&net);

@@ -138,7 +138,13 @@ impl Params {
                 }
                 InitKind::KaimingNormalFanIn { scale } => {
                     let fan_in = dims.get(1).copied().unwrap_or(1) * dims[2..].iter().product::<usize>();
-                    rng.normal(dims.as_slice(), 0.0, scale * (2.0 / fan_in.max(1) as f64).sqrt(), DType::F32, &self.device)?
+                    rng.normal(
+                        dims.as_slice(),
+                        0.0,
+                        scale * (2.0 / fan_in.max(1) as f64).sqrt(),
+                        DType::F32,
+                        &self.device,
+                    )?
                 }
                 InitKind::PytorchDefault { fan_in } => {
                     let b = 1.0 / (fan_in.max(1) as f64).sqrt();

@@ -1,0 +1,463 @@
+//! The trainer's configuration: one TOML file with every hyper-parameter, defaults from the
+//! paper's supplementary ("Training"), presets for the paper's variants, and errors that
+//! name the file, key and line.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A configuration error, naming where the problem is.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "{}{}{}{reason}",
+    origin.as_ref().map(|p| format!("{}: ", p.display())).unwrap_or_default(),
+    line.map(|l| format!("line {l}: ")).unwrap_or_default(),
+    if key.is_empty() { String::new() } else { format!("`{key}`: ") }
+)]
+pub struct ConfigError {
+    /// The file, when the configuration came from one.
+    pub origin: Option<PathBuf>,
+    /// 1-based line of the key in the file, when known.
+    pub line: Option<usize>,
+    /// Dotted key, e.g. `data.width`.
+    pub key: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+/// The lighting-change repair.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LightingMode {
+    /// No lighting transform (Monodepth2's loss).
+    Off,
+    /// Per-pixel contrast only.
+    ScaleOnly,
+    /// Per-pixel contrast and brightness (the paper's model).
+    Affine,
+}
+
+/// Where training data comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DataSource {
+    /// Sequences written by `allday-synth` under `data.path`.
+    Synth,
+    /// Prepared Oxford RobotCar data under `data.path`.
+    Robotcar,
+    /// A user's folder of image sequences with intrinsics (docs/data-formats.md).
+    Folder,
+}
+
+/// The networks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// `resnet18` or `resnet50`.
+    pub encoder: String,
+    /// Output scales of the depth decoder used by the loss.
+    pub scales: usize,
+    /// Nearest depth, metres.
+    pub min_depth: f64,
+    /// Furthest depth, metres.
+    pub max_depth: f64,
+}
+
+/// The three repairs of the photometric loss, and auto-masking.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RepairConfig {
+    /// Lighting-change transform.
+    pub lighting: LightingMode,
+    /// Residual flow added to the rigid reprojection.
+    pub residual_flow: bool,
+    /// Denoise the loss images with a frozen Neighbor2Neighbor model.
+    pub denoising: bool,
+    /// Denoiser checkpoint; empty: train one on the training frames first and cache it.
+    pub denoiser: PathBuf,
+    /// Monodepth2's auto-masking of pixels that do not move.
+    pub auto_masking: bool,
+}
+
+/// Loss weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossConfig {
+    /// Weight of SSIM against L1 in the photometric error.
+    pub ssim_weight: f64,
+    /// lambda_g: edge-aware smoothness weight.
+    pub smoothness: f64,
+    /// lambda_r: residual-flow sparsity weight.
+    pub sparsity: f64,
+}
+
+/// Optimiser and schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimConfig {
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Adam betas.
+    pub betas: [f64; 2],
+    /// Training epochs.
+    pub epochs: usize,
+    /// The learning rate is multiplied by `decay_factor` from this epoch on (0-based).
+    pub decay_epoch: usize,
+    /// Step-decay factor.
+    pub decay_factor: f64,
+}
+
+/// Training data.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// Dataset kind.
+    pub source: DataSource,
+    /// Dataset folder.
+    pub path: PathBuf,
+    /// Frame offsets of a sample; the target is 0.
+    pub frames: Vec<i32>,
+    /// Distance in raw frames between the target and a source (1 or 2).
+    pub stride: usize,
+    /// Network input width (a multiple of 32).
+    pub width: usize,
+    /// Network input height (a multiple of 32).
+    pub height: usize,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Monodepth2's colour jitter (p = 0.5) on the network inputs.
+    pub color_jitter: bool,
+    /// Horizontal flips (p = 0.5).
+    pub flip: bool,
+}
+
+/// Running, logging and checkpointing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Output folder of the run.
+    pub dir: PathBuf,
+    /// Steps between log lines.
+    pub log_every: usize,
+    /// Steps between checkpoints.
+    pub checkpoint_every: usize,
+    /// Checkpoints kept (besides the best).
+    pub keep_last: usize,
+    /// Stop after this many steps (0: run all epochs).
+    pub max_steps: usize,
+    /// Stop after this many minutes (0: no limit).
+    pub max_minutes: f64,
+    /// Non-finite steps in a row that stop the run.
+    pub nan_patience: usize,
+}
+
+/// The whole configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// The preset the file starts from (`baseline`, `nit`, `nit-dn`, `full`, and their
+    /// `-cpu` variants); keys in the file override it.
+    pub preset: String,
+    /// Seed of initialisation, sampling, augmentation and noise.
+    pub seed: u64,
+    /// Networks.
+    pub model: ModelConfig,
+    /// Repairs.
+    pub repairs: RepairConfig,
+    /// Loss weights.
+    pub loss: LossConfig,
+    /// Optimiser.
+    pub optim: OptimConfig,
+    /// Data.
+    pub data: DataConfig,
+    /// Run control.
+    pub run: RunConfig,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig { encoder: "resnet18".into(), scales: 4, min_depth: 0.1, max_depth: 100.0 }
+    }
+}
+
+impl Default for RepairConfig {
+    fn default() -> Self {
+        RepairConfig {
+            lighting: LightingMode::Affine,
+            residual_flow: true,
+            denoising: true,
+            denoiser: PathBuf::new(),
+            auto_masking: true,
+        }
+    }
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        LossConfig { ssim_weight: 0.85, smoothness: 1e-3, sparsity: 1e-3 }
+    }
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        // 15 epochs as the paper; Monodepth2 decays x0.1 at 3/4 of training (15 of 20), so here at 10 of 15.
+        OptimConfig { learning_rate: 1e-4, betas: [0.9, 0.99], epochs: 15, decay_epoch: 10, decay_factor: 0.1 }
+    }
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        DataConfig {
+            source: DataSource::Synth,
+            path: PathBuf::from("runs/data/synth"),
+            frames: vec![-1, 0, 1],
+            stride: 1,
+            width: 640,
+            height: 384,
+            batch_size: 8,
+            color_jitter: true,
+            flip: true,
+        }
+    }
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            dir: PathBuf::from("runs/train"),
+            log_every: 10,
+            checkpoint_every: 500,
+            keep_last: 3,
+            max_steps: 0,
+            max_minutes: 0.0,
+            nan_patience: 5,
+        }
+    }
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            preset: "full".into(),
+            seed: 0,
+            model: ModelConfig::default(),
+            repairs: RepairConfig::default(),
+            loss: LossConfig::default(),
+            optim: OptimConfig::default(),
+            data: DataConfig::default(),
+            run: RunConfig::default(),
+        }
+    }
+}
+
+/// The names of the presets.
+pub const PRESETS: [&str; 8] =
+    ["baseline", "nit", "nit-dn", "full", "baseline-cpu", "nit-cpu", "nit-dn-cpu", "full-cpu"];
+
+impl Config {
+    /// A preset: `baseline` (plain Monodepth2), `nit` (+ lighting), `nit-dn` (+ denoising),
+    /// `full` (+ residual flow); `-cpu` variants train at 192x96, batch 4.
+    pub fn preset(name: &str) -> Result<Config, ConfigError> {
+        let (base, cpu) = match name.strip_suffix("-cpu") {
+            Some(b) => (b, true),
+            None => (name, false),
+        };
+        let mut c = Config { preset: name.to_string(), ..Config::default() };
+        let r = &mut c.repairs;
+        match base {
+            "baseline" => (r.lighting, r.residual_flow, r.denoising) = (LightingMode::Off, false, false),
+            "nit" => (r.lighting, r.residual_flow, r.denoising) = (LightingMode::Affine, false, false),
+            "nit-dn" => (r.lighting, r.residual_flow, r.denoising) = (LightingMode::Affine, false, true),
+            "full" => (r.lighting, r.residual_flow, r.denoising) = (LightingMode::Affine, true, true),
+            _ => {
+                return Err(ConfigError {
+                    origin: None,
+                    line: None,
+                    key: "preset".into(),
+                    reason: format!("unknown preset {name:?} (expected one of {})", PRESETS.join(", ")),
+                });
+            }
+        }
+        if cpu {
+            (c.data.width, c.data.height, c.data.batch_size) = (192, 96, 4);
+        }
+        Ok(c)
+    }
+
+    /// Parses a TOML document: the preset it names (default `full`), overridden by every
+    /// key the document sets, then validated. `origin` names the file in errors.
+    pub fn from_toml(text: &str, origin: Option<&Path>) -> Result<Config, ConfigError> {
+        let located = |key: String, reason: String| ConfigError {
+            origin: origin.map(Path::to_path_buf),
+            line: line_of(text, &key),
+            key,
+            reason,
+        };
+        // Unknown keys and wrong types, with the parser's line numbers.
+        let table: toml::Table = toml::from_str(text).map_err(|e| located(String::new(), e.to_string()))?;
+        toml::from_str::<Config>(text).map_err(|e| ConfigError {
+            origin: origin.map(Path::to_path_buf),
+            line: e.span().map(|s| text[..s.start].matches('\n').count() + 1),
+            key: String::new(),
+            reason: e.message().to_string(),
+        })?;
+        let preset = table.get("preset").and_then(|v| v.as_str()).unwrap_or("full");
+        let base = Config::preset(preset).map_err(|e| located("preset".into(), e.reason))?;
+        let mut merged = toml::Value::try_from(&base).map_err(|e| located(String::new(), e.to_string()))?;
+        overlay(&mut merged, &toml::Value::Table(table));
+        let config: Config = merged.try_into().map_err(|e: toml::de::Error| located(String::new(), e.to_string()))?;
+        config.validate().map_err(|(key, reason)| located(key, reason))?;
+        Ok(config)
+    }
+
+    /// Reads a TOML file.
+    pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            origin: Some(path.to_path_buf()),
+            line: None,
+            key: String::new(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml(&text, Some(path))
+    }
+
+    /// The configuration as TOML (every key).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks values; the error is (dotted key, reason).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |key: &str, reason: String| Err((key.to_string(), reason));
+        if !["resnet18", "resnet50"].contains(&self.model.encoder.as_str()) {
+            return bad("model.encoder", format!("expected resnet18 or resnet50, got {:?}", self.model.encoder));
+        }
+        if !(1..=4).contains(&self.model.scales) {
+            return bad("model.scales", format!("must be 1..=4, got {}", self.model.scales));
+        }
+        let (lo, hi) = (self.model.min_depth, self.model.max_depth);
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+            return bad("model.min_depth", format!("need 0 < min_depth < max_depth, got {lo} and {hi}"));
+        }
+        if !(0.0..=1.0).contains(&self.loss.ssim_weight) {
+            return bad("loss.ssim_weight", format!("must be in [0, 1], got {}", self.loss.ssim_weight));
+        }
+        for (key, v) in [("loss.smoothness", self.loss.smoothness), ("loss.sparsity", self.loss.sparsity)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, format!("must be finite and >= 0, got {v}"));
+            }
+        }
+        let o = &self.optim;
+        if !(o.learning_rate.is_finite() && o.learning_rate > 0.0) {
+            return bad("optim.learning_rate", format!("must be positive, got {}", o.learning_rate));
+        }
+        if o.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
+            return bad("optim.betas", format!("each must be in [0, 1), got {:?}", o.betas));
+        }
+        if o.epochs == 0 {
+            return bad("optim.epochs", "must be at least 1".into());
+        }
+        if !(o.decay_factor.is_finite() && o.decay_factor > 0.0 && o.decay_factor <= 1.0) {
+            return bad("optim.decay_factor", format!("must be in (0, 1], got {}", o.decay_factor));
+        }
+        let d = &self.data;
+        if d.width == 0 || d.height == 0 || d.width % 32 != 0 || d.height % 32 != 0 {
+            return bad(
+                "data.width",
+                format!("width and height must be positive multiples of 32, got {}x{}", d.width, d.height),
+            );
+        }
+        if !d.frames.contains(&0) || d.frames.len() < 2 {
+            return bad("data.frames", format!("must hold the target 0 and at least one source, got {:?}", d.frames));
+        }
+        if !(1..=2).contains(&d.stride) {
+            return bad("data.stride", format!("must be 1 or 2, got {}", d.stride));
+        }
+        if d.batch_size == 0 {
+            return bad("data.batch_size", "must be at least 1".into());
+        }
+        let r = &self.run;
+        if r.log_every == 0 || r.checkpoint_every == 0 {
+            return bad("run.log_every", "log_every and checkpoint_every must be at least 1".into());
+        }
+        if !(r.max_minutes.is_finite() && r.max_minutes >= 0.0) {
+            return bad("run.max_minutes", format!("must be >= 0, got {}", r.max_minutes));
+        }
+        if r.nan_patience == 0 {
+            return bad("run.nan_patience", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Copies every key of `over` into `base`, recursing into tables.
+fn overlay(base: &mut toml::Value, over: &toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(existing) if existing.is_table() && v.is_table() => overlay(existing, v),
+                    _ => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
+    }
+}
+
+/// The 1-based line where dotted `key` (`section.name`) is set in `text`, if it is.
+fn line_of(text: &str, key: &str) -> Option<usize> {
+    let (section, name) = key.rsplit_once('.').map_or(("", key), |(s, n)| (s, n));
+    let name = name.split('/').next().unwrap_or(name);
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if let Some(s) = t.strip_prefix('[').and_then(|s| s.strip_suffix(']')) {
+            current = s.trim().to_string();
+        } else if current == section && t.split('=').next().is_some_and(|k| k.trim() == name) {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_and_overrides() {
+        let c = Config::from_toml("preset = \"baseline-cpu\"\n[data]\nwidth = 256\n", None).unwrap();
+        assert_eq!(
+            (c.repairs.lighting, c.repairs.residual_flow, c.repairs.denoising),
+            (LightingMode::Off, false, false)
+        );
+        assert_eq!((c.data.width, c.data.height, c.data.batch_size), (256, 96, 4));
+        let full = Config::from_toml("", None).unwrap();
+        assert_eq!(full, Config::preset("full").unwrap());
+        assert_eq!(Config::from_toml(&full.to_toml(), None).unwrap(), full);
+        for p in PRESETS {
+            assert!(Config::preset(p).unwrap().validate().is_ok(), "{p}");
+        }
+    }
+
+    #[test]
+    fn errors_name_file_key_and_line() {
+        let file = Some(Path::new("train.toml"));
+        let unknown = Config::from_toml("seed = 1\n[optim]\nlearning_rat = 0.1\n", file).unwrap_err().to_string();
+        assert!(
+            unknown.contains("train.toml") && unknown.contains("learning_rat") && unknown.contains("line 3"),
+            "{unknown}"
+        );
+        let value = Config::from_toml("[data]\nbatch_size = 2\nwidth = 100\n", file).unwrap_err().to_string();
+        assert!(
+            value.contains("data.width") && value.contains("line 3") && value.contains("multiples of 32"),
+            "{value}"
+        );
+        let preset = Config::from_toml("preset = \"fast\"\n", file).unwrap_err().to_string();
+        assert!(preset.contains("preset") && preset.contains("fast") && preset.contains("line 1"), "{preset}");
+        let kind = Config::from_toml("[repairs]\nlighting = \"strong\"\n", file).unwrap_err().to_string();
+        assert!(kind.contains("strong") && kind.contains("line 2"), "{kind}");
+    }
+}
