@@ -34,6 +34,7 @@
 //! ```
 
 pub mod config;
+pub mod data;
 
 pub use allday_denoise as denoise;
 pub use allday_eval as eval;

@@ -1,0 +1,193 @@
+//! Samples from sequences written by `allday-synth` (`docs/data-formats.md`): the split
+//! files name `<previous> <centre> <next>` timestamps, `rgb/<t>.png` holds the frames and
+//! `sequence.toml` the intrinsics.
+
+use super::{DataError, Dataset, Frame, Sample};
+use allday_geometry::Intrinsics;
+use std::path::{Path, PathBuf};
+
+/// Which split file to read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SynthSplit {
+    /// `splits/train_stride_{stride}.txt`.
+    Train,
+    /// `splits/val.txt`.
+    Val,
+    /// `splits/test.txt`.
+    Test,
+}
+
+#[derive(Clone, Debug)]
+struct Entry {
+    sequence: usize,
+    timestamps: [u64; 3],
+}
+
+#[derive(Clone, Debug)]
+struct SequenceDir {
+    dir: PathBuf,
+    intrinsics: Intrinsics,
+}
+
+/// Every sample of one split over one or more synthetic sequences.
+#[derive(Clone, Debug)]
+pub struct SynthDataset {
+    sequences: Vec<SequenceDir>,
+    entries: Vec<Entry>,
+    offsets: Vec<i32>,
+    size: (usize, usize),
+}
+
+fn read_intrinsics(path: &Path) -> Result<Intrinsics, DataError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
+    let table: toml::Table = text.parse().map_err(|e| DataError::file(path, None, e))?;
+    let k = table
+        .get("intrinsics")
+        .and_then(|v| v.as_table())
+        .ok_or_else(|| DataError::file(path, None, "no [intrinsics] table"))?;
+    let num = |key: &str| -> Result<f64, DataError> {
+        k.get(key)
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .ok_or_else(|| DataError::file(path, None, format!("[intrinsics] has no number `{key}`")))
+    };
+    let (w, h) = (num("width")?, num("height")?);
+    Intrinsics::new(num("fx")?, num("fy")?, num("cx")?, num("cy")?, w as usize, h as usize)
+        .map_err(|e| DataError::file(path, None, e))
+}
+
+fn read_split(path: &Path, sequence: usize) -> Result<Vec<Entry>, DataError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
+    let mut entries = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let values: Vec<u64> = line
+            .split_whitespace()
+            .map(|v| v.parse::<u64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| DataError::file(path, Some(i + 1), format!("not a timestamp: {e}")))?;
+        let [a, b, c] = values[..] else {
+            return Err(DataError::file(path, Some(i + 1), format!("expected 3 timestamps, got {}", values.len())));
+        };
+        if !(a < b && b < c) {
+            return Err(DataError::file(path, Some(i + 1), "timestamps must increase: <previous> <centre> <next>"));
+        }
+        entries.push(Entry { sequence, timestamps: [a, b, c] });
+    }
+    Ok(entries)
+}
+
+impl SynthDataset {
+    /// Opens `root` (a sequence folder, or a folder of them) for `split`; samples hold the
+    /// frames at `offsets` (a subset of -1, 0, 1 with 0 first) resized to `width x height`.
+    pub fn open(
+        root: &Path,
+        split: SynthSplit,
+        stride: usize,
+        offsets: &[i32],
+        width: usize,
+        height: usize,
+    ) -> Result<Self, DataError> {
+        if offsets.first() != Some(&0) || offsets.iter().any(|o| !(-1..=1).contains(o)) {
+            return Err(DataError::Invalid {
+                arg: "offsets",
+                reason: format!("need 0 first, then -1 and/or 1, got {offsets:?}"),
+            });
+        }
+        if !(1..=2).contains(&stride) {
+            return Err(DataError::Invalid { arg: "stride", reason: format!("must be 1 or 2, got {stride}") });
+        }
+        if width == 0 || height == 0 {
+            return Err(DataError::Invalid { arg: "width/height", reason: "must be positive".into() });
+        }
+        let mut dirs: Vec<PathBuf> = if root.join("sequence.toml").is_file() {
+            vec![root.to_path_buf()]
+        } else {
+            std::fs::read_dir(root)
+                .map_err(|e| DataError::file(root, None, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.join("sequence.toml").is_file())
+                .collect()
+        };
+        dirs.sort();
+        if dirs.is_empty() {
+            return Err(DataError::file(root, None, "no synthetic sequence (sequence.toml) here"));
+        }
+        let file = match split {
+            SynthSplit::Train => format!("train_stride_{stride}.txt"),
+            SynthSplit::Val => "val.txt".into(),
+            SynthSplit::Test => "test.txt".into(),
+        };
+        let mut sequences = Vec::new();
+        let mut entries = Vec::new();
+        for (i, dir) in dirs.into_iter().enumerate() {
+            let intrinsics = read_intrinsics(&dir.join("sequence.toml"))?;
+            entries.extend(read_split(&dir.join("splits").join(&file), i)?);
+            sequences.push(SequenceDir { dir, intrinsics });
+        }
+        Ok(SynthDataset { sequences, entries, offsets: offsets.to_vec(), size: (width, height) })
+    }
+
+    fn load(&self, path: &Path) -> Result<Frame, DataError> {
+        let img = image::open(path).map_err(|e| DataError::file(path, None, e))?.to_rgb32f();
+        let (w, h) = self.size;
+        let img = if img.dimensions() == (w as u32, h as u32) {
+            img
+        } else {
+            image::imageops::resize(&img, w as u32, h as u32, image::imageops::FilterType::Triangle)
+        };
+        Ok(Frame { width: w, height: h, pixels: img.pixels().map(|p| p.0).collect() })
+    }
+}
+
+impl Dataset for SynthDataset {
+    fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    fn sample(&self, index: usize) -> Result<Sample, DataError> {
+        let entry = self.entries.get(index).ok_or_else(|| DataError::Invalid {
+            arg: "index",
+            reason: format!("{index} is out of range for {} samples", self.entries.len()),
+        })?;
+        let seq = &self.sequences[entry.sequence];
+        let frames = self
+            .offsets
+            .iter()
+            .map(|&o| self.load(&seq.dir.join("rgb").join(format!("{}.png", entry.timestamps[(o + 1) as usize]))))
+            .collect::<Result<Vec<_>, _>>()?;
+        let intrinsics = seq
+            .intrinsics
+            .resized(self.size.0, self.size.1)
+            .map_err(|e| DataError::Invalid { arg: "width/height", reason: e.to_string() })?;
+        Ok(Sample { frames, offsets: self.offsets.clone(), intrinsics, timestamp_us: entry.timestamps[1] })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use allday_synth::{Sequence, SynthConfig};
+
+    #[test]
+    fn reads_written_sequences_and_names_bad_lines() {
+        let root = std::env::temp_dir().join(format!("allday-data-synth-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let config = SynthConfig { width: 64, height: 32, frames: 40, ..Default::default() };
+        let seq = Sequence::new(&config).unwrap();
+        allday_synth::write::write_sequence(&seq, &root.join("street-1"), |_, _| {}).unwrap();
+        let ds = SynthDataset::open(&root, SynthSplit::Train, 1, &[0, -1, 1], 32, 32).unwrap();
+        assert!(!ds.is_empty());
+        let s = ds.sample(0).unwrap();
+        assert_eq!((s.frames.len(), s.frames[0].width, s.frames[0].height), (3, 32, 32));
+        assert_eq!(s.intrinsics, seq.intrinsics().resized(32, 32).unwrap());
+        assert!(ds.sample(ds.len()).is_err());
+        // A corrupt split line is named with its file and line.
+        let split = root.join("street-1").join("splits").join("val.txt");
+        std::fs::write(&split, "1 2 3\n4 five 6\n").unwrap();
+        let err = SynthDataset::open(&root, SynthSplit::Val, 1, &[0, 1], 32, 32).unwrap_err().to_string();
+        assert!(err.contains("val.txt:2") && err.contains("timestamp"), "{err}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}
