@@ -35,6 +35,10 @@
 
 pub mod config;
 pub mod data;
+mod error;
+pub mod method;
+
+pub use error::{AlldayError, Result};
 
 pub use allday_denoise as denoise;
 pub use allday_eval as eval;

@@ -1,0 +1,44 @@
+//! The trainer's error type.
+
+/// Errors of the `allday` trainer library.
+#[derive(Debug, thiserror::Error)]
+pub enum AlldayError {
+    /// A configuration error (file, key, line).
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// A data error (file, line).
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    /// From the networks.
+    #[error(transparent)]
+    Nets(#[from] allday_nets::NetsError),
+    /// From geometry.
+    #[error(transparent)]
+    Geometry(#[from] allday_geometry::GeometryError),
+    /// From the photometric losses.
+    #[error(transparent)]
+    Photometric(#[from] allday_photometric::PhotometricError),
+    /// From the lighting model.
+    #[error(transparent)]
+    Lighting(#[from] allday_lighting::LightingError),
+    /// From the flow crate.
+    #[error(transparent)]
+    Flow(#[from] allday_flow::FlowError),
+    /// From an op.
+    #[error(transparent)]
+    Ops(#[from] allday_ops::OpsError),
+    /// From candle.
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    /// A bad argument.
+    #[error("`{arg}`: {reason}")]
+    Invalid {
+        /// The argument.
+        arg: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// `Result` with [`AlldayError`].
+pub type Result<T> = std::result::Result<T, AlldayError>;

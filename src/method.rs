@@ -1,0 +1,187 @@
+//! The training loss of the paper, as DESIGN.md's "method in one screen": bidirectional
+//! warping of the (denoised) loss images with the predicted depth and pose, the residual
+//! flow added to the rigid reprojection, the lighting transform, the per-pixel minimum
+//! with auto-masking over all 4 scales, edge-aware smoothness and flow sparsity.
+
+use crate::config::{Config, LightingMode};
+use crate::error::{AlldayError, Result};
+use allday_geometry::{Padding, reconstruct, transformation_from_parameters};
+use allday_nets::{DepthNet, MotionNet, disp_to_depth};
+use allday_ops::{SeededRng, resize_bilinear};
+use allday_photometric::{
+    edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection, photometric_error,
+};
+use candle_core::Tensor;
+
+/// One batch as the loss needs it. Network inputs may be colour-jittered; the loss images
+/// are the un-jittered (and, with the denoising repair, denoised) frames.
+pub struct Batch<'a> {
+    /// Target frame for the networks, `[B,3,H,W]`.
+    pub target_input: &'a Tensor,
+    /// Source frames for the networks (t-1, t+1).
+    pub source_inputs: &'a [Tensor],
+    /// Target frame for the loss.
+    pub target_loss: &'a Tensor,
+    /// Source frames for the loss, same order.
+    pub source_loss: &'a [Tensor],
+    /// Intrinsics `[B,3,3]` at the input resolution.
+    pub k: &'a Tensor,
+    /// Their inverse.
+    pub inv_k: &'a Tensor,
+}
+
+/// The loss and its parts (the parts as plain numbers for logging).
+pub struct Losses {
+    /// What to differentiate.
+    pub total: Tensor,
+    /// Photometric term, averaged over scales.
+    pub photometric: f64,
+    /// Smoothness term (weighted), averaged over scales.
+    pub smoothness: f64,
+    /// Sparsity term (weighted).
+    pub sparsity: f64,
+}
+
+/// The paper's loss for `batch` with the repairs `config` switches on.
+pub fn training_loss(
+    depth_net: &DepthNet,
+    motion: &MotionNet,
+    batch: &Batch,
+    config: &Config,
+    rng: &mut SeededRng,
+) -> Result<Losses> {
+    let (_, _, h, w) = batch.target_input.dims4()?;
+    if batch.source_inputs.len() != batch.source_loss.len() || batch.source_inputs.is_empty() {
+        return Err(AlldayError::Invalid {
+            arg: "batch",
+            reason: "need one loss image per source, and at least one source".into(),
+        });
+    }
+    let baseline = config.repairs.lighting == LightingMode::Off && !config.repairs.residual_flow;
+    let disps = depth_net.forward(batch.target_input, true)?;
+    let motions = batch
+        .source_inputs
+        .iter()
+        .map(|s| motion.forward(batch.target_input, s, true))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let (mut photometric, mut smoothness) = (Vec::new(), Vec::new());
+    let scales = config.model.scales.min(disps.len());
+    for (s, disp) in disps.iter().take(scales).enumerate() {
+        let full = resize_bilinear(disp, h, w)?;
+        let depth = disp_to_depth(&full, config.model.min_depth, config.model.max_depth)?;
+        let mut reprojection = Vec::new();
+        for (m, source) in motions.iter().zip(batch.source_loss) {
+            let pose = transformation_from_parameters(&m.axisangle.squeeze(1)?, &m.translation.squeeze(1)?, false)?;
+            let flow = match (&m.flow, config.repairs.residual_flow) {
+                // reconstruct takes the offset as [B,H,W,2], pixels, x first.
+                (Some(f), true) => Some(allday_flow::upsample_flow(&f[s], h, w)?.permute((0, 2, 3, 1))?),
+                _ => None,
+            };
+            let padding = if baseline { Padding::Border } else { Padding::Zeros };
+            let rec = reconstruct(source, &depth, batch.k, batch.inv_k, &pose, flow.as_ref(), padding)?;
+            let warped = match (&m.lighting, config.repairs.lighting) {
+                (Some(l), mode) if mode != LightingMode::Off => l.apply(&rec.image)?,
+                _ => rec.image,
+            };
+            let error = photometric_error(&warped, batch.target_loss, config.loss.ssim_weight)?;
+            reprojection.push(if baseline { error } else { invalid_to_infinity(&error, &rec.mask)? });
+        }
+        let identity = if config.repairs.auto_masking {
+            batch
+                .source_loss
+                .iter()
+                .map(|src| photometric_error(src, batch.target_loss, config.loss.ssim_weight))
+                .collect::<std::result::Result<Vec<_>, _>>()?
+        } else {
+            Vec::new()
+        };
+        let min = min_reprojection(&reprojection, &identity, rng)?;
+        photometric.push(mean_of_finite(&min.loss)?);
+        let (dh, dw) = (disp.dim(2)?, disp.dim(3)?);
+        let image_s = if s == 0 { batch.target_loss.clone() } else { resize_bilinear(batch.target_loss, dh, dw)? };
+        let normalised = disp.broadcast_div(&disp.mean_keepdim(2)?.mean_keepdim(3)?)?;
+        let smooth = (edge_aware_smoothness(&normalised, &image_s)? * (config.loss.smoothness / 2f64.powi(s as i32)))?;
+        smoothness.push(smooth);
+    }
+    let n = photometric.len() as f64;
+    let photo = (Tensor::stack(&photometric, 0)?.sum_all()? / n)?;
+    let smooth = (Tensor::stack(&smoothness, 0)?.sum_all()? / n)?;
+    let mut total = (&photo + &smooth)?;
+    let mut sparsity = 0.0;
+    if config.repairs.residual_flow {
+        for m in &motions {
+            if let Some(f) = &m.flow {
+                let l = (allday_flow::sparsity_loss(f)? * config.loss.sparsity)?;
+                sparsity += l.to_scalar::<f32>()? as f64;
+                total = (total + l)?;
+            }
+        }
+    }
+    Ok(Losses {
+        photometric: photo.to_scalar::<f32>()? as f64,
+        smoothness: smooth.to_scalar::<f32>()? as f64,
+        sparsity,
+        total,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use allday_geometry::Intrinsics;
+    use allday_nets::{MotionNetConfig, ResnetDepth};
+    use candle_core::{DType, Device};
+
+    fn grads_of(prefix: &str, motion: &MotionNet, grads: &candle_core::backprop::GradStore) -> f64 {
+        motion
+            .params()
+            .named()
+            .iter()
+            .filter(|(k, _)| k.starts_with(prefix))
+            .filter_map(|(_, v)| grads.get(v.as_tensor()))
+            .map(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() as f64)
+            .sum()
+    }
+
+    #[test]
+    fn repairs_switch_the_computation_and_heads_learn_only_when_on() {
+        let dev = Device::Cpu;
+        let (h, w) = (64, 64);
+        let mut rng = SeededRng::new(3);
+        let img = |rng: &mut SeededRng| rng.uniform((1, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap();
+        let (t, a, b) = (img(&mut rng), img(&mut rng), img(&mut rng));
+        let k = Intrinsics::new(50.0, 50.0, 31.5, 31.5, w, h).unwrap();
+        let (kt, ik) = (k.to_tensor(1, &dev).unwrap(), k.inverse_to_tensor(1, &dev).unwrap());
+        let sources = [a, b];
+        let batch = Batch {
+            target_input: &t,
+            source_inputs: &sources,
+            target_loss: &t,
+            source_loss: &sources,
+            k: &kt,
+            inv_k: &ik,
+        };
+        let depth = DepthNet::new(ResnetDepth::R18, &dev, 1).unwrap();
+        let motion = MotionNet::new(MotionNetConfig::default(), &dev, 2).unwrap();
+        let mut totals = Vec::new();
+        for preset in ["full", "baseline"] {
+            let config = Config::preset(preset).unwrap();
+            let losses = training_loss(&depth, &motion, &batch, &config, &mut SeededRng::new(7)).unwrap();
+            let total = losses.total.to_scalar::<f32>().unwrap();
+            assert!(total.is_finite() && losses.photometric > 0.0 && losses.smoothness >= 0.0, "{preset}: {total}");
+            let grads = losses.total.backward().unwrap();
+            let (light, flow) = (grads_of("lighting", &motion, &grads), grads_of("flow", &motion, &grads));
+            if preset == "full" {
+                assert!(light > 0.0 && flow > 0.0, "full: heads get no gradient ({light}, {flow})");
+                assert!(losses.sparsity >= 0.0);
+            } else {
+                assert_eq!((light, flow), (0.0, 0.0), "baseline: heads must not learn");
+                assert_eq!(losses.sparsity, 0.0);
+            }
+            totals.push(total);
+        }
+        // The heads start as the identity (zero flow, C = 1, B = 0), so the full model starts
+        // exactly where the baseline does; only their gradients differ.
+        assert!((totals[0] - totals[1]).abs() < 1e-4, "full {} vs baseline {}", totals[0], totals[1]);
+    }
+}
