@@ -37,6 +37,7 @@ pub mod config;
 pub mod data;
 mod error;
 pub mod method;
+pub mod train;
 
 pub use error::{AlldayError, Result};
 

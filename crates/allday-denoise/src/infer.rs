@@ -69,7 +69,8 @@ impl Denoiser {
 
     /// Changes the tiling (both multiples of 32; `overlap < tile`).
     pub fn with_tiling(mut self, tile: usize, overlap: usize) -> Result<Self> {
-        if tile == 0 || tile % SIDE_MULTIPLE != 0 || overlap % SIDE_MULTIPLE != 0 || overlap >= tile {
+        if tile == 0 || !tile.is_multiple_of(SIDE_MULTIPLE) || !overlap.is_multiple_of(SIDE_MULTIPLE) || overlap >= tile
+        {
             return Err(DenoiseError::invalid(
                 "tile/overlap",
                 format!("need multiples of {SIDE_MULTIPLE} with overlap < tile, got {tile}/{overlap}"),

@@ -28,7 +28,7 @@ pub struct NeighbourChoice {
 impl NeighbourChoice {
     /// Draws a uniform choice for a batch of `batch` images of `height x width` (both even).
     pub fn random(batch: usize, height: usize, width: usize, rng: &mut SeededRng) -> Result<Self> {
-        if height % 2 != 0 || width % 2 != 0 || height == 0 || width == 0 {
+        if !height.is_multiple_of(2) || !width.is_multiple_of(2) || height == 0 || width == 0 {
             return Err(DenoiseError::invalid(
                 "image",
                 format!("the sub-sampler needs even, non-zero sides, got {height}x{width}"),
