@@ -118,19 +118,6 @@ pub struct Trainer<'a> {
     step: usize,
 }
 
-fn poisson(lambda: f64, rng: &mut SeededRng) -> f64 {
-    if lambda > 40.0 {
-        return (lambda + lambda.sqrt() * rng.next_normal()).max(0.0);
-    }
-    let limit = (-lambda).exp();
-    let (mut k, mut p) = (0.0, rng.next_f64());
-    while p > limit {
-        k += 1.0;
-        p *= rng.next_f64();
-    }
-    k
-}
-
 impl<'a> Trainer<'a> {
     /// Starts training `net` (its parameters are updated in place).
     pub fn new(net: &'a Unet, config: TrainConfig, noise: Noise) -> Result<Self> {
@@ -165,7 +152,7 @@ impl<'a> Trainer<'a> {
                     let lambda = min + (max - min) * self.rng.next_f64();
                     for p in &mut crop {
                         for v in p.iter_mut() {
-                            *v = (poisson(lambda * (*v).max(0.0) as f64, &mut self.rng) / lambda) as f32;
+                            *v = (self.rng.next_poisson(lambda * (*v).max(0.0) as f64) / lambda) as f32;
                         }
                     }
                 }

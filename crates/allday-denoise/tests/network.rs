@@ -155,3 +155,26 @@ fn the_frozen_denoiser_takes_any_size_and_tracks_no_gradient() {
     assert!(Denoiser::new(&net).denoise(&Tensor::zeros((1, 4, 8, 8), DType::F32, &dev).unwrap()).is_err());
     assert!(net.forward(&Tensor::zeros((1, 3, 48, 64), DType::F32, &dev).unwrap()).is_err());
 }
+
+#[test]
+fn denoise_folder_writes_each_image_once() {
+    let dev = Device::Cpu;
+    let dir = std::env::temp_dir().join(format!("allday-denoise-folder-{}", std::process::id()));
+    let (input, output) = (dir.join("in"), dir.join("out"));
+    std::fs::create_dir_all(&input).unwrap();
+    for (i, size) in [(40usize, 24usize), (40, 24), (33, 17)].iter().enumerate() {
+        let img = Image::new(size.0, size.1, (0..size.0 * size.1).map(|k| [(k % 5) as f32 / 5.0, 0.5, 0.2]).collect())
+            .unwrap();
+        img.save_png(&input.join(format!("{i}.png"))).unwrap();
+    }
+    std::fs::write(input.join("notes.txt"), "not an image").unwrap();
+    let net = Unet::initialised(0, &dev).unwrap();
+    let denoiser = Denoiser::new(&net);
+    assert_eq!(allday_denoise::denoise_folder(&denoiser, &input, &output, 2, &dev).unwrap(), 3);
+    let back = Image::open(&output.join("2.png")).unwrap();
+    assert_eq!((back.width, back.height), (33, 17));
+    // Already denoised frames are kept: a second run writes nothing.
+    assert_eq!(allday_denoise::denoise_folder(&denoiser, &input, &output, 2, &dev).unwrap(), 0);
+    assert!(allday_denoise::denoise_folder(&denoiser, &dir.join("missing"), &output, 2, &dev).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -74,6 +74,25 @@ impl SeededRng {
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
+    /// One Poisson draw of mean `lambda` (0 for `lambda <= 0`): Knuth's product method for
+    /// means up to 40, above that a normal with the same mean and variance (they agree to
+    /// well under a percent there), floored at 0.
+    pub fn next_poisson(&mut self, lambda: f64) -> f64 {
+        if !(lambda > 0.0) {
+            return 0.0;
+        }
+        if lambda > 40.0 {
+            return (lambda + lambda.sqrt() * self.next_normal()).max(0.0);
+        }
+        let limit = (-lambda).exp();
+        let (mut k, mut p) = (0.0, self.next_f64());
+        while p > limit {
+            k += 1.0;
+            p *= self.next_f64();
+        }
+        k
+    }
+
     /// A tensor of `shape` with values uniform in `[lo, hi)`.
     pub fn uniform(
         &mut self,

@@ -141,28 +141,9 @@ impl NoiseModel {
             return s;
         }
         let lambda = (s.max(0.0) as f64) / self.per_electron;
-        let electrons = poisson(lambda, rng);
+        let electrons = rng.next_poisson(lambda);
         (electrons * self.per_electron + self.read_sigma * rng.next_normal()) as f32
     }
-}
-
-/// A Poisson draw: Knuth's product method for small means, a normal with the same mean and
-/// variance above 40 (where the two agree to well under a percent).
-fn poisson(lambda: f64, rng: &mut SeededRng) -> f64 {
-    if lambda <= 0.0 {
-        return 0.0;
-    }
-    if lambda > 40.0 {
-        return (lambda + lambda.sqrt() * rng.next_normal()).max(0.0);
-    }
-    let limit = (-lambda).exp();
-    let mut k = 0.0;
-    let mut p = rng.next_f64();
-    while p > limit {
-        k += 1.0;
-        p *= rng.next_f64();
-    }
-    k
 }
 
 #[cfg(test)]
