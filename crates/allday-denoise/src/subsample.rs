@@ -40,11 +40,14 @@ impl NeighbourChoice {
     }
 
     /// Full-resolution (row, column) of the pixel that image `which` (0 = g1, 1 = g2) takes
-    /// for cell (`r`, `c`) of image `b`.
-    pub fn source(&self, b: usize, r: usize, c: usize, which: usize) -> (usize, usize) {
-        let (first, second) = PAIRS[self.pairs[(b * self.rows + r) * self.cols + c] as usize];
+    /// for cell (`r`, `c`) of image `b`; `None` outside the batch.
+    pub fn source(&self, b: usize, r: usize, c: usize, which: usize) -> Option<(usize, usize)> {
+        if b >= self.batch || r >= self.rows || c >= self.cols {
+            return None;
+        }
+        let (first, second) = PAIRS[*self.pairs.get((b * self.rows + r) * self.cols + c)? as usize % 8];
         let slot = if which == 0 { first } else { second } as usize;
-        (2 * r + slot / 2, 2 * c + slot % 2)
+        Some((2 * r + slot / 2, 2 * c + slot % 2))
     }
 
     /// Flat indices (into a `[H/2, W/2, 4]` per-image cell layout) of g1's or g2's slots, as

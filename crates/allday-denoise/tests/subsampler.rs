@@ -40,7 +40,7 @@ proptest! {
                         let at = ((y1, x1), (y2, x2));
                         prop_assert!(first.is_none_or(|f| f == at));
                         first = Some(at);
-                        prop_assert_eq!(choice.source(bi, r, col, 0), (y1, x1));
+                        prop_assert_eq!(choice.source(bi, r, col, 0), Some((y1, x1)));
                     }
                 }
             }
@@ -56,7 +56,7 @@ fn every_cell_is_used_exactly_once_per_sub_image() {
         let mut hits = vec![0usize; (h / 2) * (w / 2)];
         for r in 0..h / 2 {
             for c in 0..w / 2 {
-                let (y, x) = choice.source(0, r, c, which);
+                let (y, x) = choice.source(0, r, c, which).unwrap();
                 hits[(y / 2) * (w / 2) + x / 2] += 1;
             }
         }
@@ -81,4 +81,5 @@ fn the_eight_choices_are_uniform() {
         assert_eq!(ya.abs_diff(yb) + xa.abs_diff(xb), 1);
     }
     assert!(NeighbourChoice::random(1, 7, 8, &mut SeededRng::new(1)).is_err());
+    assert_eq!(choice.source(5, 0, 0, 0), None);
 }

@@ -25,9 +25,15 @@ pub struct Plane<T> {
 }
 
 impl<T: Copy> Plane<T> {
-    /// The pixel at column `x`, row `y`.
+    /// The pixel at column `x`, row `y`; panics outside the plane, as slice indexing does
+    /// (use [`Plane::get`] for a checked read).
     pub fn at(&self, x: usize, y: usize) -> T {
         self.data[y * self.width + x]
+    }
+
+    /// The pixel at column `x`, row `y`, or `None` outside the plane.
+    pub fn get(&self, x: usize, y: usize) -> Option<T> {
+        (x < self.width && y < self.height).then(|| self.data.get(y * self.width + x).copied()).flatten()
     }
 }
 
