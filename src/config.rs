@@ -360,7 +360,7 @@ impl Config {
             return bad("optim.decay_factor", format!("must be in (0, 1], got {}", o.decay_factor));
         }
         let d = &self.data;
-        if d.width == 0 || d.height == 0 || d.width % 32 != 0 || d.height % 32 != 0 {
+        if d.width == 0 || d.height == 0 || !d.width.is_multiple_of(32) || !d.height.is_multiple_of(32) {
             return bad(
                 "data.width",
                 format!("width and height must be positive multiples of 32, got {}x{}", d.width, d.height),

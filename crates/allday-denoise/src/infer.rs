@@ -127,43 +127,6 @@ impl Denoiser {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use proptest::prelude::*;
-
-    proptest! {
-        /// Kept spans partition the axis, lie inside their tiles, and stay at least half
-        /// the overlap away from a tile edge that is not the image edge.
-        #[test]
-        fn tiles_partition_the_axis(n in 1usize..3000, tile_units in 2usize..20, overlap_units in 1usize..4) {
-            let (tile, overlap) = (tile_units * 32, (overlap_units * 32).min(tile_units * 32 - 32));
-            let t = tiles(n, tile, overlap);
-            prop_assert_eq!(t[0].keep_from, 0);
-            prop_assert_eq!(t.last().unwrap().keep_to, n);
-            for (k, x) in t.iter().enumerate() {
-                prop_assert!(x.start + x.len <= n);
-                prop_assert!(x.keep_from < x.keep_to);
-                prop_assert!(x.start <= x.keep_from && x.keep_to <= x.start + x.len);
-                if k > 0 {
-                    prop_assert_eq!(x.keep_from, t[k - 1].keep_to);
-                    prop_assert!(x.keep_from - x.start >= overlap / 2);
-                }
-                if k + 1 < t.len() {
-                    prop_assert!(x.start + x.len - x.keep_to >= overlap / 2);
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn reflection_matches_numpy() {
-        // numpy.pad(np.arange(4), (0, 7), 'reflect') = 0 1 2 3 2 1 0 1 2 3 2
-        assert_eq!(reflect_indices(4, 7), vec![0, 1, 2, 3, 2, 1, 0, 1, 2, 3, 2]);
-        assert_eq!(reflect_indices(1, 3), vec![0, 0, 0, 0]);
-    }
-}
-
 /// Denoises every PNG / JPEG of `input` into `output` (same file names, PNG), `batch`
 /// images of one size at a time; files already in `output` are kept, so an interrupted
 /// run resumes and a dataset's denoised frames are computed once and cached. Returns the
@@ -213,4 +176,41 @@ pub fn denoise_folder(
         }
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Kept spans partition the axis, lie inside their tiles, and stay at least half
+        /// the overlap away from a tile edge that is not the image edge.
+        #[test]
+        fn tiles_partition_the_axis(n in 1usize..3000, tile_units in 2usize..20, overlap_units in 1usize..4) {
+            let (tile, overlap) = (tile_units * 32, (overlap_units * 32).min(tile_units * 32 - 32));
+            let t = tiles(n, tile, overlap);
+            prop_assert_eq!(t[0].keep_from, 0);
+            prop_assert_eq!(t.last().unwrap().keep_to, n);
+            for (k, x) in t.iter().enumerate() {
+                prop_assert!(x.start + x.len <= n);
+                prop_assert!(x.keep_from < x.keep_to);
+                prop_assert!(x.start <= x.keep_from && x.keep_to <= x.start + x.len);
+                if k > 0 {
+                    prop_assert_eq!(x.keep_from, t[k - 1].keep_to);
+                    prop_assert!(x.keep_from - x.start >= overlap / 2);
+                }
+                if k + 1 < t.len() {
+                    prop_assert!(x.start + x.len - x.keep_to >= overlap / 2);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn reflection_matches_numpy() {
+        // numpy.pad(np.arange(4), (0, 7), 'reflect') = 0 1 2 3 2 1 0 1 2 3 2
+        assert_eq!(reflect_indices(4, 7), vec![0, 1, 2, 3, 2, 1, 0, 1, 2, 3, 2]);
+        assert_eq!(reflect_indices(1, 3), vec![0, 0, 0, 0]);
+    }
 }

@@ -63,7 +63,7 @@ impl TrainConfig {
         if self.batch == 0 {
             return Err(DenoiseError::invalid("batch", "must be at least 1"));
         }
-        if self.crop == 0 || self.crop % 64 != 0 {
+        if self.crop == 0 || !self.crop.is_multiple_of(64) {
             return Err(DenoiseError::invalid("crop", format!("must be a positive multiple of 64, got {}", self.crop)));
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {

@@ -78,7 +78,7 @@ impl SeededRng {
     /// means up to 40, above that a normal with the same mean and variance (they agree to
     /// well under a percent there), floored at 0.
     pub fn next_poisson(&mut self, lambda: f64) -> f64 {
-        if !(lambda > 0.0) {
+        if lambda.is_nan() || lambda <= 0.0 {
             return 0.0;
         }
         if lambda > 40.0 {
