@@ -3,9 +3,11 @@
 //! own folders (with the trainer).
 
 mod augment;
+mod loader;
 mod synth;
 
 pub use augment::{Augmentation, ColorJitter};
+pub use loader::{TensorBatch, load_batch};
 pub use synth::{SynthDataset, SynthSplit};
 
 use allday_geometry::Intrinsics;
