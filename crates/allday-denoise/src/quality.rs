@@ -29,39 +29,6 @@ pub fn psnr(test: &Image, truth: &Image) -> Result<f64> {
     Ok(10.0 * (1.0 / mse.max(1e-20)).log10())
 }
 
-fn gaussian_kernel(sigma: f64) -> Vec<f64> {
-    let r = (3.0 * sigma).ceil().max(1.0) as isize;
-    let k: Vec<f64> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp()).collect();
-    let s: f64 = k.iter().sum();
-    k.into_iter().map(|v| v / s).collect()
-}
-
-/// Separable filtering of one channel with edge clamping.
-fn separable(plane: &[f64], w: usize, h: usize, kernel: &[f64]) -> Vec<f64> {
-    let r = (kernel.len() / 2) as isize;
-    let mut tmp = vec![0.0; w * h];
-    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, out) in row.iter_mut().enumerate() {
-            *out = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, v)| v * plane[y * w + (x as isize + k as isize - r).clamp(0, w as isize - 1) as usize])
-                .sum();
-        }
-    });
-    let mut out = vec![0.0; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            *o = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, v)| v * tmp[(y as isize + k as isize - r).clamp(0, h as isize - 1) as usize * w + x])
-                .sum();
-        }
-    });
-    out
-}
-
 fn channel(img: &Image, c: usize) -> Vec<f64> {
     img.pixels.iter().map(|p| p[c] as f64).collect()
 }
@@ -71,18 +38,17 @@ fn channel(img: &Image, c: usize) -> Vec<f64> {
 pub fn ssim(test: &Image, truth: &Image) -> Result<f64> {
     same_size(test, truth)?;
     let (w, h) = (test.width, test.height);
-    let kernel = gaussian_kernel(1.5);
     let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
     let mut total = 0.0;
     for c in 0..3 {
         let x: Vec<f64> = channel(test, c).into_iter().map(|v| v.clamp(0.0, 1.0)).collect();
         let y = channel(truth, c);
-        let blur = |v: &[f64]| separable(v, w, h, &kernel);
-        let (mx, my) = (blur(&x), blur(&y));
+        let blur = |v: &[f64]| allday_ops::gaussian_blur_plane(v, w, h, 1.5);
+        let (mx, my) = (blur(&x)?, blur(&y)?);
         let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
         let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
         let xy: Vec<f64> = x.iter().zip(&y).map(|(a, b)| a * b).collect();
-        let (sxx, syy, sxy) = (blur(&xx), blur(&yy), blur(&xy));
+        let (sxx, syy, sxy) = (blur(&xx)?, blur(&yy)?, blur(&xy)?);
         let sum: f64 = (0..w * h)
             .map(|i| {
                 let (vx, vy, cxy) = (sxx[i] - mx[i] * mx[i], syy[i] - my[i] * my[i], sxy[i] - mx[i] * my[i]);
@@ -97,11 +63,13 @@ pub fn ssim(test: &Image, truth: &Image) -> Result<f64> {
 
 /// Gaussian blur with standard deviation `sigma` pixels (the simplest classical denoiser).
 pub fn gaussian_blur(img: &Image, sigma: f64) -> Image {
-    if sigma <= 0.0 {
-        return img.clone();
-    }
-    let kernel = gaussian_kernel(sigma);
-    let planes: Vec<Vec<f64>> = (0..3).map(|c| separable(&channel(img, c), img.width, img.height, &kernel)).collect();
+    let planes: Vec<Vec<f64>> = (0..3)
+        .map(|c| {
+            let plane = channel(img, c);
+            // An `Image` always has width x height pixels, so the blur cannot fail.
+            allday_ops::gaussian_blur_plane(&plane, img.width, img.height, sigma).unwrap_or(plane)
+        })
+        .collect();
     let pixels =
         (0..img.pixels.len()).map(|i| [planes[0][i] as f32, planes[1][i] as f32, planes[2][i] as f32]).collect();
     Image { width: img.width, height: img.height, pixels }

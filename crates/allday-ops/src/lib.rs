@@ -4,6 +4,7 @@ pub mod check;
 mod conv;
 mod cpu;
 mod error;
+mod filter;
 mod pad;
 mod plane;
 mod pool;
@@ -15,6 +16,7 @@ pub mod ssim;
 
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, fast_conv_enabled, set_fast_conv};
 pub use error::{OpsError, Result};
+pub use filter::{gaussian_blur_plane, gaussian_kernel};
 pub use pad::{reflection_pad2d, reflection_pad2d_composed};
 pub use pool::{MaxPool2d, max_pool2d, max_pool2d_composed};
 pub use real::Real;

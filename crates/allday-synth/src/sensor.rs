@@ -67,35 +67,16 @@ pub fn vignetting(strength: f64, width: usize, height: usize, x: usize, y: usize
     (1.0 - strength * (dx * dx + dy * dy) / (hx * hx + hy * hy)) as f32
 }
 
-/// A separable Gaussian blur of `sigma` pixels (edges clamped), returning a new image.
+/// A Gaussian blur of `sigma` pixels (edges clamped) of each channel, as a new image.
 pub fn gaussian_blur(src: &[Rgb], width: usize, height: usize, sigma: f32) -> Vec<Rgb> {
-    if sigma <= 0.0 {
-        return src.to_vec();
-    }
-    let radius = (3.0 * sigma).ceil().max(1.0) as isize;
-    let mut kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
-    let norm: f32 = kernel.iter().sum();
-    kernel.iter_mut().for_each(|k| *k /= norm);
-    let pass = |src: &[Rgb], horizontal: bool| -> Vec<Rgb> {
-        let mut out = vec![Rgb::BLACK; src.len()];
-        for y in 0..height {
-            for x in 0..width {
-                let mut acc = Rgb::BLACK;
-                for (k, w) in kernel.iter().enumerate() {
-                    let o = k as isize - radius;
-                    let (sx, sy) = if horizontal {
-                        ((x as isize + o).clamp(0, width as isize - 1), y as isize)
-                    } else {
-                        (x as isize, (y as isize + o).clamp(0, height as isize - 1))
-                    };
-                    acc += src[sy as usize * width + sx as usize] * *w;
-                }
-                out[y * width + x] = acc;
-            }
-        }
-        out
-    };
-    pass(&pass(src, true), false)
+    let planes: Vec<Vec<f32>> = (0..3)
+        .map(|c| {
+            let plane: Vec<f32> = src.iter().map(|p| p.0[c]).collect();
+            // The sizes always match here, so the blur cannot fail; keep the input if it did.
+            allday_ops::gaussian_blur_plane(&plane, width, height, sigma as f64).unwrap_or(plane)
+        })
+        .collect();
+    (0..src.len()).map(|i| Rgb([planes[0][i], planes[1][i], planes[2][i]])).collect()
 }
 
 /// Adds a Gaussian glow of the signal above saturation (sigma scales with the image width).

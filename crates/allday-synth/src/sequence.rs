@@ -287,12 +287,18 @@ struct PixelTruth {
     status: u8,
 }
 
-fn pixel_truth(world: &World, cur: &Rendered, next: &Rendered, x: usize, y: usize) -> PixelTruth {
+fn pixel_truth(
+    world: &World,
+    cur: &Rendered,
+    next: &Rendered,
+    next_from_world: &Isometry3<f64>,
+    x: usize,
+    y: usize,
+) -> PixelTruth {
     let k = &world.intrinsics;
     let (w, h) = (k.width, k.height);
     let i = y * w + x;
     let sample = &cur.samples[i];
-    let next_from_world = next.scene.camera.inverse();
     let project = |q: nalgebra::Vector3<f64>| -> Option<(f64, f64)> {
         (q.z > 1e-9).then(|| (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy))
     };
@@ -416,8 +422,10 @@ fn plane<T>(k: &Intrinsics, data: Vec<T>) -> Plane<T> {
 fn ground_truth(world: &World, cur: &Rendered, next: &Rendered) -> Frame {
     let k = &world.intrinsics;
     let (w, h) = (k.width, k.height);
-    let mut truth: Vec<PixelTruth> =
-        (0..w * h).into_par_iter().map(|i| pixel_truth(world, cur, next, i % w, i / w)).collect();
+    let mut truth: Vec<PixelTruth> = {
+        let next_from_world = next.scene.camera.inverse();
+        (0..w * h).into_par_iter().map(|i| pixel_truth(world, cur, next, &next_from_world, i % w, i / w)).collect()
+    };
     mark_mixed(&mut truth, w, h);
     Frame {
         index: cur.index,
