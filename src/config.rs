@@ -74,6 +74,8 @@ pub struct RepairConfig {
     pub denoising: bool,
     /// Denoiser checkpoint; empty: train one on the training frames first and cache it.
     pub denoiser: PathBuf,
+    /// Neighbor2Neighbor steps when the trainer trains the denoiser itself.
+    pub denoiser_steps: usize,
     /// Monodepth2's auto-masking of pixels that do not move.
     pub auto_masking: bool,
 }
@@ -186,6 +188,7 @@ impl Default for RepairConfig {
             residual_flow: true,
             denoising: true,
             denoiser: PathBuf::new(),
+            denoiser_steps: 1500,
             auto_masking: true,
         }
     }

@@ -30,6 +30,20 @@ pub enum AlldayError {
     /// From candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
+    /// A checkpoint or run file that cannot be written or read.
+    #[error("{}: {reason}", path.display())]
+    Checkpoint {
+        /// The file or folder.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// From the denoiser.
+    #[error(transparent)]
+    Denoise(#[from] allday_denoise::DenoiseError),
+    /// From the evaluation.
+    #[error(transparent)]
+    Eval(#[from] allday_eval::EvalError),
     /// A bad argument.
     #[error("`{arg}`: {reason}")]
     Invalid {

@@ -33,10 +33,16 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod checkpoint;
 pub mod config;
 pub mod data;
+pub mod denoised;
 mod error;
 pub mod method;
+pub mod optim;
+pub mod plot;
+pub mod run;
+pub mod session;
 pub mod train;
 
 pub use error::{AlldayError, Result};

@@ -42,13 +42,15 @@ pub struct Losses {
     pub sparsity: f64,
 }
 
-/// The paper's loss for `batch` with the repairs `config` switches on.
+/// The paper's loss for `batch` with the repairs `config` switches on; `train` selects
+/// batch statistics (and their running update) over the running statistics.
 pub fn training_loss(
     depth_net: &DepthNet,
     motion: &MotionNet,
     batch: &Batch,
     config: &Config,
     rng: &mut SeededRng,
+    train: bool,
 ) -> Result<Losses> {
     let (_, _, h, w) = batch.target_input.dims4()?;
     if batch.source_inputs.len() != batch.source_loss.len() || batch.source_inputs.is_empty() {
@@ -58,11 +60,11 @@ pub fn training_loss(
         });
     }
     let baseline = config.repairs.lighting == LightingMode::Off && !config.repairs.residual_flow;
-    let disps = depth_net.forward(batch.target_input, true)?;
+    let disps = depth_net.forward(batch.target_input, train)?;
     let motions = batch
         .source_inputs
         .iter()
-        .map(|s| motion.forward(batch.target_input, s, true))
+        .map(|s| motion.forward(batch.target_input, s, train))
         .collect::<std::result::Result<Vec<_>, _>>()?;
     let (mut photometric, mut smoothness) = (Vec::new(), Vec::new());
     let scales = config.model.scales.min(disps.len());
@@ -166,7 +168,7 @@ mod tests {
         let mut totals = Vec::new();
         for preset in ["full", "baseline"] {
             let config = Config::preset(preset).unwrap();
-            let losses = training_loss(&depth, &motion, &batch, &config, &mut SeededRng::new(7)).unwrap();
+            let losses = training_loss(&depth, &motion, &batch, &config, &mut SeededRng::new(7), true).unwrap();
             let total = losses.total.to_scalar::<f32>().unwrap();
             assert!(total.is_finite() && losses.photometric > 0.0 && losses.smoothness >= 0.0, "{preset}: {total}");
             let grads = losses.total.backward().unwrap();

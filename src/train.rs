@@ -5,11 +5,11 @@
 use crate::config::{Config, LightingMode};
 use crate::error::Result;
 use crate::method::{Batch, training_loss};
+use crate::optim::{Adam, AdamParams};
 use allday_lighting::LightingModel;
 use allday_nets::{DepthNet, MotionNet, MotionNetConfig, ResnetDepth};
 use allday_ops::SeededRng;
-use candle_core::Device;
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use candle_core::{Device, Var};
 
 /// What one step did.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,59 +30,140 @@ pub struct StepReport {
     pub skipped: bool,
 }
 
+/// The random streams of a run, all derived from its seed, so that a run resumed at step
+/// k draws exactly what the uninterrupted run drew from step k on.
+#[derive(Clone, Debug)]
+pub struct Streams {
+    root: SeededRng,
+}
+
+impl Streams {
+    /// The streams of `seed`.
+    pub fn new(seed: u64) -> Self {
+        Streams { root: SeededRng::new(seed) }
+    }
+
+    /// The order of the training samples in `epoch`.
+    pub fn epoch_order(&self, epoch: usize, len: usize) -> Vec<usize> {
+        self.root.child(1).child(epoch as u64).permutation(len)
+    }
+
+    /// The augmentation stream of `epoch` (the loader forks it per sample index).
+    pub fn augmentation(&self, epoch: usize) -> SeededRng {
+        self.root.child(2).child(epoch as u64)
+    }
+
+    /// The loss's stream at `step` (auto-masking's tie-breaking noise).
+    pub fn loss(&self, step: usize) -> SeededRng {
+        self.root.child(3).child(step as u64)
+    }
+
+    /// The root state, for the checkpoint's record.
+    pub fn root_state(&self) -> allday_ops::RngState {
+        self.root.state()
+    }
+}
+
 /// The networks and optimiser of a run.
 pub struct Trainer {
     /// Depth network.
     pub depth: DepthNet,
     /// Motion network (pose, and the heads the repairs use).
     pub motion: MotionNet,
-    optimiser: AdamW,
+    optimiser: Adam,
     config: Config,
-    rng: SeededRng,
+    streams: Streams,
     step: usize,
+}
+
+/// Builds the motion network `config` asks for (heads only where a repair needs them).
+pub fn motion_net(config: &Config, device: &Device) -> Result<MotionNet> {
+    let lighting = match config.repairs.lighting {
+        LightingMode::Off => None,
+        LightingMode::ScaleOnly => Some(LightingModel::ScaleOnly),
+        LightingMode::Affine => Some(LightingModel::Affine),
+    };
+    let motion_config = MotionNetConfig {
+        depth: depth_kind(config),
+        residual_flow: config.repairs.residual_flow,
+        lighting,
+        ..Default::default()
+    };
+    Ok(MotionNet::new(motion_config, device, config.seed.wrapping_add(1))?)
+}
+
+/// The encoder depth `config.model.encoder` names.
+pub fn depth_kind(config: &Config) -> ResnetDepth {
+    if config.model.encoder == "resnet50" { ResnetDepth::R50 } else { ResnetDepth::R18 }
 }
 
 impl Trainer {
     /// Networks initialised from `config.seed`, with the heads its repairs need.
     pub fn new(config: &Config, device: &Device) -> Result<Self> {
-        let depth_kind = if config.model.encoder == "resnet50" { ResnetDepth::R50 } else { ResnetDepth::R18 };
-        let depth = DepthNet::new(depth_kind, device, config.seed)?;
-        let lighting = match config.repairs.lighting {
-            LightingMode::Off => None,
-            LightingMode::ScaleOnly => Some(LightingModel::ScaleOnly),
-            LightingMode::Affine => Some(LightingModel::Affine),
-        };
-        let motion_config = MotionNetConfig {
-            depth: depth_kind,
-            residual_flow: config.repairs.residual_flow,
-            lighting,
-            ..Default::default()
-        };
-        let motion = MotionNet::new(motion_config, device, config.seed.wrapping_add(1))?;
-        let mut vars = depth.params().trainable();
-        vars.extend(motion.params().trainable());
-        let adam = ParamsAdamW {
-            lr: config.optim.learning_rate,
+        let depth = DepthNet::new(depth_kind(config), device, config.seed)?;
+        let motion = motion_net(config, device)?;
+        let adam = AdamParams {
+            learning_rate: config.optim.learning_rate,
             beta1: config.optim.betas[0],
             beta2: config.optim.betas[1],
             eps: 1e-8,
-            weight_decay: 0.0,
         };
-        let optimiser = AdamW::new(vars, adam)?;
-        Ok(Trainer {
-            depth,
-            motion,
-            optimiser,
-            config: config.clone(),
-            rng: SeededRng::new(config.seed).fork(7),
-            step: 0,
-        })
+        let optimiser = Adam::new(Self::trainable(&depth, &motion), adam)?;
+        Ok(Trainer { depth, motion, optimiser, config: config.clone(), streams: Streams::new(config.seed), step: 0 })
+    }
+
+    /// Every trainable tensor by checkpoint name (`depth.*`, `motion.*`).
+    fn trainable(depth: &DepthNet, motion: &MotionNet) -> Vec<(String, Var)> {
+        let named = |prefix: &str, params: &allday_nets::Params| {
+            let keep: Vec<Var> = params.trainable();
+            params
+                .named()
+                .into_iter()
+                .filter(|(_, v)| keep.iter().any(|k| k.as_tensor().id() == v.as_tensor().id()))
+                .map(|(k, v)| (format!("{prefix}.{k}"), v))
+                .collect::<Vec<_>>()
+        };
+        let mut vars = named("depth", depth.params());
+        vars.extend(named("motion", motion.params()));
+        vars
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The run's random streams.
+    pub fn streams(&self) -> &Streams {
+        &self.streams
+    }
+
+    /// Steps taken (the next step's number).
+    pub fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// The optimiser (its moments go into checkpoints).
+    pub fn optimiser(&self) -> &Adam {
+        &self.optimiser
+    }
+
+    /// Restores the step counter and the optimiser's moments from a checkpoint.
+    pub fn restore(&mut self, step: usize, moments: &std::collections::HashMap<String, candle_core::Tensor>, adam_steps: usize) -> Result<()> {
+        self.optimiser.restore(moments, adam_steps)?;
+        self.step = step;
+        Ok(())
+    }
+
+    /// Sets the learning rate (the schedule's step decay).
+    pub fn set_learning_rate(&mut self, learning_rate: f64) {
+        self.optimiser.set_learning_rate(learning_rate);
     }
 
     /// One step on `batch`.
     pub fn step(&mut self, batch: &Batch) -> Result<StepReport> {
-        let mut rng = self.rng.fork(self.step as u64);
-        let losses = training_loss(&self.depth, &self.motion, batch, &self.config, &mut rng)?;
+        let mut rng = self.streams.loss(self.step);
+        let losses = training_loss(&self.depth, &self.motion, batch, &self.config, &mut rng, true)?;
         let loss = losses.total.to_scalar::<f32>()? as f64;
         let mut report = StepReport {
             step: self.step,
@@ -96,7 +177,7 @@ impl Trainer {
         if loss.is_finite() {
             let grads = losses.total.backward()?;
             let mut sq = 0.0f64;
-            for v in self.depth.params().trainable().iter().chain(self.motion.params().trainable().iter()) {
+            for (_, v) in Self::trainable(&self.depth, &self.motion) {
                 if let Some(g) = grads.get(v.as_tensor()) {
                     sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
                 }

@@ -116,7 +116,7 @@ impl Augmentation {
         if !self.flip {
             return;
         }
-        for f in &mut sample.frames {
+        for f in sample.frames.iter_mut().chain(sample.loss_frames.iter_mut().flatten()) {
             for row in f.pixels.chunks_mut(f.width) {
                 row.reverse();
             }
@@ -167,6 +167,8 @@ mod tests {
     #[test]
     fn flipping_twice_restores_the_sample() {
         let mut s = Sample {
+            loss_frames: None,
+            paths: Vec::new(),
             frames: vec![frame()],
             offsets: vec![0],
             intrinsics: allday_geometry::Intrinsics::new(10.0, 10.0, 0.7, 0.5, 3, 2).unwrap(),

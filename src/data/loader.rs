@@ -58,7 +58,14 @@ pub fn load_batch(
             let augmentation = Augmentation::draw(&mut stream.fork(i as u64), color_jitter, flip);
             augmentation.flip_sample(&mut sample);
             let inputs = sample.frames.iter().map(|f| augmentation.network_input(f)).collect();
-            Ok(Loaded { inputs, frames: sample.frames, camera: sample.intrinsics })
+            let frames = match sample.loss_frames {
+                Some(loss) if loss.len() == sample.frames.len() => loss,
+                Some(_) => {
+                    return Err(DataError::Invalid { arg: "dataset", reason: format!("sample {i}: one loss image per frame") });
+                }
+                None => sample.frames,
+            };
+            Ok(Loaded { inputs, frames, camera: sample.intrinsics })
         })
         .collect::<Result<_, DataError>>()?;
     let offsets = loaded[0].frames.len();
@@ -106,6 +113,8 @@ mod tests {
                 offsets: vec![0, -1, 1],
                 intrinsics: Intrinsics::new(5.0, 5.0, 1.2, 0.5, 4, 2).unwrap(),
                 timestamp_us: index as u64,
+                loss_frames: None,
+                paths: Vec::new(),
             })
         }
     }

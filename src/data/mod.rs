@@ -3,12 +3,14 @@
 //! own folders (with the trainer).
 
 mod augment;
+mod folder;
 mod loader;
 mod synth;
 
 pub use augment::{Augmentation, ColorJitter};
+pub use folder::FolderDataset;
 pub use loader::{TensorBatch, load_batch};
-pub use synth::{SynthDataset, SynthSplit};
+pub use synth::{SynthDataset, SynthSplit, SynthTruth};
 
 use allday_geometry::Intrinsics;
 use std::path::PathBuf;
@@ -42,6 +44,18 @@ impl DataError {
     }
 }
 
+/// Reads an RGB image, resized (triangle filter) to `size` (width, height) if it differs.
+pub fn load_frame(path: &std::path::Path, size: (usize, usize)) -> Result<Frame, DataError> {
+    let img = image::open(path).map_err(|e| DataError::file(path, None, e))?.to_rgb32f();
+    let (w, h) = size;
+    let img = if img.dimensions() == (w as u32, h as u32) {
+        img
+    } else {
+        image::imageops::resize(&img, w as u32, h as u32, image::imageops::FilterType::Triangle)
+    };
+    Ok(Frame { width: w, height: h, pixels: img.pixels().map(|p| p.0).collect() })
+}
+
 /// An RGB frame, row-major, values in [0, 1].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
@@ -64,6 +78,10 @@ pub struct Sample {
     pub intrinsics: Intrinsics,
     /// Target timestamp, microseconds.
     pub timestamp_us: u64,
+    /// The images the loss compares, when they differ from `frames` (denoised), same order.
+    pub loss_frames: Option<Vec<Frame>>,
+    /// The file each frame was read from (empty for in-memory data), same order.
+    pub paths: Vec<PathBuf>,
 }
 
 /// A source of samples: the trainer indexes it; implementations load lazily.
@@ -76,4 +94,13 @@ pub trait Dataset: Send + Sync {
     }
     /// Sample `index`, at the dataset's output resolution.
     fn sample(&self, index: usize) -> Result<Sample, DataError>;
+    /// Every image file the samples read, sorted (for caches of derived images).
+    fn image_files(&self) -> Vec<PathBuf> {
+        Vec::new()
+    }
+    /// Metric z-depth of the target of sample `index` at the dataset's output resolution
+    /// (row-major, 0 = none), where the dataset has ground truth.
+    fn depth_truth(&self, _index: usize) -> Result<Option<Vec<f32>>, DataError> {
+        Ok(None)
+    }
 }

@@ -130,15 +130,106 @@ impl SynthDataset {
     }
 
     fn load(&self, path: &Path) -> Result<Frame, DataError> {
-        let img = image::open(path).map_err(|e| DataError::file(path, None, e))?.to_rgb32f();
-        let (w, h) = self.size;
-        let img = if img.dimensions() == (w as u32, h as u32) {
-            img
-        } else {
-            image::imageops::resize(&img, w as u32, h as u32, image::imageops::FilterType::Triangle)
-        };
-        Ok(Frame { width: w, height: h, pixels: img.pixels().map(|p| p.0).collect() })
+        super::load_frame(path, self.size)
     }
+}
+
+impl SynthDataset {
+    fn entry(&self, index: usize) -> Result<(&Entry, &SequenceDir), DataError> {
+        let entry = self.entries.get(index).ok_or_else(|| DataError::Invalid {
+            arg: "index",
+            reason: format!("{index} is out of range for {} samples", self.entries.len()),
+        })?;
+        Ok((entry, &self.sequences[entry.sequence]))
+    }
+
+    fn path(seq: &SequenceDir, folder: &str, timestamp: u64, ext: &str) -> PathBuf {
+        seq.dir.join(folder).join(format!("{timestamp}.{ext}"))
+    }
+
+    /// The ground truth of the target of sample `index` at the dataset's output resolution.
+    pub fn truth(&self, index: usize) -> Result<SynthTruth, DataError> {
+        let (entry, seq) = self.entry(index)?;
+        let t = entry.timestamps[1];
+        let (w, h) = self.size;
+        let read = |folder: &str, channels: usize| -> Result<Vec<f32>, DataError> {
+            let path = Self::path(seq, folder, t, "npy");
+            let (shape, data) =
+                allday_geometry::npy::read_npy(&path).map_err(|e| DataError::file(&path, None, e))?;
+            let (gh, gw) = match shape[..] {
+                [gh, gw] if channels == 1 => (gh, gw),
+                [gh, gw, c] if c == channels => (gh, gw),
+                _ => return Err(DataError::file(&path, None, format!("expected [H, W{}], got {shape:?}", if channels == 1 { "" } else { ", 2" }))),
+            };
+            resample_nearest(&data, gw, gh, channels, w, h, if folder == "flow" { (w as f32 / gw as f32, h as f32 / gh as f32) } else { (1.0, 1.0) })
+                .ok_or_else(|| DataError::file(&path, None, "empty map"))
+        };
+        let mask_path = Self::path(seq, "mask", t, "png");
+        let mask = image::open(&mask_path).map_err(|e| DataError::file(&mask_path, None, e))?.to_luma8();
+        let (mw, mh) = (mask.width() as usize, mask.height() as usize);
+        let mask: Vec<f32> = mask.pixels().map(|p| if p.0[0] > 127 { 1.0 } else { 0.0 }).collect();
+        let moving = resample_nearest(&mask, mw, mh, 1, w, h, (1.0, 1.0))
+            .ok_or_else(|| DataError::file(&mask_path, None, "empty mask"))?
+            .into_iter()
+            .map(|v| v > 0.5)
+            .collect();
+        let flow = read("flow", 2)?;
+        Ok(SynthTruth {
+            width: w,
+            height: h,
+            depth: read("depth", 1)?,
+            flow: flow.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            lighting_image: read("lighting_image", 1)?,
+            moving,
+        })
+    }
+}
+
+/// Nearest-neighbour resampling of an interleaved `channels`-plane map (ground truth must
+/// not be blended across depth edges); `scale` multiplies the values per channel pair
+/// (flow in pixels changes with the resolution).
+fn resample_nearest(
+    data: &[f32],
+    w: usize,
+    h: usize,
+    channels: usize,
+    ow: usize,
+    oh: usize,
+    scale: (f32, f32),
+) -> Option<Vec<f32>> {
+    if w == 0 || h == 0 || data.len() != w * h * channels {
+        return None;
+    }
+    let mut out = Vec::with_capacity(ow * oh * channels);
+    for y in 0..oh {
+        let sy = ((y as f64 + 0.5) * h as f64 / oh as f64) as usize;
+        for x in 0..ow {
+            let sx = ((x as f64 + 0.5) * w as f64 / ow as f64) as usize;
+            let at = (sy.min(h - 1) * w + sx.min(w - 1)) * channels;
+            for c in 0..channels {
+                let s = if c % 2 == 0 { scale.0 } else { scale.1 };
+                out.push(data[at + c] * s);
+            }
+        }
+    }
+    Some(out)
+}
+
+/// Ground truth of one synthetic target frame, row-major at the dataset's resolution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthTruth {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// z-depth, metres (0 on the sky).
+    pub depth: Vec<f32>,
+    /// Forward flow to the next frame, pixels (NaN where undefined).
+    pub flow: Vec<[f32; 2]>,
+    /// C*_img (NaN where undefined).
+    pub lighting_image: Vec<f32>,
+    /// Moving-object mask.
+    pub moving: Vec<bool>,
 }
 
 impl Dataset for SynthDataset {
@@ -147,21 +238,40 @@ impl Dataset for SynthDataset {
     }
 
     fn sample(&self, index: usize) -> Result<Sample, DataError> {
-        let entry = self.entries.get(index).ok_or_else(|| DataError::Invalid {
-            arg: "index",
-            reason: format!("{index} is out of range for {} samples", self.entries.len()),
-        })?;
-        let seq = &self.sequences[entry.sequence];
-        let frames = self
-            .offsets
-            .iter()
-            .map(|&o| self.load(&seq.dir.join("rgb").join(format!("{}.png", entry.timestamps[(o + 1) as usize]))))
-            .collect::<Result<Vec<_>, _>>()?;
+        let (entry, seq) = self.entry(index)?;
+        let paths: Vec<PathBuf> =
+            self.offsets.iter().map(|&o| Self::path(seq, "rgb", entry.timestamps[(o + 1) as usize], "png")).collect();
+        let frames = paths.iter().map(|p| self.load(p)).collect::<Result<Vec<_>, _>>()?;
         let intrinsics = seq
             .intrinsics
             .resized(self.size.0, self.size.1)
             .map_err(|e| DataError::Invalid { arg: "width/height", reason: e.to_string() })?;
-        Ok(Sample { frames, offsets: self.offsets.clone(), intrinsics, timestamp_us: entry.timestamps[1] })
+        Ok(Sample {
+            frames,
+            offsets: self.offsets.clone(),
+            intrinsics,
+            timestamp_us: entry.timestamps[1],
+            loss_frames: None,
+            paths,
+        })
+    }
+
+    fn image_files(&self) -> Vec<PathBuf> {
+        let mut files: Vec<PathBuf> = self
+            .entries
+            .iter()
+            .flat_map(|e| {
+                let seq = &self.sequences[e.sequence];
+                self.offsets.iter().map(move |&o| Self::path(seq, "rgb", e.timestamps[(o + 1) as usize], "png"))
+            })
+            .collect();
+        files.sort();
+        files.dedup();
+        files
+    }
+
+    fn depth_truth(&self, index: usize) -> Result<Option<Vec<f32>>, DataError> {
+        Ok(Some(self.truth(index)?.depth))
     }
 }
 

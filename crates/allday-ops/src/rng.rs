@@ -6,7 +6,7 @@
 
 use crate::error::{OpsError, Result};
 use candle_core::{DType, Device, Shape, Tensor};
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// A seeded random source. Two sources built from the same seed draw the same values.
@@ -39,6 +39,31 @@ impl SeededRng {
         let mut rng = ChaCha8Rng::from_seed(self.rng.get_seed());
         rng.set_stream(stream);
         SeededRng { rng }
+    }
+
+    /// A source with a key of its own, derived from this source's key and stream and
+    /// `stream`. Unlike [`fork`](Self::fork), which only replaces the stream number (so
+    /// `a.fork(1).fork(2)` equals `a.fork(2)`), children nest: `a.child(1).child(2)` and
+    /// `a.child(2)` are unrelated, which lets a trainer give each purpose (shuffling,
+    /// augmentation, loss noise) a tree of streams that never collide.
+    pub fn child(&self, stream: u64) -> Self {
+        let mut parent = ChaCha8Rng::from_seed(self.rng.get_seed());
+        // Streams are 64-bit: fold the parent's stream into the key derivation.
+        parent.set_stream(self.rng.get_stream() ^ stream.rotate_left(32) ^ 0x9e37_79b9_7f4a_7c15);
+        parent.set_word_pos(u128::from(stream) << 4);
+        let mut key = [0u8; 32];
+        parent.fill_bytes(&mut key);
+        SeededRng { rng: ChaCha8Rng::from_seed(key) }
+    }
+
+    /// A uniformly random permutation of `0..n` (Fisher-Yates).
+    pub fn permutation(&mut self, n: usize) -> Vec<usize> {
+        let mut v: Vec<usize> = (0..n).collect();
+        for i in (1..n).rev() {
+            let j = self.rng.random_range(0..=i);
+            v.swap(i, j);
+        }
+        v
     }
 
     /// The state to save.

@@ -162,3 +162,22 @@ fn seeded_normal_has_the_requested_moments() {
     let mean = u.iter().sum::<f64>() / u.len() as f64;
     assert!((mean - 1.0).abs() < 0.02, "uniform mean {mean}");
 }
+
+#[test]
+fn child_streams_nest_and_permutations_are_permutations() {
+    let root = SeededRng::new(5);
+    let draw = |r: &SeededRng| {
+        let mut r = r.clone();
+        (0..4).map(|_| r.next_f64()).collect::<Vec<_>>()
+    };
+    // fork only replaces the stream number; child derives a new key, so nested children differ.
+    assert_eq!(draw(&root.fork(1).fork(2)), draw(&root.fork(2)));
+    assert_ne!(draw(&root.child(1).child(2)), draw(&root.child(2)));
+    assert_ne!(draw(&root.child(1).child(2)), draw(&root.child(2).child(1)));
+    assert_eq!(draw(&root.child(1).child(2)), draw(&SeededRng::new(5).child(1).child(2)));
+    let mut p = root.child(9).permutation(100);
+    assert_ne!(p, (0..100).collect::<Vec<_>>(), "a shuffle of 100 left everything in place");
+    p.sort_unstable();
+    assert_eq!(p, (0..100).collect::<Vec<_>>());
+    assert!(root.child(1).permutation(0).is_empty());
+}

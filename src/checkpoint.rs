@@ -1,0 +1,157 @@
+//! Checkpoints of a run: `<run>/checkpoints/step-<n>/` holding `depth.safetensors`,
+//! `motion.safetensors`, `optimiser.safetensors` (Adam's moments by parameter name) and
+//! `state.json` (step, epoch, counters, learning rate, RNG record, best metric, the
+//! configuration). A checkpoint is written into `step-<n>.tmp/` and renamed into place,
+//! so a crash or a full disk never leaves a half-written checkpoint where a complete one
+//! is expected, and older checkpoints are deleted only after the new one is complete.
+
+use crate::error::{AlldayError, Result};
+use crate::train::Trainer;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Version of the checkpoint layout.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// The best validation result so far.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    /// Step of the best checkpoint.
+    pub step: usize,
+    /// Validation photometric loss there (lower is better).
+    pub val_photometric: f64,
+}
+
+/// What `state.json` holds besides the tensors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    /// Layout version ([`FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Steps taken; the resumed run's next step.
+    pub step: usize,
+    /// Adam's update count (differs from `step` by the skipped steps).
+    pub adam_steps: usize,
+    /// The learning rate at the time.
+    pub learning_rate: f64,
+    /// Non-finite steps in a row when saved.
+    pub nan_streak: usize,
+    /// Non-finite steps in total.
+    pub skipped_steps: usize,
+    /// Seconds of training so far (over every resumed part).
+    pub elapsed_s: f64,
+    /// The run's seed. Every random stream (epoch order, augmentation, loss noise) is a
+    /// child of it keyed by epoch or step, so (seed, step) is the whole RNG state.
+    pub seed: u64,
+    /// The root stream's ChaCha8 key, hex (a check that the build derives the same streams).
+    pub rng_key: String,
+    /// Best validation result so far.
+    pub best: Option<Best>,
+    /// The configuration, as TOML.
+    pub config: String,
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> AlldayError {
+    AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() }
+}
+
+/// The checkpoint folder of step `step` under `run_dir`.
+pub fn step_dir(run_dir: &Path, step: usize) -> PathBuf {
+    run_dir.join("checkpoints").join(format!("step-{step:08}"))
+}
+
+/// The best checkpoint's folder.
+pub fn best_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints").join("best")
+}
+
+/// Complete step checkpoints under `run_dir`, oldest first.
+pub fn list(run_dir: &Path) -> Vec<(usize, PathBuf)> {
+    let Ok(entries) = std::fs::read_dir(run_dir.join("checkpoints")) else { return Vec::new() };
+    let mut found: Vec<(usize, PathBuf)> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter_map(|p| {
+            let name = p.file_name()?.to_str()?;
+            let step = name.strip_prefix("step-")?.parse().ok()?;
+            Some((step, p))
+        })
+        .collect();
+    found.sort();
+    found
+}
+
+/// The newest complete checkpoint under `run_dir`.
+pub fn latest(run_dir: &Path) -> Option<PathBuf> {
+    list(run_dir).pop().map(|(_, p)| p)
+}
+
+/// Writes the trainer and `state` to `dir` atomically (a temporary folder renamed into
+/// place; an existing `dir` is replaced only once the new one is complete).
+pub fn save(dir: &Path, trainer: &Trainer, state: &RunState) -> Result<()> {
+    let tmp = dir.with_extension("tmp");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    trainer.depth.params().save(tmp.join("depth.safetensors"))?;
+    trainer.motion.params().save(tmp.join("motion.safetensors"))?;
+    let moments = trainer.optimiser().moments();
+    let optimiser = tmp.join("optimiser.safetensors");
+    candle_core::safetensors::save(&moments, &optimiser).map_err(|e| io(&optimiser, e))?;
+    let json = serde_json::to_string_pretty(state).map_err(|e| io(dir, e))?;
+    std::fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp.join("state.json"), e))?;
+    let old = dir.with_extension("old");
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(|e| io(dir, e))?;
+    }
+    std::fs::rename(&tmp, dir).map_err(|e| io(dir, e))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+    }
+    Ok(())
+}
+
+/// Reads a checkpoint's `state.json`.
+pub fn read_state(dir: &Path) -> Result<RunState> {
+    let path = dir.join("state.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
+    let state: RunState = serde_json::from_str(&text).map_err(|e| io(&path, e))?;
+    if state.format_version != FORMAT_VERSION {
+        return Err(io(&path, format!("format_version {} (this build reads {FORMAT_VERSION})", state.format_version)));
+    }
+    Ok(state)
+}
+
+/// Loads the networks' weights of checkpoint `dir` into `trainer`, and its optimiser state
+/// and step; returns the state. Every tensor must be present with its shape.
+pub fn restore(dir: &Path, trainer: &mut Trainer) -> Result<RunState> {
+    let state = read_state(dir)?;
+    load_networks(dir, &trainer.depth, &trainer.motion)?;
+    let path = dir.join("optimiser.safetensors");
+    let moments = candle_core::safetensors::load(&path, &candle_core::Device::Cpu).map_err(|e| io(&path, e))?;
+    trainer.restore(state.step, &moments, state.adam_steps).map_err(|e| io(&path, e))?;
+    Ok(state)
+}
+
+/// Loads only the weights of checkpoint `dir` (for evaluation and prediction).
+pub fn load_networks(dir: &Path, depth: &allday_nets::DepthNet, motion: &allday_nets::MotionNet) -> Result<()> {
+    let same = |k: &str| Some(k.to_string());
+    let keep = |_: &str, t: candle_core::Tensor, _: &[usize]| Ok(t);
+    depth.params().load_from(dir.join("depth.safetensors"), same, keep)?;
+    motion.params().load_from(dir.join("motion.safetensors"), same, keep)?;
+    Ok(())
+}
+
+/// Deletes all but the newest `keep` step checkpoints (the best is a separate copy).
+pub fn prune(run_dir: &Path, keep: usize) -> Result<()> {
+    let found = list(run_dir);
+    let excess = found.len().saturating_sub(keep.max(1));
+    for (_, path) in found.into_iter().take(excess) {
+        std::fs::remove_dir_all(&path).map_err(|e| io(&path, e))?;
+    }
+    Ok(())
+}
+
+/// Lower-case hex of `bytes`.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}

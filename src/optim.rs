@@ -1,0 +1,156 @@
+//! Adam (Kingma & Ba, as `torch.optim.Adam` without weight decay) with its moments held by
+//! parameter name, so a checkpoint can save and restore them and a resumed run continues
+//! exactly. candle-nn's `AdamW` keeps its moments private, which rules out resuming.
+
+use crate::error::{AlldayError, Result};
+use candle_core::backprop::GradStore;
+use candle_core::{Tensor, Var};
+use std::collections::HashMap;
+
+/// Adam's hyper-parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamParams {
+    /// Learning rate.
+    pub learning_rate: f64,
+    /// Decay of the first moment.
+    pub beta1: f64,
+    /// Decay of the second moment.
+    pub beta2: f64,
+    /// Added to the root of the second moment.
+    pub eps: f64,
+}
+
+/// One parameter and its moments.
+struct Slot {
+    name: String,
+    var: Var,
+    first: Tensor,
+    second: Tensor,
+}
+
+/// Adam over named variables.
+pub struct Adam {
+    slots: Vec<Slot>,
+    params: AdamParams,
+    steps: usize,
+}
+
+impl Adam {
+    /// An optimiser over `vars` (name, variable), moments at zero.
+    pub fn new(vars: Vec<(String, Var)>, params: AdamParams) -> Result<Self> {
+        let slots = vars
+            .into_iter()
+            .map(|(name, var)| {
+                let zeros = var.zeros_like()?;
+                Ok(Slot { name, var, first: zeros.clone(), second: zeros })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Adam { slots, params, steps: 0 })
+    }
+
+    /// Updates taken so far (the `t` of the bias correction).
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// The current hyper-parameters.
+    pub fn params(&self) -> AdamParams {
+        self.params
+    }
+
+    /// Sets the learning rate (for the step decay).
+    pub fn set_learning_rate(&mut self, learning_rate: f64) {
+        self.params.learning_rate = learning_rate;
+    }
+
+    /// One update from `grads`; variables without a gradient are left as they are (their
+    /// moments too), as PyTorch does for parameters whose `.grad` is `None`.
+    pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.steps += 1;
+        let AdamParams { learning_rate, beta1, beta2, eps } = self.params;
+        let t = self.steps as i32;
+        let (c1, c2) = (1.0 - beta1.powi(t), 1.0 - beta2.powi(t));
+        for slot in &mut self.slots {
+            let Some(g) = grads.get(slot.var.as_tensor()) else { continue };
+            slot.first = ((&slot.first * beta1)? + (g * (1.0 - beta1))?)?;
+            slot.second = ((&slot.second * beta2)? + (g.sqr()? * (1.0 - beta2))?)?;
+            // PyTorch: p -= lr / c1 * m / (sqrt(v) / sqrt(c2) + eps).
+            let denominator = ((slot.second.sqrt()? / c2.sqrt())? + eps)?;
+            let update = ((&slot.first / denominator)? * (learning_rate / c1))?;
+            slot.var.set(&(slot.var.as_tensor() - update)?)?;
+        }
+        Ok(())
+    }
+
+    /// The moments by name (`<name>.m`, `<name>.v`), for a checkpoint.
+    pub fn moments(&self) -> HashMap<String, Tensor> {
+        let mut out = HashMap::new();
+        for slot in &self.slots {
+            out.insert(format!("{}.m", slot.name), slot.first.clone());
+            out.insert(format!("{}.v", slot.name), slot.second.clone());
+        }
+        out
+    }
+
+    /// Restores moments saved by [`moments`](Self::moments) and the step count; every
+    /// parameter must be present with its shape.
+    pub fn restore(&mut self, moments: &HashMap<String, Tensor>, steps: usize) -> Result<()> {
+        for slot in &mut self.slots {
+            let get = |suffix: &str| -> Result<Tensor> {
+                let key = format!("{}.{suffix}", slot.name);
+                let t = moments.get(&key).ok_or_else(|| AlldayError::Invalid {
+                    arg: "optimiser state",
+                    reason: format!("no moment `{key}`"),
+                })?;
+                if t.dims() != slot.var.dims() {
+                    return Err(AlldayError::Invalid {
+                        arg: "optimiser state",
+                        reason: format!("`{key}` is {:?}, the parameter {:?}", t.dims(), slot.var.dims()),
+                    });
+                }
+                Ok(t.to_device(slot.var.device())?.to_dtype(slot.var.dtype())?)
+            };
+            (slot.first, slot.second) = (get("m")?, get("v")?);
+        }
+        self.steps = steps;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::Optimizer;
+
+    #[test]
+    fn matches_candle_adamw_without_weight_decay() {
+        let dev = Device::Cpu;
+        let init = Tensor::new(&[[0.5f32, -1.0], [2.0, 0.1]], &dev).unwrap();
+        let (a, b) = (Var::from_tensor(&init).unwrap(), Var::from_tensor(&init).unwrap());
+        let p = AdamParams { learning_rate: 0.05, beta1: 0.9, beta2: 0.99, eps: 1e-8 };
+        let mut ours = Adam::new(vec![("w".into(), a.clone())], p).unwrap();
+        let theirs_params = candle_nn::ParamsAdamW { lr: 0.05, beta1: 0.9, beta2: 0.99, eps: 1e-8, weight_decay: 0.0 };
+        let mut theirs = candle_nn::AdamW::new(vec![b.clone()], theirs_params).unwrap();
+        for _ in 0..5 {
+            let loss = |v: &Var| (v.as_tensor().sqr().unwrap().sum_all().unwrap() + v.as_tensor().sum_all().unwrap());
+            ours.step(&loss(&a).unwrap().backward().unwrap()).unwrap();
+            theirs.step(&loss(&b).unwrap().backward().unwrap()).unwrap();
+        }
+        let diff = (a.as_tensor() - b.as_tensor()).unwrap().abs().unwrap().max_all().unwrap();
+        assert!(diff.to_scalar::<f32>().unwrap() < 1e-6);
+        assert_ne!(a.as_tensor().to_vec2::<f32>().unwrap(), init.to_vec2::<f32>().unwrap());
+        // Restoring the moments elsewhere continues identically.
+        let c = Var::from_tensor(a.as_tensor()).unwrap();
+        let mut resumed = Adam::new(vec![("w".into(), c.clone())], p).unwrap();
+        resumed.restore(&ours.moments(), ours.steps()).unwrap();
+        let g = |v: &Var| v.as_tensor().sqr().unwrap().sum_all().unwrap().backward().unwrap();
+        ours.step(&g(&a)).unwrap();
+        resumed.step(&g(&c)).unwrap();
+        assert_eq!(a.as_tensor().to_vec2::<f32>().unwrap(), c.as_tensor().to_vec2::<f32>().unwrap());
+        let mut bad = HashMap::new();
+        bad.insert("w.m".to_string(), Tensor::zeros(3, DType::F32, &dev).unwrap());
+        let err = resumed.restore(&bad, 1).unwrap_err().to_string();
+        assert!(err.contains("`w.m` is [3]"), "{err}");
+    }
+}

@@ -1,0 +1,392 @@
+//! Running a training for real: epochs of shuffled batches loaded ahead on a second thread,
+//! the step decay, a JSONL log and a loss-curve plot, validation every epoch, atomic
+//! checkpoints (the last K and the best), resuming bit-for-bit, a budget in steps or
+//! minutes, a stop flag (Ctrl-C), and a run of non-finite steps stopping the run with the
+//! last good checkpoint intact.
+
+use crate::checkpoint::{self, Best, RunState};
+use crate::config::Config;
+use crate::data::{Dataset, TensorBatch, load_batch};
+use crate::error::{AlldayError, Result};
+use crate::method::Batch;
+use crate::train::{StepReport, Trainer};
+use allday_eval::{DepthErrors, DepthMap, EvalConfig, evaluate_image};
+use candle_core::{Device, Tensor};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// The data of a run.
+#[derive(Clone, Copy)]
+pub struct RunData<'a> {
+    /// Training samples.
+    pub train: &'a dyn Dataset,
+    /// Validation samples (evaluated every epoch), if any.
+    pub val: Option<&'a dyn Dataset>,
+}
+
+/// A validation pass.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Validation {
+    /// Steps taken when it ran.
+    pub step: usize,
+    /// Mean photometric loss on the validation samples (networks in eval mode, the raw
+    /// frames as loss images for every preset, so presets compare).
+    pub photometric: f64,
+    /// Depth errors against ground truth (tau = 50 m, median scaling), where the dataset
+    /// has it.
+    pub depth: Option<DepthErrors>,
+    /// Samples evaluated.
+    pub samples: usize,
+}
+
+/// What the run reports as it goes (for progress bars).
+#[derive(Debug)]
+pub enum Event<'a> {
+    /// The run starts at `first_step` of `total_steps`.
+    Start {
+        /// First step of this invocation (0, or where a resumed run continues).
+        first_step: usize,
+        /// Steps of the whole run.
+        total_steps: usize,
+        /// Steps per epoch.
+        steps_per_epoch: usize,
+    },
+    /// A step finished.
+    Step {
+        /// Its report.
+        report: &'a StepReport,
+        /// Learning rate used.
+        learning_rate: f64,
+        /// Throughput since this invocation started.
+        samples_per_s: f64,
+    },
+    /// A validation pass finished.
+    Validated(&'a Validation),
+    /// A checkpoint was written.
+    Checkpointed(&'a Path),
+}
+
+/// Why a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// Every epoch (or `run.max_steps`) is done.
+    Finished,
+    /// `run.max_minutes` ran out.
+    TimeLimit,
+    /// The stop flag was raised (Ctrl-C); a checkpoint was written.
+    Interrupted,
+    /// `run.nan_patience` non-finite steps in a row; no checkpoint was written after them.
+    NonFinite,
+}
+
+/// The end of a run.
+#[derive(Clone, Debug)]
+pub struct Summary {
+    /// Steps taken in total (over resumed parts).
+    pub steps: usize,
+    /// Why it ended.
+    pub stop: StopReason,
+    /// The newest checkpoint.
+    pub last_checkpoint: Option<PathBuf>,
+    /// The best validation so far.
+    pub best: Option<Best>,
+    /// Non-finite steps skipped.
+    pub skipped_steps: usize,
+    /// Training seconds in total (over resumed parts).
+    pub elapsed_s: f64,
+    /// The last validation.
+    pub last_validation: Option<Validation>,
+}
+
+/// Steps per epoch (the last partial batch is dropped, as Monodepth2's loader does).
+pub fn steps_per_epoch(config: &Config, samples: usize) -> usize {
+    samples / config.data.batch_size.max(1)
+}
+
+/// The learning rate in `epoch`: the step decay after `optim.decay_epoch`.
+pub fn learning_rate_at(config: &Config, epoch: usize) -> f64 {
+    let o = &config.optim;
+    if epoch >= o.decay_epoch { o.learning_rate * o.decay_factor } else { o.learning_rate }
+}
+
+fn as_batch(b: &TensorBatch) -> Batch<'_> {
+    Batch {
+        target_input: &b.inputs[0],
+        source_inputs: &b.inputs[1..],
+        target_loss: &b.loss_images[0],
+        source_loss: &b.loss_images[1..],
+        k: &b.k,
+        inv_k: &b.inv_k,
+    }
+}
+
+/// The depth network's full-resolution prediction `[B,1,H,W]` (metres up to scale) for
+/// `images` `[B,3,H,W]`, in eval mode.
+pub fn predict_depth(trainer_depth: &allday_nets::DepthNet, images: &Tensor, config: &Config) -> Result<Tensor> {
+    let disps = trainer_depth.forward(images, false)?;
+    Ok(allday_nets::disp_to_depth(&disps[0], config.model.min_depth, config.model.max_depth)?)
+}
+
+/// Mean validation loss and depth errors of `trainer` on `data`.
+pub fn validate(trainer: &Trainer, data: &dyn Dataset, device: &Device) -> Result<Validation> {
+    let config = trainer.config();
+    let stream = allday_ops::SeededRng::new(0);
+    let (mut photometric, mut samples, mut errors) = (0.0, 0, Vec::new());
+    let indices: Vec<usize> = (0..data.len()).collect();
+    for chunk in indices.chunks(config.data.batch_size.max(1)) {
+        let batch = load_batch(data, chunk, &stream, false, false, device)?;
+        let losses = crate::method::training_loss(
+            &trainer.depth,
+            &trainer.motion,
+            &as_batch(&batch),
+            config,
+            &mut trainer.streams().loss(0),
+            false,
+        )?;
+        photometric += losses.photometric * chunk.len() as f64;
+        samples += chunk.len();
+        let depth = predict_depth(&trainer.depth, &batch.inputs[0], config)?;
+        let (_, _, h, w) = depth.dims4()?;
+        for (row, &index) in chunk.iter().enumerate() {
+            let Some(truth) = data.depth_truth(index)? else { continue };
+            let pred = depth.get(row)?.flatten_all()?.to_vec1::<f32>()?;
+            let gt = DepthMap::new(&truth, w, h, "truth")?;
+            match evaluate_image(gt, DepthMap::new(&pred, w, h, "pred")?, &EvalConfig::default()) {
+                Ok(e) => errors.push(e.errors),
+                Err(allday_eval::EvalError::NoValidPixels { .. }) => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+    Ok(Validation {
+        step: trainer.steps_done(),
+        photometric: photometric / samples.max(1) as f64,
+        depth: DepthErrors::mean(&errors),
+        samples,
+    })
+}
+
+/// The run's JSONL log: one object per logged step or validation.
+struct Log {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl Log {
+    /// Opens `path` for appending, first dropping records of steps at or after `from`
+    /// (left by a run that went past its last checkpoint before it was stopped).
+    fn open(path: &Path, from: usize) -> Result<Self> {
+        let err = |e: std::io::Error| AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() };
+        let kept: Vec<String> = match std::fs::read_to_string(path) {
+            Ok(text) => text
+                .lines()
+                .filter(|l| {
+                    serde_json::from_str::<serde_json::Value>(l)
+                        .ok()
+                        .and_then(|v| v.get("step").and_then(|s| s.as_u64()))
+                        .is_some_and(|s| (s as usize) < from)
+                })
+                .map(str::to_string)
+                .collect(),
+            Err(_) => Vec::new(),
+        };
+        let mut body = kept.join("\n");
+        if !body.is_empty() {
+            body.push('\n');
+        }
+        std::fs::write(path, body).map_err(err)?;
+        let file = std::fs::OpenOptions::new().append(true).open(path).map_err(err)?;
+        Ok(Log { file, path: path.to_path_buf() })
+    }
+
+    fn write(&mut self, value: serde_json::Value) -> Result<()> {
+        writeln!(self.file, "{value}")
+            .map_err(|e| AlldayError::Checkpoint { path: self.path.clone(), reason: e.to_string() })
+    }
+}
+
+/// A JSON number that stays valid for NaN and infinities (as `null`).
+fn num(v: f64) -> serde_json::Value {
+    serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
+}
+
+fn state_of(trainer: &Trainer, nan_streak: usize, skipped: usize, elapsed_s: f64, best: &Option<Best>, lr: f64) -> RunState {
+    let config = trainer.config();
+    RunState {
+        format_version: checkpoint::FORMAT_VERSION,
+        step: trainer.steps_done(),
+        adam_steps: trainer.optimiser().steps(),
+        learning_rate: lr,
+        nan_streak,
+        skipped_steps: skipped,
+        elapsed_s,
+        seed: config.seed,
+        rng_key: checkpoint::hex(&trainer.streams().root_state().seed),
+        best: best.clone(),
+        config: config.to_toml(),
+    }
+}
+
+/// Trains `config` on `data`, writing into `config.run.dir`. With `resume`, continues from
+/// the newest checkpoint there (an error if it is unreadable; it is never overwritten by
+/// a fresh start); without, a folder that already holds checkpoints is an error.
+pub fn train(
+    config: &Config,
+    data: RunData<'_>,
+    resume: bool,
+    stop: &AtomicBool,
+    device: &Device,
+    mut on_event: impl FnMut(Event<'_>),
+) -> Result<Summary> {
+    let dir = &config.run.dir;
+    let spe = steps_per_epoch(config, data.train.len());
+    if spe == 0 {
+        return Err(AlldayError::Invalid {
+            arg: "data",
+            reason: format!("{} training samples make no batch of {}", data.train.len(), config.data.batch_size),
+        });
+    }
+    let mut total = config.optim.epochs * spe;
+    if config.run.max_steps > 0 {
+        total = total.min(config.run.max_steps);
+    }
+    let mut trainer = Trainer::new(config, device)?;
+    let (mut nan_streak, mut skipped, mut elapsed0, mut best) = (0, 0, 0.0, None);
+    match (checkpoint::latest(dir), resume) {
+        (Some(last), true) => {
+            let state = checkpoint::restore(&last, &mut trainer)?;
+            (nan_streak, skipped, elapsed0, best) = (state.nan_streak, state.skipped_steps, state.elapsed_s, state.best);
+        }
+        (Some(last), false) => {
+            return Err(AlldayError::Invalid {
+                arg: "run.dir",
+                reason: format!("{} already holds checkpoints (newest {}); resume it or choose another folder", dir.display(), last.display()),
+            });
+        }
+        (None, _) => {}
+    }
+    std::fs::create_dir_all(dir).map_err(|e| AlldayError::Checkpoint { path: dir.clone(), reason: e.to_string() })?;
+    std::fs::write(dir.join("config.toml"), config.to_toml())
+        .map_err(|e| AlldayError::Checkpoint { path: dir.join("config.toml"), reason: e.to_string() })?;
+    let first = trainer.steps_done();
+    let mut log = Log::open(&dir.join("log.jsonl"), first)?;
+    on_event(Event::Start { first_step: first, total_steps: total, steps_per_epoch: spe });
+
+    let started = Instant::now();
+    let elapsed = |started: &Instant| elapsed0 + started.elapsed().as_secs_f64();
+    let mut last_checkpoint = checkpoint::latest(dir);
+    let mut last_validation = None;
+    let mut stop_reason = StopReason::Finished;
+    let batch_size = config.data.batch_size;
+    let streams = trainer.streams().clone();
+    let train_set = data.train;
+
+    let outcome: Result<()> = std::thread::scope(|scope| {
+        // Loads batches ahead of the step on a second thread (bounded: two in flight).
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<TensorBatch>>(2);
+        let loader_streams = streams.clone();
+        scope.spawn(move || {
+            let mut order = Vec::new();
+            for step in first..total {
+                let (epoch, b) = (step / spe, step % spe);
+                if b == 0 || order.is_empty() {
+                    order = loader_streams.epoch_order(epoch, train_set.len());
+                }
+                let indices = &order[b * batch_size..(b + 1) * batch_size];
+                let batch = load_batch(
+                    train_set,
+                    indices,
+                    &loader_streams.augmentation(epoch),
+                    config.data.color_jitter,
+                    config.data.flip,
+                    device,
+                )
+                .map_err(AlldayError::from);
+                if tx.send(batch).is_err() {
+                    break;
+                }
+            }
+        });
+        let save = |trainer: &Trainer, best: &Option<Best>, lr: f64, nan_streak: usize, skipped: usize, t: f64| -> Result<PathBuf> {
+            let path = checkpoint::step_dir(dir, trainer.steps_done());
+            checkpoint::save(&path, trainer, &state_of(trainer, nan_streak, skipped, t, best, lr))?;
+            checkpoint::prune(dir, config.run.keep_last)?;
+            Ok(path)
+        };
+        for step in first..total {
+            let epoch = step / spe;
+            let lr = learning_rate_at(config, epoch);
+            trainer.set_learning_rate(lr);
+            let batch = rx.recv().map_err(|_| AlldayError::Invalid { arg: "loader", reason: "stopped early".into() })??;
+            let report = trainer.step(&as_batch(&batch))?;
+            if report.skipped {
+                nan_streak += 1;
+                skipped += 1;
+            } else {
+                nan_streak = 0;
+            }
+            let done = step + 1;
+            let samples_per_s = ((done - first) * batch_size) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            if step % config.run.log_every.max(1) == 0 || report.skipped {
+                log.write(serde_json::json!({
+                    "step": step, "epoch": epoch, "learning_rate": lr, "loss": num(report.loss),
+                    "photometric": num(report.photometric), "smoothness": num(report.smoothness),
+                    "sparsity": num(report.sparsity), "grad_norm": num(report.grad_norm),
+                    "skipped": report.skipped, "samples_per_s": num(samples_per_s), "elapsed_s": num(elapsed(&started)),
+                }))?;
+            }
+            on_event(Event::Step { report: &report, learning_rate: lr, samples_per_s });
+            if nan_streak >= config.run.nan_patience.max(1) {
+                stop_reason = StopReason::NonFinite;
+                return Ok(());
+            }
+            let epoch_end = done % spe == 0;
+            let out_of_time = config.run.max_minutes > 0.0 && started.elapsed().as_secs_f64() >= config.run.max_minutes * 60.0;
+            let interrupted = stop.load(Ordering::SeqCst);
+            let last = done == total || out_of_time || interrupted;
+            if let (Some(val), true) = (data.val, epoch_end || last) {
+                let v = validate(&trainer, val, device)?;
+                log.write(serde_json::json!({
+                    "step": step, "epoch": epoch, "val_photometric": num(v.photometric),
+                    "val_abs_rel": v.depth.map_or(serde_json::Value::Null, |d| num(d.abs_rel)),
+                    "val_d1": v.depth.map_or(serde_json::Value::Null, |d| num(d.a1)),
+                }))?;
+                on_event(Event::Validated(&v));
+                if best.as_ref().is_none_or(|b: &Best| v.photometric < b.val_photometric) {
+                    best = Some(Best { step: done, val_photometric: v.photometric });
+                    let path = checkpoint::best_dir(dir);
+                    checkpoint::save(&path, &trainer, &state_of(&trainer, nan_streak, skipped, elapsed(&started), &best, lr))?;
+                }
+                last_validation = Some(v);
+            }
+            // No checkpoint inside a run of non-finite steps: the last good one stays newest.
+            if nan_streak == 0 && (epoch_end || last || done % config.run.checkpoint_every.max(1) == 0) {
+                let path = save(&trainer, &best, lr, nan_streak, skipped, elapsed(&started))?;
+                on_event(Event::Checkpointed(&path));
+                last_checkpoint = Some(path);
+            }
+            if interrupted {
+                stop_reason = StopReason::Interrupted;
+                return Ok(());
+            }
+            if out_of_time {
+                stop_reason = StopReason::TimeLimit;
+                return Ok(());
+            }
+        }
+        Ok(())
+    });
+    outcome?;
+    crate::plot::loss_curve(&dir.join("log.jsonl"), &dir.join("loss.svg"))?;
+    Ok(Summary {
+        steps: trainer.steps_done(),
+        stop: stop_reason,
+        last_checkpoint,
+        best,
+        skipped_steps: skipped,
+        elapsed_s: elapsed(&started),
+        last_validation,
+    })
+}

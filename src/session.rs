@@ -1,0 +1,98 @@
+//! A training session from a configuration alone: the datasets `data.*` names, the
+//! denoising repair's loss images prepared (and cached) when it is on, then the run.
+
+use crate::config::{Config, DataSource};
+use crate::data::{Dataset, FolderDataset, SynthDataset, SynthSplit};
+use crate::denoised::{DenoisedLossImages, cache_denoised, denoiser_for};
+use crate::error::{AlldayError, Result};
+use crate::run::{Event, RunData, Summary, train};
+use candle_core::Device;
+use std::sync::atomic::AtomicBool;
+
+/// Which part of the data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    /// Training triplets (at `data.stride`).
+    Train,
+    /// Validation triplets.
+    Val,
+    /// Test triplets.
+    Test,
+}
+
+/// The sample offsets of `config` in the loader's order: the target 0 first.
+pub fn offsets(config: &Config) -> Vec<i32> {
+    let mut o = vec![0];
+    o.extend(config.data.frames.iter().copied().filter(|&f| f != 0));
+    o
+}
+
+/// Opens `split` of the dataset `config.data` describes, at the network resolution.
+pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
+    let d = &config.data;
+    let offsets = offsets(config);
+    match d.source {
+        DataSource::Synth => {
+            let (s, stride) = match split {
+                Split::Train => (SynthSplit::Train, d.stride),
+                Split::Val => (SynthSplit::Val, 1),
+                Split::Test => (SynthSplit::Test, 1),
+            };
+            Ok(Box::new(SynthDataset::open(&d.path, s, stride, &offsets, d.width, d.height)?))
+        }
+        DataSource::Folder => {
+            let stride = if split == Split::Train { d.stride } else { 1 };
+            Ok(Box::new(FolderDataset::open(&d.path, split, stride, &offsets, d.width, d.height)?))
+        }
+        DataSource::Robotcar => Err(AlldayError::Invalid {
+            arg: "data.source",
+            reason: "prepared RobotCar data needs the allday-robotcar crate, which is not built yet; \
+                     prepare the frames into the folder format (docs/data-formats.md) meanwhile"
+                .into(),
+        }),
+    }
+}
+
+/// What the session reports besides the run's events.
+#[derive(Debug)]
+pub enum Preparation {
+    /// Training the denoiser: (step, loss).
+    DenoiserStep(usize, f64),
+    /// Denoising the training frames: (done, total).
+    Denoised(usize, usize),
+}
+
+/// Trains `config`: opens its data, prepares the denoised loss images when the denoising
+/// repair is on (the model `repairs.denoiser`, or one trained into `<run>/denoiser.safetensors`),
+/// and runs [`train`].
+pub fn train_session(
+    config: &Config,
+    resume: bool,
+    stop: &AtomicBool,
+    device: &Device,
+    mut on_prepare: impl FnMut(Preparation),
+    on_event: impl FnMut(Event<'_>),
+) -> Result<Summary> {
+    let train_set = open_dataset(config, Split::Train)?;
+    let val_set = open_dataset(config, Split::Val).ok().filter(|v| !v.is_empty());
+    let denoised;
+    let train_data: &dyn Dataset = if config.repairs.denoising {
+        let files = train_set.image_files();
+        let (model, cache) = if config.repairs.denoiser.as_os_str().is_empty() {
+            (config.run.dir.join("denoiser.safetensors"), config.run.dir.join("denoised"))
+        } else {
+            (config.repairs.denoiser.clone(), config.run.dir.join("denoised"))
+        };
+        let net = denoiser_for(&model, &files, config.repairs.denoiser_steps, config.seed, device, |s, l| {
+            on_prepare(Preparation::DenoiserStep(s, l))
+        })?;
+        let id = format!("{} ({} bytes)", model.display(), std::fs::metadata(&model).map(|m| m.len()).unwrap_or(0));
+        let map = cache_denoised(&net, &id, &files, &cache, device, |d, t| on_prepare(Preparation::Denoised(d, t)))?;
+        denoised = DenoisedLossImages::new(train_set.as_ref(), map);
+        &denoised
+    } else {
+        train_set.as_ref()
+    };
+    let data = RunData { train: train_data, val: val_set.as_deref() };
+    train(config, data, resume, stop, device, on_event)
+}

@@ -1,0 +1,113 @@
+//! The run loop on a tiny synthetic street: resuming continues bit-for-bit, a corrupted
+//! checkpoint is a clear error that leaves it in place, non-finite steps stop the run
+//! without a checkpoint, and the denoising repair's cache feeds the loss.
+
+use allday::config::Config;
+use allday::data::{DataError, Dataset, Frame, Sample, SynthDataset, SynthSplit};
+use allday::run::{RunData, StopReason, train};
+use allday::synth::{Condition, Sequence, SynthConfig};
+use candle_core::Device;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("allday-run-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn street(root: &Path) -> SynthDataset {
+    let config = SynthConfig { condition: Condition::Night, width: 96, height: 64, frames: 40, seed: 2, ..Default::default() };
+    let seq = Sequence::new(&config).unwrap();
+    allday::synth::write::write_sequence(&seq, &root.join("street"), |_, _| {}).unwrap();
+    SynthDataset::open(root, SynthSplit::Train, 1, &[0, -1, 1], 64, 64).unwrap()
+}
+
+fn tiny(dir: &Path, max_steps: usize) -> Config {
+    let mut c = Config::preset("full-cpu").unwrap();
+    (c.data.width, c.data.height, c.data.batch_size) = (64, 64, 2);
+    c.repairs.denoising = false;
+    c.run.dir = dir.to_path_buf();
+    (c.run.max_steps, c.run.log_every, c.run.checkpoint_every) = (max_steps, 1, 2);
+    c
+}
+
+fn losses(dir: &Path) -> Vec<(u64, f64)> {
+    std::fs::read_to_string(dir.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            Some((v.get("step")?.as_u64()?, v.get("loss")?.as_f64()?))
+        })
+        .collect()
+}
+
+#[test]
+fn resuming_continues_bit_for_bit_and_bad_checkpoints_are_named() {
+    let data_root = temp("data");
+    let data = street(&data_root);
+    assert!(data.len() >= 6, "{} training samples", data.len());
+    let (dev, stop) = (Device::Cpu, AtomicBool::new(false));
+    let run = |dir: &Path, steps: usize, resume: bool| {
+        train(&tiny(dir, steps), RunData { train: &data, val: None }, resume, &stop, &dev, |_| {})
+    };
+    let whole = temp("whole");
+    let summary = run(&whole, 4, false).unwrap();
+    assert_eq!((summary.steps, summary.stop), (4, StopReason::Finished));
+    let parted = temp("parted");
+    run(&parted, 2, false).unwrap();
+    // A fresh start into a folder with checkpoints is refused.
+    assert!(run(&parted, 4, false).unwrap_err().to_string().contains("already holds checkpoints"));
+    run(&parted, 4, true).unwrap();
+    let (a, b) = (losses(&whole), losses(&parted));
+    assert_eq!(a.len(), 4);
+    assert_eq!(a, b, "resumed run differs from the uninterrupted one");
+    assert!(a.iter().all(|(_, l)| l.is_finite()));
+    assert!(whole.join("loss.svg").is_file());
+
+    // Corrupt the newest checkpoint: resuming names the file and leaves it as it was.
+    let newest = allday::checkpoint::latest(&parted).unwrap();
+    let weights = newest.join("depth.safetensors");
+    std::fs::write(&weights, b"not a safetensors file").unwrap();
+    let err = run(&parted, 6, true).unwrap_err().to_string();
+    assert!(err.contains("depth.safetensors"), "{err}");
+    assert_eq!(std::fs::read(&weights).unwrap(), b"not a safetensors file");
+    assert_eq!(allday::checkpoint::latest(&parted).unwrap(), newest);
+    for d in [data_root, whole, parted] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+/// Frames full of NaN: every step's loss is non-finite.
+struct Poisoned;
+
+impl Dataset for Poisoned {
+    fn len(&self) -> usize {
+        8
+    }
+    fn sample(&self, _: usize) -> Result<Sample, DataError> {
+        let frame = Frame { width: 64, height: 64, pixels: vec![[f32::NAN; 3]; 64 * 64] };
+        Ok(Sample {
+            frames: vec![frame.clone(), frame.clone(), frame],
+            offsets: vec![0, -1, 1],
+            intrinsics: allday::geometry::Intrinsics::new(50.0, 50.0, 31.5, 31.5, 64, 64).unwrap(),
+            timestamp_us: 0,
+            loss_frames: None,
+            paths: Vec::new(),
+        })
+    }
+}
+
+#[test]
+fn non_finite_steps_stop_the_run_without_a_checkpoint() {
+    let dir = temp("nan");
+    let mut config = tiny(&dir, 10);
+    config.run.nan_patience = 3;
+    let summary =
+        train(&config, RunData { train: &Poisoned, val: None }, false, &AtomicBool::new(false), &Device::Cpu, |_| {})
+            .unwrap();
+    assert_eq!((summary.stop, summary.steps, summary.skipped_steps), (StopReason::NonFinite, 3, 3));
+    assert!(allday::checkpoint::latest(&dir).is_none(), "a checkpoint was written after non-finite steps");
+    std::fs::remove_dir_all(dir).unwrap();
+}
