@@ -27,6 +27,7 @@ struct Entry {
 struct SequenceDir {
     dir: PathBuf,
     intrinsics: Intrinsics,
+    condition: String,
 }
 
 /// Every sample of one split over one or more synthetic sequences.
@@ -38,9 +39,15 @@ pub struct SynthDataset {
     size: (usize, usize),
 }
 
-fn read_intrinsics(path: &Path) -> Result<Intrinsics, DataError> {
+/// The intrinsics and the condition (`day`, `dusk`, `night`) of a `sequence.toml`.
+fn read_header(path: &Path) -> Result<(Intrinsics, String), DataError> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
     let table: toml::Table = text.parse().map_err(|e| DataError::file(path, None, e))?;
+    let condition = table
+        .get("condition")
+        .and_then(|v| v.as_str())
+        .ok_or_else(|| DataError::file(path, None, "no string `condition`"))?
+        .to_string();
     let k = table
         .get("intrinsics")
         .and_then(|v| v.as_table())
@@ -51,8 +58,9 @@ fn read_intrinsics(path: &Path) -> Result<Intrinsics, DataError> {
             .ok_or_else(|| DataError::file(path, None, format!("[intrinsics] has no number `{key}`")))
     };
     let (w, h) = (num("width")?, num("height")?);
-    Intrinsics::new(num("fx")?, num("fy")?, num("cx")?, num("cy")?, w as usize, h as usize)
-        .map_err(|e| DataError::file(path, None, e))
+    let k = Intrinsics::new(num("fx")?, num("fy")?, num("cx")?, num("cy")?, w as usize, h as usize)
+        .map_err(|e| DataError::file(path, None, e))?;
+    Ok((k, condition))
 }
 
 fn read_split(path: &Path, sequence: usize) -> Result<Vec<Entry>, DataError> {
@@ -122,9 +130,9 @@ impl SynthDataset {
         let mut sequences = Vec::new();
         let mut entries = Vec::new();
         for (i, dir) in dirs.into_iter().enumerate() {
-            let intrinsics = read_intrinsics(&dir.join("sequence.toml"))?;
+            let (intrinsics, condition) = read_header(&dir.join("sequence.toml"))?;
             entries.extend(read_split(&dir.join("splits").join(&file), i)?);
-            sequences.push(SequenceDir { dir, intrinsics });
+            sequences.push(SequenceDir { dir, intrinsics, condition });
         }
         Ok(SynthDataset { sequences, entries, offsets: offsets.to_vec(), size: (width, height) })
     }
@@ -145,6 +153,11 @@ impl SynthDataset {
 
     fn path(seq: &SequenceDir, folder: &str, timestamp: u64, ext: &str) -> PathBuf {
         seq.dir.join(folder).join(format!("{timestamp}.{ext}"))
+    }
+
+    /// The lighting condition (`day`, `dusk`, `night`) of sample `index`'s sequence.
+    pub fn condition(&self, index: usize) -> Result<&str, DataError> {
+        Ok(&self.entry(index)?.1.condition)
     }
 
     /// The ground truth of the target of sample `index` at the dataset's output resolution.

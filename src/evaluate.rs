@@ -1,0 +1,360 @@
+//! Evaluation as the paper does it, per condition: the depth errors at tau = 50 m and
+//! 30 m, with the prediction capped at tau' = 100 m (Tables 1-2) and at tau' = tau
+//! (Table 3); and, on synthetic data, what no peer reports — the heads against truth:
+//! Pearson correlation of the predicted contrast C with the true C*_img, the end-point
+//! error of the rigid and of the rigid + residual flow against the true flow, and the
+//! AUROC of the residual flow's magnitude for the true moving-object mask.
+
+use crate::config::Config;
+use crate::data::{Dataset, SynthDataset, load_batch};
+use crate::error::{AlldayError, Result};
+use crate::run::predict_depth;
+use allday_eval::{DepthErrors, DepthMap, EvalConfig, evaluate_image, markdown_table};
+use allday_geometry::{Padding, reconstruct, transformation_from_parameters};
+use allday_nets::{DepthNet, MotionNet};
+use candle_core::{Device, Tensor};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// What predicts depth.
+#[derive(Clone, Copy)]
+pub enum Predictor<'a> {
+    /// The trained (or untrained) networks.
+    Networks {
+        /// Depth network.
+        depth: &'a DepthNet,
+        /// Motion network (for the heads).
+        motion: &'a MotionNet,
+    },
+    /// The same depth everywhere: after median scaling, the ground truth's median — the
+    /// yardstick a trained model must beat.
+    ConstantDepth,
+}
+
+/// The four protocols: (name, config).
+pub fn protocols() -> [(&'static str, EvalConfig); 4] {
+    [
+        ("tau=50 m, tau'=100 m", EvalConfig::up_to(50.0)),
+        ("tau=30 m, tau'=100 m", EvalConfig::up_to(30.0)),
+        ("tau=50 m, tau'=50 m", EvalConfig::capped_at_range(50.0)),
+        ("tau=30 m, tau'=30 m", EvalConfig::capped_at_range(30.0)),
+    ]
+}
+
+/// The heads against the synthetic truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct HeadMetrics {
+    /// Pearson correlation of C with C*_img on the pixels where C* is defined.
+    pub lighting_pearson: Option<f64>,
+    /// Mean end-point error (pixels) of the rigid flow (depth + pose) against the true flow.
+    pub rigid_epe: Option<f64>,
+    /// The same with the residual flow added.
+    pub total_epe: Option<f64>,
+    /// AUROC of |residual flow| as a detector of moving pixels.
+    pub moving_auroc: Option<f64>,
+}
+
+/// The results of one condition.
+#[derive(Clone, Debug, Serialize)]
+pub struct ConditionResult {
+    /// Test samples.
+    pub samples: usize,
+    /// Mean depth errors per protocol name.
+    pub depth: BTreeMap<String, DepthErrorsJson>,
+    /// The heads (networks on synthetic data only).
+    pub heads: Option<HeadMetrics>,
+}
+
+/// [`DepthErrors`] with the paper's column names, for JSON.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct DepthErrorsJson {
+    /// Abs Rel.
+    pub abs_rel: f64,
+    /// Sq Rel.
+    pub sq_rel: f64,
+    /// RMSE.
+    pub rmse: f64,
+    /// RMSE log.
+    pub rmse_log: f64,
+    /// delta < 1.25.
+    pub d1: f64,
+    /// delta < 1.25^2.
+    pub d2: f64,
+    /// delta < 1.25^3.
+    pub d3: f64,
+}
+
+impl From<DepthErrors> for DepthErrorsJson {
+    fn from(e: DepthErrors) -> Self {
+        let [abs_rel, sq_rel, rmse, rmse_log, d1, d2, d3] = e.to_array();
+        DepthErrorsJson { abs_rel, sq_rel, rmse, rmse_log, d1, d2, d3 }
+    }
+}
+
+impl DepthErrorsJson {
+    fn to_errors(self) -> DepthErrors {
+        DepthErrors {
+            abs_rel: self.abs_rel,
+            sq_rel: self.sq_rel,
+            rmse: self.rmse,
+            rmse_log: self.rmse_log,
+            a1: self.d1,
+            a2: self.d2,
+            a3: self.d3,
+        }
+    }
+}
+
+/// Results by condition (`day`, `dusk`, `night`).
+pub type Evaluation = BTreeMap<String, ConditionResult>;
+
+/// Pearson correlation of paired values (None for fewer than 2 or a constant side).
+pub fn pearson(a: &[f64], b: &[f64]) -> Option<f64> {
+    let n = a.len().min(b.len());
+    if n < 2 {
+        return None;
+    }
+    let (ma, mb) = (a.iter().sum::<f64>() / n as f64, b.iter().sum::<f64>() / n as f64);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma).powi(2);
+        sbb += (y - mb).powi(2);
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// Area under the ROC curve of `scores` for `labels` (the Mann-Whitney statistic, ties
+/// counted half); None without both classes.
+pub fn auroc(scores: &[f64], labels: &[bool]) -> Option<f64> {
+    let mut pairs: Vec<(f64, bool)> = scores.iter().copied().zip(labels.iter().copied()).collect();
+    let positives = pairs.iter().filter(|p| p.1).count();
+    let negatives = pairs.len() - positives;
+    if positives == 0 || negatives == 0 {
+        return None;
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Sum of the positives' ranks, with tied scores sharing their mean rank.
+    let (mut rank_sum, mut i) = (0.0, 0);
+    while i < pairs.len() {
+        let mut j = i;
+        while j < pairs.len() && pairs[j].0 == pairs[i].0 {
+            j += 1;
+        }
+        let mean_rank = (i + j + 1) as f64 / 2.0;
+        rank_sum += mean_rank * pairs[i..j].iter().filter(|p| p.1).count() as f64;
+        i = j;
+    }
+    let (p, n) = (positives as f64, negatives as f64);
+    Some((rank_sum - p * (p + 1.0) / 2.0) / (p * n))
+}
+
+/// Accumulates the heads' per-pixel values over a split.
+#[derive(Default)]
+struct HeadAccumulator {
+    c_pred: Vec<f64>,
+    c_true: Vec<f64>,
+    rigid_epe: (f64, usize),
+    total_epe: (f64, usize),
+    scores: Vec<f64>,
+    moving: Vec<bool>,
+}
+
+impl HeadAccumulator {
+    fn finish(self) -> HeadMetrics {
+        let mean = |(s, n): (f64, usize)| (n > 0).then(|| s / n as f64);
+        HeadMetrics {
+            lighting_pearson: pearson(&self.c_pred, &self.c_true),
+            rigid_epe: mean(self.rigid_epe),
+            total_epe: mean(self.total_epe),
+            moving_auroc: auroc(&self.scores, &self.moving),
+        }
+    }
+}
+
+fn plane(t: &Tensor, row: usize) -> Result<Vec<f32>> {
+    Ok(t.get(row)?.flatten_all()?.to_vec1::<f32>()?)
+}
+
+/// The heads of one batch against the truth of its samples (target and next frame).
+fn accumulate_heads(
+    acc: &mut HeadAccumulator,
+    motion: &MotionNet,
+    depth: &Tensor,
+    batch: &crate::data::TensorBatch,
+    next: usize,
+    truths: &[crate::data::SynthTruth],
+) -> Result<()> {
+    let (target, source) = (&batch.inputs[0], &batch.inputs[next]);
+    let m = motion.forward(target, source, false)?;
+    let pose = transformation_from_parameters(&m.axisangle.squeeze(1)?, &m.translation.squeeze(1)?, false)?;
+    let (_, _, h, w) = depth.dims4()?;
+    let rigid = reconstruct(source, depth, &batch.k, &batch.inv_k, &pose, None, Padding::Zeros)?.coords;
+    let residual = match &m.flow {
+        Some(f) => Some(allday_flow::upsample_flow(&f[0], h, w)?.permute((0, 2, 3, 1))?.contiguous()?),
+        None => None,
+    };
+    let contrast = match &m.lighting {
+        Some(l) => Some(l.contrast.mean_keepdim(1)?),
+        None => None,
+    };
+    for (row, truth) in truths.iter().enumerate() {
+        let coords = plane(&rigid, row)?;
+        let res = residual.as_ref().map(|r| plane(r, row)).transpose()?;
+        for (p, flow) in truth.flow.iter().enumerate() {
+            let (x, y) = ((p % w) as f64, (p / w) as f64);
+            let rigid_flow = [coords[2 * p] as f64 - x, coords[2 * p + 1] as f64 - y];
+            let (u, v) = (flow[0] as f64, flow[1] as f64);
+            if u.is_finite() && v.is_finite() {
+                acc.rigid_epe.0 += ((rigid_flow[0] - u).powi(2) + (rigid_flow[1] - v).powi(2)).sqrt();
+                acc.rigid_epe.1 += 1;
+                if let Some(r) = &res {
+                    let t = [rigid_flow[0] + r[2 * p] as f64, rigid_flow[1] + r[2 * p + 1] as f64];
+                    acc.total_epe.0 += ((t[0] - u).powi(2) + (t[1] - v).powi(2)).sqrt();
+                    acc.total_epe.1 += 1;
+                }
+            }
+            if let Some(r) = &res {
+                acc.scores.push((r[2 * p] as f64).hypot(r[2 * p + 1] as f64));
+                acc.moving.push(truth.moving[p]);
+            }
+        }
+        if let Some(c) = &contrast {
+            let c = plane(c, row)?;
+            for (pred, truth) in c.iter().zip(&truth.lighting_image) {
+                if truth.is_finite() {
+                    acc.c_pred.push(*pred as f64);
+                    acc.c_true.push(*truth as f64);
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Evaluates `predictor` on every sample of `data` (a synthetic split), per condition.
+pub fn evaluate_synth(predictor: Predictor<'_>, config: &Config, data: &SynthDataset, device: &Device) -> Result<Evaluation> {
+    let protocols = protocols();
+    let next = crate::session::offsets(config).iter().position(|&o| o == 1);
+    let mut by_condition: BTreeMap<String, (Vec<Vec<DepthErrors>>, HeadAccumulator, usize)> = BTreeMap::new();
+    let indices: Vec<usize> = (0..data.len()).collect();
+    let stream = allday_ops::SeededRng::new(0);
+    for chunk in indices.chunks(config.data.batch_size.max(1)) {
+        let batch = load_batch(data, chunk, &stream, false, false, device)?;
+        let truths = chunk.iter().map(|&i| data.truth(i)).collect::<std::result::Result<Vec<_>, _>>()?;
+        let (_, _, h, w) = batch.inputs[0].dims4()?;
+        let depth = match predictor {
+            Predictor::Networks { depth, .. } => Some(predict_depth(depth, &batch.inputs[0], config)?),
+            Predictor::ConstantDepth => None,
+        };
+        for (row, &index) in chunk.iter().enumerate() {
+            let condition = data.condition(index)?.to_string();
+            let entry = by_condition
+                .entry(condition)
+                .or_insert_with(|| (vec![Vec::new(); protocols.len()], HeadAccumulator::default(), 0));
+            entry.2 += 1;
+            let pred = match &depth {
+                Some(d) => plane(d, row)?,
+                None => vec![1.0; w * h],
+            };
+            let gt = DepthMap::new(&truths[row].depth, w, h, "truth")?;
+            for (p, (_, protocol)) in protocols.iter().enumerate() {
+                match evaluate_image(gt, DepthMap::new(&pred, w, h, "pred")?, protocol) {
+                    Ok(e) => entry.0[p].push(e.errors),
+                    Err(allday_eval::EvalError::NoValidPixels { .. }) => {}
+                    Err(e) => return Err(e.into()),
+                }
+            }
+        }
+        if let (Predictor::Networks { motion, .. }, Some(d), Some(next)) = (predictor, &depth, next) {
+            // Heads per condition: one accumulator per row's condition.
+            for (row, &index) in chunk.iter().enumerate() {
+                let condition = data.condition(index)?.to_string();
+                let one = |t: &Tensor| t.narrow(0, row, 1);
+                let single = crate::data::TensorBatch {
+                    inputs: batch.inputs.iter().map(one).collect::<candle_core::Result<_>>()?,
+                    loss_images: Vec::new(),
+                    k: one(&batch.k)?,
+                    inv_k: one(&batch.inv_k)?,
+                };
+                let d_row = d.narrow(0, row, 1)?;
+                if let Some(entry) = by_condition.get_mut(&condition) {
+                    accumulate_heads(&mut entry.1, motion, &d_row, &single, next, &truths[row..row + 1])?;
+                }
+            }
+        }
+    }
+    if by_condition.is_empty() {
+        return Err(AlldayError::Invalid { arg: "data", reason: "the split holds no samples".into() });
+    }
+    let networks = matches!(predictor, Predictor::Networks { .. });
+    Ok(by_condition
+        .into_iter()
+        .map(|(condition, (errors, heads, samples))| {
+            let depth = protocols
+                .iter()
+                .zip(errors)
+                .filter_map(|((name, _), e)| DepthErrors::mean(&e).map(|m| (name.to_string(), m.into())))
+                .collect();
+            (condition, ConditionResult { samples, depth, heads: networks.then(|| heads.finish()) })
+        })
+        .collect())
+}
+
+/// A Markdown report of several predictors' evaluations: one table per condition and
+/// protocol, and the heads.
+pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
+    let mut out = String::new();
+    let conditions: std::collections::BTreeSet<&String> = results.iter().flat_map(|(_, e)| e.keys()).collect();
+    for condition in conditions {
+        for (protocol, _) in protocols() {
+            let rows: Vec<(&str, DepthErrors)> = results
+                .iter()
+                .filter_map(|(name, e)| Some((*name, e.get(condition)?.depth.get(protocol)?.to_errors())))
+                .collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let samples = results.iter().find_map(|(_, e)| e.get(condition)).map_or(0, |c| c.samples);
+            out.push_str(&format!("**{condition}** ({samples} test frames), {protocol}\n\n{}\n", markdown_table(&rows)));
+        }
+        let heads: Vec<(&str, HeadMetrics)> =
+            results.iter().filter_map(|(name, e)| Some((*name, e.get(condition)?.heads?))).collect();
+        if !heads.is_empty() {
+            let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
+            out.push_str(&format!(
+                "**{condition}**, heads against truth\n\n| Model | Pearson(C, C*_img) | EPE rigid (px) | EPE rigid + residual (px) | AUROC moving |\n|---|---:|---:|---:|---:|\n"
+            ));
+            for (name, h) in heads {
+                out.push_str(&format!(
+                    "| {name} | {} | {} | {} | {} |\n",
+                    f(h.lighting_pearson),
+                    f(h.rigid_epe),
+                    f(h.total_epe),
+                    f(h.moving_auroc)
+                ));
+            }
+            out.push('\n');
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auroc_and_pearson_on_known_cases() {
+        assert_eq!(auroc(&[0.1, 0.2, 0.8, 0.9], &[false, false, true, true]), Some(1.0));
+        assert_eq!(auroc(&[0.9, 0.8, 0.2, 0.1], &[false, false, true, true]), Some(0.0));
+        assert_eq!(auroc(&[0.5, 0.5, 0.5, 0.5], &[false, true, false, true]), Some(0.5));
+        // One inversion among 2 x 2 pairs.
+        assert_eq!(auroc(&[0.1, 0.3, 0.2, 0.9], &[false, false, true, true]), Some(0.75));
+        assert_eq!(auroc(&[0.1, 0.2], &[true, true]), None);
+        let a = [1.0, 2.0, 3.0, 4.0];
+        assert!((pearson(&a, &[2.0, 4.0, 6.0, 8.0]).unwrap() - 1.0).abs() < 1e-12);
+        assert!((pearson(&a, &[8.0, 6.0, 4.0, 2.0]).unwrap() + 1.0).abs() < 1e-12);
+        assert_eq!(pearson(&a, &[1.0; 4]), None);
+    }
+}
