@@ -94,7 +94,7 @@ pub fn save(dir: &Path, trainer: &Trainer, state: &RunState) -> Result<()> {
     std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
     trainer.depth.params().save(tmp.join("depth.safetensors"))?;
     trainer.motion.params().save(tmp.join("motion.safetensors"))?;
-    let moments = trainer.optimiser().moments();
+    let moments = trainer.optimiser().moments()?;
     let optimiser = tmp.join("optimiser.safetensors");
     candle_core::safetensors::save(&moments, &optimiser).map_err(|e| io(&optimiser, e))?;
     let json = serde_json::to_string_pretty(state).map_err(|e| io(dir, e))?;

@@ -20,19 +20,27 @@ pub struct AdamParams {
     pub eps: f64,
 }
 
-/// One parameter and its moments.
+/// One parameter and its moments (kept on the host: the update is one fused pass).
 struct Slot {
     name: String,
     var: Var,
-    first: Tensor,
-    second: Tensor,
+    first: Vec<f32>,
+    second: Vec<f32>,
 }
 
-/// Adam over named variables.
+/// Adam over named variables. The update of each parameter is one multi-threaded pass over
+/// its values, gradient and moments on the host (candle's composed update makes about ten
+/// full-size temporaries per parameter; measured, the difference is within noise of a
+/// whole training step, but the host moments also make checkpoints a plain copy).
 pub struct Adam {
     slots: Vec<Slot>,
     params: AdamParams,
     steps: usize,
+}
+
+/// Values of a tensor as a host vector of f32.
+fn host(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.flatten_all()?.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>()?)
 }
 
 impl Adam {
@@ -41,10 +49,10 @@ impl Adam {
         let slots = vars
             .into_iter()
             .map(|(name, var)| {
-                let zeros = var.zeros_like()?;
-                Ok(Slot { name, var, first: zeros.clone(), second: zeros })
+                let n = var.elem_count();
+                Slot { name, var, first: vec![0.0; n], second: vec![0.0; n] }
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect();
         Ok(Adam { slots, params, steps: 0 })
     }
 
@@ -63,40 +71,87 @@ impl Adam {
         self.params.learning_rate = learning_rate;
     }
 
+    /// The gradients of the optimiser's variables on the host (None where a variable has
+    /// none), and their global L2 norm.
+    pub fn gradients(&self, grads: &GradStore) -> Result<(Vec<Option<Vec<f32>>>, f64)> {
+        let mut sq = 0.0f64;
+        let mut out = Vec::with_capacity(self.slots.len());
+        for slot in &self.slots {
+            let g = grads.get(slot.var.as_tensor()).map(host).transpose()?;
+            if let Some(g) = &g {
+                sq += g.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>();
+            }
+            out.push(g);
+        }
+        Ok((out, sq.sqrt()))
+    }
+
     /// One update from `grads`; variables without a gradient are left as they are (their
     /// moments too), as PyTorch does for parameters whose `.grad` is `None`.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        let (g, _) = self.gradients(grads)?;
+        self.step_host(&g)
+    }
+
+    /// One update from host gradients as [`gradients`](Self::gradients) returns them.
+    pub fn step_host(&mut self, grads: &[Option<Vec<f32>>]) -> Result<()> {
+        use rayon::prelude::*;
+        if grads.len() != self.slots.len() {
+            return Err(AlldayError::Invalid {
+                arg: "grads",
+                reason: format!("{} gradients for {} parameters", grads.len(), self.slots.len()),
+            });
+        }
         self.steps += 1;
         let AdamParams { learning_rate, beta1, beta2, eps } = self.params;
         let t = self.steps as i32;
         let (c1, c2) = (1.0 - beta1.powi(t), 1.0 - beta2.powi(t));
-        for slot in &mut self.slots {
-            let Some(g) = grads.get(slot.var.as_tensor()) else { continue };
-            slot.first = ((&slot.first * beta1)? + (g * (1.0 - beta1))?)?;
-            slot.second = ((&slot.second * beta2)? + (g.sqr()? * (1.0 - beta2))?)?;
-            // PyTorch: p -= lr / c1 * m / (sqrt(v) / sqrt(c2) + eps).
-            let denominator = ((slot.second.sqrt()? / c2.sqrt())? + eps)?;
-            let update = ((&slot.first / denominator)? * (learning_rate / c1))?;
-            slot.var.set(&(slot.var.as_tensor() - update)?)?;
+        // PyTorch: p -= lr / c1 * m / (sqrt(v) / sqrt(c2) + eps), in f32.
+        let (b1, b2, step_size, root_c2, eps) =
+            (beta1 as f32, beta2 as f32, (learning_rate / c1) as f32, c2.sqrt() as f32, eps as f32);
+        for (slot, g) in self.slots.iter_mut().zip(grads) {
+            let Some(g) = g else { continue };
+            let mut p = host(slot.var.as_tensor())?;
+            if g.len() != p.len() {
+                return Err(AlldayError::Invalid { arg: "grads", reason: format!("`{}`: size mismatch", slot.name) });
+            }
+            const CHUNK: usize = 1 << 14;
+            p.par_chunks_mut(CHUNK)
+                .zip(slot.first.par_chunks_mut(CHUNK))
+                .zip(slot.second.par_chunks_mut(CHUNK))
+                .zip(g.par_chunks(CHUNK))
+                .for_each(|(((p, m), v), g)| {
+                    for i in 0..p.len() {
+                        m[i] = b1 * m[i] + (1.0 - b1) * g[i];
+                        v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
+                        p[i] -= step_size * m[i] / (v[i].sqrt() / root_c2 + eps);
+                    }
+                });
+            let shape = slot.var.shape().clone();
+            let device = slot.var.device().clone();
+            let updated = Tensor::from_vec(p, shape, &device)?.to_dtype(slot.var.dtype())?;
+            slot.var.set(&updated)?;
         }
         Ok(())
     }
 
     /// The moments by name (`<name>.m`, `<name>.v`), for a checkpoint.
-    pub fn moments(&self) -> HashMap<String, Tensor> {
+    pub fn moments(&self) -> Result<HashMap<String, Tensor>> {
         let mut out = HashMap::new();
         for slot in &self.slots {
-            out.insert(format!("{}.m", slot.name), slot.first.clone());
-            out.insert(format!("{}.v", slot.name), slot.second.clone());
+            let shape = slot.var.shape().clone();
+            let cpu = candle_core::Device::Cpu;
+            out.insert(format!("{}.m", slot.name), Tensor::from_vec(slot.first.clone(), shape.clone(), &cpu)?);
+            out.insert(format!("{}.v", slot.name), Tensor::from_vec(slot.second.clone(), shape, &cpu)?);
         }
-        out
+        Ok(out)
     }
 
     /// Restores moments saved by [`moments`](Self::moments) and the step count; every
     /// parameter must be present with its shape.
     pub fn restore(&mut self, moments: &HashMap<String, Tensor>, steps: usize) -> Result<()> {
         for slot in &mut self.slots {
-            let get = |suffix: &str| -> Result<Tensor> {
+            let get = |suffix: &str| -> Result<Vec<f32>> {
                 let key = format!("{}.{suffix}", slot.name);
                 let t = moments.get(&key).ok_or_else(|| AlldayError::Invalid {
                     arg: "optimiser state",
@@ -108,7 +163,7 @@ impl Adam {
                         reason: format!("`{key}` is {:?}, the parameter {:?}", t.dims(), slot.var.dims()),
                     });
                 }
-                Ok(t.to_device(slot.var.device())?.to_dtype(slot.var.dtype())?)
+                host(t)
             };
             (slot.first, slot.second) = (get("m")?, get("v")?);
         }
@@ -143,7 +198,7 @@ mod tests {
         // Restoring the moments elsewhere continues identically.
         let c = Var::from_tensor(a.as_tensor()).unwrap();
         let mut resumed = Adam::new(vec![("w".into(), c.clone())], p).unwrap();
-        resumed.restore(&ours.moments(), ours.steps()).unwrap();
+        resumed.restore(&ours.moments().unwrap(), ours.steps()).unwrap();
         let g = |v: &Var| v.as_tensor().sqr().unwrap().sum_all().unwrap().backward().unwrap();
         ours.step(&g(&a)).unwrap();
         resumed.step(&g(&c)).unwrap();

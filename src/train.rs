@@ -176,15 +176,11 @@ impl Trainer {
         };
         if loss.is_finite() {
             let grads = losses.total.backward()?;
-            let mut sq = 0.0f64;
-            for (_, v) in Self::trainable(&self.depth, &self.motion) {
-                if let Some(g) = grads.get(v.as_tensor()) {
-                    sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-                }
-            }
-            report.grad_norm = sq.sqrt();
-            if report.grad_norm.is_finite() {
-                self.optimiser.step(&grads)?;
+            let (host_grads, norm) = self.optimiser.gradients(&grads)?;
+            drop(grads);
+            report.grad_norm = norm;
+            if norm.is_finite() {
+                self.optimiser.step_host(&host_grads)?;
                 report.skipped = false;
             }
         }

@@ -148,7 +148,20 @@ impl SeededRng {
             return Err(OpsError::invalid("std", format!("need finite mean and std >= 0, got {mean}, {std}")));
         }
         let shape = shape.into();
-        let v: Vec<f64> = (0..shape.elem_count()).map(|_| mean + std * self.next_normal()).collect();
+        let n = shape.elem_count();
+        // Both values of each Box-Muller pair (sin and cos): half the uniforms, logs and
+        // square roots of one draw per value, which matters for the per-pixel tie-breaking
+        // noise of every training step.
+        let mut v: Vec<f64> = Vec::with_capacity(n + 1);
+        while v.len() < n {
+            let u1 = 1.0 - self.next_f64();
+            let u2 = self.next_f64();
+            let r = (-2.0 * u1.ln()).sqrt();
+            let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+            v.push(mean + std * r * c);
+            v.push(mean + std * r * s);
+        }
+        v.truncate(n);
         Ok(Tensor::from_vec(v, shape, device)?.to_dtype(dtype)?)
     }
 }
