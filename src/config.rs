@@ -253,13 +253,16 @@ impl Default for Config {
 }
 
 /// The names of the presets.
-pub const PRESETS: [&str; 8] =
-    ["baseline", "nit", "nit-dn", "full", "baseline-cpu", "nit-cpu", "nit-dn-cpu", "full-cpu"];
+pub const PRESETS: [&str; 9] =
+    ["baseline", "nit", "nit-dn", "full", "baseline-cpu", "nit-cpu", "nit-dn-cpu", "full-cpu", "quickstart"];
 
 impl Config {
     /// A preset: `baseline` (plain Monodepth2), `nit` (+ lighting), `nit-dn` (+ denoising),
     /// `full` (+ residual flow); `-cpu` variants train at 192x96, batch 4.
     pub fn preset(name: &str) -> Result<Config, ConfigError> {
+        if name == "quickstart" {
+            return Ok(Self::quickstart());
+        }
         let (base, cpu) = match name.strip_suffix("-cpu") {
             Some(b) => (b, true),
             None => (name, false),
@@ -284,6 +287,19 @@ impl Config {
             (c.data.width, c.data.height, c.data.batch_size) = (192, 96, 4);
         }
         Ok(c)
+    }
+
+    /// The `quickstart` preset: the full model at 128x64 (the decoders' minimum height),
+    /// batch 4, learning rate 3e-4 (training from scratch, no pretrained encoder), a
+    /// 100-step denoiser, epochs bounded by the time budget rather than their number.
+    fn quickstart() -> Config {
+        let mut c = Config { preset: "quickstart".into(), ..Config::default() };
+        (c.data.width, c.data.height, c.data.batch_size) = (128, 64, 4);
+        c.optim.learning_rate = 3e-4;
+        (c.optim.epochs, c.optim.decay_epoch) = (1000, 1000);
+        c.repairs.denoiser_steps = 100;
+        (c.run.log_every, c.run.checkpoint_every, c.run.keep_last) = (5, 50, 2);
+        c
     }
 
     /// Parses a TOML document: the preset it names (default `full`), overridden by every

@@ -33,6 +33,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod ablate;
 pub mod allocator;
 pub mod checkpoint;
 pub mod config;
@@ -44,8 +45,10 @@ pub mod method;
 pub mod optim;
 pub mod plot;
 pub mod predict;
+pub mod quickstart;
 pub mod run;
 pub mod session;
+pub mod study;
 pub mod train;
 
 pub use error::{AlldayError, Result};

@@ -1,11 +1,19 @@
-//! The `allday` command line. Today: `synth` (render a synthetic sequence to disk) and
-//! `denoise train | apply` (Neighbor2Neighbor); the training subcommands follow.
+//! The `allday` command line: `quickstart`, `train`, `eval`, `predict`, `ablate`, `synth`
+//! and `denoise train | apply` (README.md has the reference).
 
+use allday::config::Config;
 use allday::denoise::{Denoiser, Noise, TrainConfig, Trainer, Unet, denoise_folder, image::load_folder};
+use allday::predict::{Colormap, Fit};
+use allday::run::Event;
+use allday::session::Preparation;
 use allday::synth::{Condition, Sequence, SynthConfig, write::write_sequence};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Raised by Ctrl-C: runs save a checkpoint and exit cleanly.
+static STOP: AtomicBool = AtomicBool::new(false);
 
 #[derive(Parser)]
 #[command(name = "allday", version, about = "Self-supervised monocular depth by day and by night")]
@@ -16,6 +24,100 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Render a small synthetic day + night street, train the full model for a bounded
+    /// time, evaluate it and write runs/quickstart/report.md (+ .html). Run it again to
+    /// continue training.
+    Quickstart {
+        /// Wall-clock budget of this invocation in minutes (everything included).
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/quickstart")]
+        dir: PathBuf,
+        /// Frames rendered per condition.
+        #[arg(long, default_value_t = 300)]
+        frames: usize,
+    },
+    /// Train depth and motion networks from a configuration.
+    Train {
+        /// TOML configuration (every key: README.md); default: the preset alone.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Preset when no file is given (baseline, nit, nit-dn, full, *-cpu, quickstart).
+        #[arg(long, default_value = "full")]
+        preset: String,
+        /// Overrides `data.path`.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Overrides `run.dir`.
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        /// Overrides `run.max_steps`.
+        #[arg(long)]
+        max_steps: Option<usize>,
+        /// Overrides `run.max_minutes`.
+        #[arg(long)]
+        minutes: Option<f64>,
+        /// Continue from the newest checkpoint in the run folder.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Evaluate a checkpoint on a synthetic split: depth per condition (four protocols),
+    /// the heads against truth, beside constant depth; Markdown + JSON.
+    Eval {
+        /// Checkpoint folder (runs/<run>/checkpoints/step-* or best).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Dataset folder; default: the checkpoint's `data.path`.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// test or val.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Output Markdown file (JSON beside it).
+        #[arg(long, default_value = "eval.md")]
+        out: PathBuf,
+    },
+    /// Depth for images, folders of images or list files (.txt, one path per line).
+    Predict {
+        /// Checkpoint folder.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// resize (to the training resolution) or pad (to a multiple of 32).
+        #[arg(long, value_enum, default_value_t = Fit::Resize)]
+        fit: Fit,
+        /// Colour map of the depth image.
+        #[arg(long, value_enum, default_value_t = Colormap::Magma)]
+        colormap: Colormap,
+        /// Metres of the camera above a flat road: makes the depth metric.
+        #[arg(long)]
+        camera_height: Option<f64>,
+        /// Intrinsics TOML (fx fy cx cy width height) for --camera-height; default: the
+        /// RobotCar camera resized to each image.
+        #[arg(long)]
+        intrinsics: Option<PathBuf>,
+        /// Also write the lighting maps C, B and the residual flow of consecutive frames.
+        #[arg(long)]
+        pairs: bool,
+        /// Images, folders or lists.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+    },
+    /// The paper's Table 2 on the synthetic night street (resumable; finished runs are skipped).
+    Ablate {
+        /// Optimiser steps per run.
+        #[arg(long, default_value_t = 250)]
+        steps: usize,
+        /// Output folder.
+        #[arg(long, default_value = "runs/ablate")]
+        dir: PathBuf,
+        /// Night frames rendered.
+        #[arg(long, default_value_t = 400)]
+        frames: usize,
+    },
     /// Render a synthetic sequence (images and exact ground truth) to a folder.
     Synth {
         /// Output folder (docs/data-formats.md).
@@ -97,8 +199,224 @@ fn bar(total: u64, what: &str) -> ProgressBar {
     bar
 }
 
+/// A progress bar for training runs, fed by the run's events.
+struct TrainBar {
+    bar: ProgressBar,
+}
+
+impl TrainBar {
+    fn new() -> Self {
+        TrainBar { bar: ProgressBar::hidden() }
+    }
+
+    fn on(&mut self, event: &Event<'_>) {
+        match event {
+            Event::Start { first_step, total_steps, .. } => {
+                self.bar = bar(*total_steps as u64, "training");
+                self.bar.set_position(*first_step as u64);
+            }
+            Event::Step { report, samples_per_s, .. } => {
+                self.bar.set_position(report.step as u64 + 1);
+                self.bar.set_message(format!("loss {:.4}, {samples_per_s:.2} samples/s", report.loss));
+            }
+            Event::Validated(v) => {
+                let depth = v.depth.map_or(String::new(), |d| format!(", Abs Rel {:.3}", d.abs_rel));
+                self.bar.println(format!("step {}: validation photometric {:.4}{depth}", v.step, v.photometric));
+            }
+            Event::Checkpointed(path) => self.bar.set_message(format!("saved {}", path.display())),
+        }
+    }
+
+    fn prepare(&mut self, p: &Preparation) {
+        match p {
+            Preparation::DenoiserStep(step, loss) => {
+                self.bar.set_message(format!("denoiser step {} loss {loss:.5}", step + 1));
+                self.bar.tick();
+            }
+            Preparation::Denoised(done, total) => {
+                if *done == 1 {
+                    self.bar = bar(*total as u64, "denoising the loss images");
+                }
+                self.bar.set_position(*done as u64);
+            }
+        }
+    }
+}
+
+/// Image files named by `inputs`: files, folders (sorted) and `.txt` lists.
+fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
+    let mut out = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            out.extend(allday::denoise::image::image_paths(input)?);
+        } else if input.extension().is_some_and(|e| e == "txt") {
+            let text = std::fs::read_to_string(input).map_err(|e| format!("{}: {e}", input.display()))?;
+            out.extend(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(PathBuf::from));
+        } else {
+            out.push(input.clone());
+        }
+    }
+    Ok(out)
+}
+
+fn checkpoint_config(checkpoint: &Path) -> Result<Config, Box<dyn std::error::Error>> {
+    let state = allday::checkpoint::read_state(checkpoint)?;
+    Ok(Config::from_toml(&state.config, Some(&checkpoint.join("state.json")))?)
+}
+
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let device = candle_core::Device::Cpu;
     match cli.command {
+        Command::Quickstart { minutes, dir, frames } => {
+            let options = allday::quickstart::QuickstartOptions { dir, minutes, frames, ..Default::default() };
+            let mut train_bar = TrainBar::new();
+            let mut render_bar = ProgressBar::hidden();
+            let report = allday::quickstart::quickstart(&options, &STOP, &device, |event| {
+                use allday::quickstart::QuickstartEvent as Q;
+                match event {
+                    Q::Phase(what) => eprintln!("== {what}"),
+                    Q::Rendered(done, total) => {
+                        if done == 1 {
+                            render_bar = bar(total as u64, "rendering");
+                        }
+                        render_bar.set_position(done as u64);
+                    }
+                    Q::Preparing(p) => train_bar.prepare(p),
+                    Q::Training(e) => train_bar.on(e),
+                    Q::Progress(row) => train_bar.bar.println(format!(
+                        "after {} steps ({:.1} min): night Abs Rel {}",
+                        row.steps,
+                        row.minutes,
+                        row.night_abs_rel.map_or("–".into(), |a| format!("{a:.3}"))
+                    )),
+                }
+            })?;
+            train_bar.bar.finish_and_clear();
+            eprintln!("report: {}", report.display());
+        }
+        Command::Train { config, preset, data, dir, max_steps, minutes, resume } => {
+            let mut c = match config {
+                Some(path) => Config::from_file(&path)?,
+                None => Config::preset(&preset)?,
+            };
+            if let Some(d) = data {
+                c.data.path = d;
+            }
+            if let Some(d) = dir {
+                c.run.dir = d;
+            }
+            c.run.max_steps = max_steps.unwrap_or(c.run.max_steps);
+            c.run.max_minutes = minutes.unwrap_or(c.run.max_minutes);
+            c.validate().map_err(|(key, reason)| format!("`{key}`: {reason}"))?;
+            let bar = std::cell::RefCell::new(TrainBar::new());
+            let summary = allday::session::train_session(
+                &c,
+                resume,
+                &STOP,
+                &device,
+                |p| bar.borrow_mut().prepare(&p),
+                |e| bar.borrow_mut().on(&e),
+            )?;
+            bar.borrow().bar.finish_and_clear();
+            eprintln!(
+                "{:?} after {} steps ({:.1} min, {} skipped); last checkpoint {}; log {}",
+                summary.stop,
+                summary.steps,
+                summary.elapsed_s / 60.0,
+                summary.skipped_steps,
+                summary.last_checkpoint.map_or("none".into(), |p| p.display().to_string()),
+                c.run.dir.join("log.jsonl").display()
+            );
+        }
+        Command::Eval { checkpoint, data, split, out } => {
+            let mut c = checkpoint_config(&checkpoint)?;
+            if let Some(d) = data {
+                c.data.path = d;
+            }
+            let which = match split.as_str() {
+                "test" => allday::data::SynthSplit::Test,
+                "val" => allday::data::SynthSplit::Val,
+                other => return Err(format!("`--split`: expected test or val, got {other:?}").into()),
+            };
+            let offsets = allday::session::offsets(&c);
+            let dataset = allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
+            let trainer = allday::train::Trainer::new(&c, &device)?;
+            allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
+            use allday::evaluate::{Predictor, evaluate_synth, markdown};
+            let model = evaluate_synth(Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion }, &c, &dataset, &device)?;
+            let constant = evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?;
+            let md = format!(
+                "# Evaluation of {}
+
+Split `{split}` of {}.
+
+{}",
+                checkpoint.display(),
+                c.data.path.display(),
+                markdown(&[("model", &model), ("constant depth", &constant)])
+            );
+            std::fs::write(&out, &md).map_err(|e| format!("{}: {e}", out.display()))?;
+            let json = out.with_extension("json");
+            let body = serde_json::json!({ "checkpoint": checkpoint, "split": split, "model": model, "constant_depth": constant });
+            std::fs::write(&json, serde_json::to_string_pretty(&body)?).map_err(|e| format!("{}: {e}", json.display()))?;
+            println!("{md}");
+            eprintln!("wrote {} and {}", out.display(), json.display());
+        }
+        Command::Predict { checkpoint, out, fit, colormap, camera_height, intrinsics, pairs, inputs } => {
+            let c = checkpoint_config(&checkpoint)?;
+            let trainer = allday::train::Trainer::new(&c, &device)?;
+            allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
+            let files = expand_inputs(&inputs)?;
+            let camera_file = intrinsics.map(|p| allday::data::read_intrinsics_file(&p)).transpose()?;
+            let progress = bar(files.len() as u64, "predicting");
+            let mut previous: Option<(String, allday::data::Frame)> = None;
+            for file in &files {
+                let image = allday::denoise::image::Image::open(file)?;
+                let frame = allday::data::Frame { width: image.width, height: image.height, pixels: image.pixels };
+                let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "image".into());
+                let mut depth = allday::predict::predict_frame(&trainer.depth, &c, &frame, fit, &device)?;
+                if let Some(h) = camera_height {
+                    let camera = match &camera_file {
+                        Some(k) => k.resized(frame.width, frame.height)?,
+                        None => allday::synth::robotcar_intrinsics(frame.width, frame.height)?,
+                    };
+                    let scale = allday::predict::scale_from_camera_height(&depth, &camera, h)
+                        .ok_or_else(|| format!("{}: no ground plane found for --camera-height", file.display()))?;
+                    depth.iter_mut().for_each(|d| *d *= scale as f32);
+                }
+                allday::predict::write_depth(&out, &stem, &depth, frame.width, frame.height, colormap)?;
+                if pairs {
+                    if let Some((prev_stem, prev)) = &previous {
+                        let (cm, bm, fm) = allday::predict::pair_maps(&trainer.motion, &c, prev, &frame, fit, &device)?;
+                        for (name, img) in [("lighting_c", cm), ("lighting_b", bm), ("flow", fm)] {
+                            if let Some(img) = img {
+                                let path = out.join(format!("{prev_stem}_{name}.png"));
+                                img.save(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                            }
+                        }
+                    }
+                    previous = Some((stem, frame));
+                }
+                progress.inc(1);
+            }
+            progress.finish();
+            eprintln!("wrote depth for {} images to {}", files.len(), out.display());
+        }
+        Command::Ablate { steps, dir, frames } => {
+            let options = allday::ablate::AblateOptions { dir, steps, frames, ..Default::default() };
+            let mut train_bar = TrainBar::new();
+            let table = allday::ablate::ablate(&options, &STOP, &device, |event| {
+                use allday::ablate::AblateEvent as A;
+                match event {
+                    A::Run(v, done) => eprintln!("== {}{}", v.label, if done { " (finished, skipped)" } else { "" }),
+                    A::Preparing(p) => train_bar.prepare(p),
+                    A::Training(e) => train_bar.on(e),
+                }
+            })?;
+            train_bar.bar.finish_and_clear();
+            println!("{}", std::fs::read_to_string(&table)?);
+            eprintln!("table: {}", table.display());
+        }
         Command::Synth { out, config, condition, seed, frames, width, height } => {
             let mut c = match config {
                 Some(path) => SynthConfig::from_file(&path)?,
@@ -147,7 +465,17 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() {
-    if let Err(e) = run(Cli::parse()) {
+    allday::allocator::retain_freed_memory();
+    let cli = Cli::parse();
+    if let Err(e) = ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping after this step (Ctrl-C again to quit at once)");
+    }) {
+        eprintln!("warning: no Ctrl-C handler: {e}");
+    }
+    if let Err(e) = run(cli) {
         eprintln!("error: {e}");
         std::process::exit(1);
     }

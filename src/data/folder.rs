@@ -25,7 +25,8 @@ pub struct FolderDataset {
     size: (usize, usize),
 }
 
-fn read_intrinsics(path: &Path) -> Result<Intrinsics, DataError> {
+/// Reads an `intrinsics.toml` (fx, fy, cx, cy, width, height; no other key).
+pub fn read_intrinsics_file(path: &Path) -> Result<Intrinsics, DataError> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
     let table: toml::Table = text.parse().map_err(|e| DataError::file(path, None, e))?;
     let num = |key: &str| -> Result<f64, DataError> {
@@ -40,18 +41,6 @@ fn read_intrinsics(path: &Path) -> Result<Intrinsics, DataError> {
     let (w, h) = (num("width")?, num("height")?);
     Intrinsics::new(num("fx")?, num("fy")?, num("cx")?, num("cy")?, w as usize, h as usize)
         .map_err(|e| DataError::file(path, None, e))
-}
-
-fn list_images(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
-    let mut images: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| DataError::file(dir, None, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
-        })
-        .collect();
-    images.sort();
-    Ok(images)
 }
 
 impl FolderDataset {
@@ -86,8 +75,9 @@ impl FolderDataset {
         }
         let (mut sequences, mut entries) = (Vec::new(), Vec::new());
         for (s, dir) in dirs.iter().enumerate() {
-            let intrinsics = read_intrinsics(&dir.join("intrinsics.toml"))?;
-            let images = list_images(&dir.join("images"))?;
+            let intrinsics = read_intrinsics_file(&dir.join("intrinsics.toml"))?;
+            let images_dir = dir.join("images");
+            let images = allday_denoise::image::image_paths(&images_dir).map_err(|e| DataError::file(&images_dir, None, e))?;
             let name = match split {
                 Split::Train => "train.txt",
                 Split::Val => "val.txt",

@@ -8,7 +8,7 @@ mod loader;
 mod synth;
 
 pub use augment::{Augmentation, ColorJitter};
-pub use folder::FolderDataset;
+pub use folder::{FolderDataset, read_intrinsics_file};
 pub use loader::{TensorBatch, load_batch};
 pub use synth::{SynthDataset, SynthSplit, SynthTruth};
 

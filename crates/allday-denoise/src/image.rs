@@ -79,8 +79,8 @@ impl Image {
     }
 }
 
-/// Every PNG / JPEG in a folder (sorted by name), read as RGB in [0, 1].
-pub fn load_folder(dir: &Path) -> Result<Vec<Image>> {
+/// The PNG / JPEG files of a folder, sorted by name (possibly none).
+pub fn image_paths(dir: &Path) -> Result<Vec<PathBuf>> {
     let entries = std::fs::read_dir(dir).map_err(|e| DenoiseError::file(dir, e))?;
     let mut paths: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -91,6 +91,12 @@ pub fn load_folder(dir: &Path) -> Result<Vec<Image>> {
         })
         .collect();
     paths.sort();
+    Ok(paths)
+}
+
+/// Every PNG / JPEG in a folder (sorted by name), read as RGB in [0, 1].
+pub fn load_folder(dir: &Path) -> Result<Vec<Image>> {
+    let paths = image_paths(dir)?;
     if paths.is_empty() {
         return Err(DenoiseError::file(dir, "no PNG or JPEG images in the folder"));
     }

@@ -142,17 +142,10 @@ pub fn denoise_folder(
         return Err(DenoiseError::invalid("batch", "must be at least 1"));
     }
     std::fs::create_dir_all(output).map_err(|e| DenoiseError::file(output, e))?;
-    let entries = std::fs::read_dir(input).map_err(|e| DenoiseError::file(input, e))?;
-    let mut todo: Vec<std::path::PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
-        })
+    let todo: Vec<std::path::PathBuf> = crate::image::image_paths(input)?
+        .into_iter()
         .filter(|p| !output.join(p.with_extension("png").file_name().unwrap_or_default()).exists())
         .collect();
-    todo.sort();
     let mut written = 0;
     for chunk in todo.chunks(batch) {
         let images = chunk.iter().map(|p| crate::image::Image::open(p)).collect::<Result<Vec<_>>>()?;

@@ -1,0 +1,246 @@
+//! `allday quickstart`: the whole method on this machine in minutes, with no download —
+//! a synthetic street rendered by day and by night, a short Neighbor2Neighbor run for the
+//! denoised loss images, the full model trained with the `quickstart` preset for the rest
+//! of the budget (in chunks, each followed by an evaluation on the night test split, so
+//! the report can say when the model first beats constant depth), then a report
+//! comparing it with the untrained network and a constant-depth predictor. Running it
+//! again continues from the last checkpoint with a fresh budget.
+
+use crate::config::Config;
+use crate::error::{AlldayError, Result};
+use crate::evaluate::{Evaluation, Predictor, evaluate_synth, markdown};
+use crate::run::{Event, StopReason, validate};
+use crate::session::{Preparation, Split, open_dataset, train_session};
+use crate::study::{abs_rel, depth_strip, evaluate_checkpoint, first_of, render_street, test_split, write_report};
+use crate::train::Trainer;
+use allday_synth::Condition;
+use candle_core::Device;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+/// The quick-start's knobs.
+#[derive(Clone, Debug)]
+pub struct QuickstartOptions {
+    /// Output folder (data, run, report).
+    pub dir: PathBuf,
+    /// Wall-clock budget of this invocation, minutes, everything included.
+    pub minutes: f64,
+    /// Frames rendered per condition.
+    pub frames: usize,
+    /// Street and run seed.
+    pub seed: u64,
+}
+
+impl Default for QuickstartOptions {
+    fn default() -> Self {
+        QuickstartOptions { dir: PathBuf::from("runs/quickstart"), minutes: 10.0, frames: 300, seed: 7 }
+    }
+}
+
+/// What the quick-start reports as it goes.
+#[derive(Debug)]
+pub enum QuickstartEvent<'a> {
+    /// A phase begins.
+    Phase(&'a str),
+    /// Rendering: (done, total).
+    Rendered(usize, usize),
+    /// Denoiser preparation.
+    Preparing(&'a Preparation),
+    /// A training event.
+    Training(&'a Event<'a>),
+    /// One entry of the learning progress.
+    Progress(&'a ProgressRow),
+}
+
+/// The night test Abs Rel after some training.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProgressRow {
+    /// Steps taken.
+    pub steps: usize,
+    /// Training minutes so far.
+    pub minutes: f64,
+    /// Abs Rel at night (tau = 50 m).
+    pub night_abs_rel: Option<f64>,
+    /// Abs Rel by day.
+    pub day_abs_rel: Option<f64>,
+}
+
+/// The protocol the progress and the headline use.
+pub const HEADLINE: &str = "tau=50 m, tau'=100 m";
+
+/// The training configuration of the quick-start under `dir`.
+pub fn quickstart_config(dir: &Path, seed: u64) -> Result<Config> {
+    let mut c = Config::preset("quickstart")?;
+    c.seed = seed;
+    c.data.path = dir.join("data");
+    c.run.dir = dir.join("train");
+    Ok(c)
+}
+
+fn read_progress(path: &Path) -> Vec<ProgressRow> {
+    std::fs::read_to_string(path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default()
+}
+
+/// Runs the quick-start; returns the report's path.
+pub fn quickstart(
+    options: &QuickstartOptions,
+    stop: &AtomicBool,
+    device: &Device,
+    mut on_event: impl FnMut(QuickstartEvent<'_>),
+) -> Result<PathBuf> {
+    let started = Instant::now();
+    let deadline_s = options.minutes * 60.0;
+    let config = quickstart_config(&options.dir, options.seed)?;
+    let size = (config.data.width, config.data.height);
+    on_event(QuickstartEvent::Phase("rendering a synthetic street by day and by night"));
+    for (i, condition) in [Condition::Day, Condition::Night].into_iter().enumerate() {
+        let dir = config.data.path.join(condition.to_string());
+        render_street(&dir, condition, options.frames, size, options.seed, |d, t| {
+            on_event(QuickstartEvent::Rendered(i * t + d, 2 * t))
+        })?;
+    }
+    let test = test_split(&config, &config.data.path)?;
+    let progress_path = options.dir.join("progress.json");
+    let mut progress = read_progress(&progress_path);
+    // Evaluation of the final models takes about a minute at this size; keep it in the budget.
+    let reserve_s = 60.0;
+    let mut first_chunk = true;
+    loop {
+        let left_s = deadline_s - started.elapsed().as_secs_f64() - reserve_s;
+        if left_s < 20.0 && !first_chunk {
+            break;
+        }
+        let chunk_min = (left_s / 60.0).clamp(0.25, (options.minutes / 4.0).max(2.0));
+        let mut run = config.clone();
+        run.run.max_minutes = chunk_min;
+        on_event(QuickstartEvent::Phase(if first_chunk { "preparing the denoised loss images, then training" } else { "training" }));
+        let resume = crate::checkpoint::latest(&run.run.dir).is_some();
+        // The two callbacks are never active at once; they share the caller's one.
+        let shared = std::cell::RefCell::new(&mut on_event);
+        let summary = train_session(
+            &run,
+            resume,
+            stop,
+            device,
+            |p| (shared.borrow_mut())(QuickstartEvent::Preparing(&p)),
+            |e| (shared.borrow_mut())(QuickstartEvent::Training(&e)),
+        )?;
+        first_chunk = false;
+        let checkpoint = summary.last_checkpoint.clone();
+        let evaluation = evaluate_checkpoint(&config, checkpoint.as_deref(), &config.data.path, device)?;
+        let row = ProgressRow {
+            steps: summary.steps,
+            minutes: summary.elapsed_s / 60.0,
+            night_abs_rel: abs_rel(&evaluation, "night", HEADLINE),
+            day_abs_rel: abs_rel(&evaluation, "day", HEADLINE),
+        };
+        on_event(QuickstartEvent::Progress(&row));
+        progress.retain(|r| r.steps != row.steps);
+        progress.push(row);
+        std::fs::write(&progress_path, serde_json::to_string_pretty(&progress).unwrap_or_default())
+            .map_err(|e| AlldayError::Checkpoint { path: progress_path.clone(), reason: e.to_string() })?;
+        if matches!(summary.stop, StopReason::Interrupted | StopReason::NonFinite | StopReason::Finished) {
+            break;
+        }
+    }
+    on_event(QuickstartEvent::Phase("evaluating and writing the report"));
+    report(options, &config, &test, &progress, started.elapsed().as_secs_f64(), device)
+}
+
+fn report(
+    options: &QuickstartOptions,
+    config: &Config,
+    test: &crate::data::SynthDataset,
+    progress: &[ProgressRow],
+    wall_s: f64,
+    device: &Device,
+) -> Result<PathBuf> {
+    let checkpoint = crate::checkpoint::latest(&config.run.dir);
+    let state = checkpoint.as_deref().map(crate::checkpoint::read_state).transpose()?;
+    let trained = Trainer::new(config, device)?;
+    if let Some(dir) = &checkpoint {
+        crate::checkpoint::load_networks(dir, &trained.depth, &trained.motion)?;
+    }
+    let untrained = Trainer::new(config, device)?;
+    let eval = |t: &Trainer| -> Result<Evaluation> {
+        evaluate_synth(Predictor::Networks { depth: &t.depth, motion: &t.motion }, config, test, device)
+    };
+    let (e_trained, e_untrained) = (eval(&trained)?, eval(&untrained)?);
+    let e_constant = evaluate_synth(Predictor::ConstantDepth, config, test, device)?;
+    let val = open_dataset(config, Split::Val)?;
+    let (v_trained, v_untrained) = (validate(&trained, val.as_ref(), device)?, validate(&untrained, val.as_ref(), device)?);
+
+    let out = options.dir.join("report");
+    std::fs::create_dir_all(&out).map_err(|e| AlldayError::Checkpoint { path: out.clone(), reason: e.to_string() })?;
+    let mut images = String::new();
+    for condition in ["day", "night"] {
+        let Some(index) = first_of(test, condition) else { continue };
+        let png = out.join(format!("{condition}.png"));
+        let strip = depth_strip(&trained.depth, config, test, index, 3, device)?;
+        strip.save(&png).map_err(|e| AlldayError::Checkpoint { path: png.clone(), reason: e.to_string() })?;
+        images.push_str(&format!("**{condition}** — input, predicted depth, true depth:\n\n![{condition}]({condition}.png)\n\n"));
+    }
+    let curve = config.run.dir.join("loss.svg");
+    if curve.is_file() {
+        let _ = std::fs::copy(&curve, out.join("loss.svg"));
+    }
+    let steps = state.as_ref().map_or(0, |s| s.step);
+    let train_min = state.as_ref().map_or(0.0, |s| s.elapsed_s / 60.0);
+    let constant_night = abs_rel(&e_constant, "night", HEADLINE);
+    let beat = progress
+        .iter()
+        .find(|r| matches!((r.night_abs_rel, constant_night), (Some(a), Some(c)) if a < c));
+    let verdict = match (beat, constant_night) {
+        (Some(r), Some(c)) => format!(
+            "The trained model first beat constant depth at night (Abs Rel {:.3} < {c:.3}) after **{} steps, {:.1} training minutes**.",
+            r.night_abs_rel.unwrap_or(f64::NAN),
+            r.steps,
+            r.minutes
+        ),
+        (None, Some(c)) => format!(
+            "After {steps} steps ({train_min:.1} training minutes) the model does **not yet** beat constant depth at night \
+             (Abs Rel {} vs {c:.3}). A Monodepth2-style model trained from scratch needs thousands of steps for that; \
+             run `allday quickstart --minutes 60` (it continues from here) and watch the progress table.",
+            abs_rel(&e_trained, "night", HEADLINE).map_or("–".into(), |a| format!("{a:.3}")),
+        ),
+        _ => "No night test frames.".into(),
+    };
+    let mut md = format!(
+        "# allday quick-start report\n\n\
+         The full model (lighting transform, residual flow, denoised loss images) trained from scratch on a \
+         synthetic street by day and by night, `{w}x{h}`, batch {b}, learning rate {lr:e}, seed {seed}; \
+         {steps} steps in {train_min:.1} training minutes ({wall:.1} minutes of wall clock in this invocation, \
+         rendering and denoiser included). The denoiser: {denoiser}.\n\n{verdict}\n\n\
+         ## Validation photometric loss\n\n| Model | photometric loss |\n|---|---:|\n| trained | {vt:.4} |\n| untrained | {vu:.4} |\n\n\
+         ## Test metrics\n\nMedian-scaled, ground truth from the renderer.\n\n",
+        w = config.data.width,
+        h = config.data.height,
+        b = config.data.batch_size,
+        lr = config.optim.learning_rate,
+        seed = config.seed,
+        wall = wall_s / 60.0,
+        denoiser = format_args!(
+            "Neighbor2Neighbor, {} steps on the training frames, frozen (`train/denoiser.safetensors`)",
+            config.repairs.denoiser_steps
+        ),
+        vt = v_trained.photometric,
+        vu = v_untrained.photometric,
+    );
+    md.push_str(&markdown(&[("trained", &e_trained), ("untrained", &e_untrained), ("constant depth", &e_constant)]));
+    md.push_str("## Learning progress (night test split)\n\n| steps | training minutes | Abs Rel night | Abs Rel day | constant depth, night |\n|---:|---:|---:|---:|---:|\n");
+    let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
+    for r in progress {
+        md.push_str(&format!("| {} | {:.1} | {} | {} | {} |\n", r.steps, r.minutes, f(r.night_abs_rel), f(r.day_abs_rel), f(constant_night)));
+    }
+    md.push_str(&format!("\n## Loss curve\n\n![loss](loss.svg)\n\n## Depth\n\n{images}"));
+    md.push_str(&format!(
+        "## Reproduce\n\n```\nallday quickstart --minutes {} --dir {}\n```\n",
+        options.minutes,
+        options.dir.display()
+    ));
+    let path = out.join("report.md");
+    write_report(&path, &md)?;
+    Ok(path)
+}

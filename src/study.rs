@@ -1,0 +1,210 @@
+//! Pieces shared by `quickstart` and `ablate`: rendering a synthetic street once per
+//! condition, evaluating checkpoints, side-by-side images, and a Markdown-to-HTML copy of
+//! a report.
+
+use crate::config::Config;
+use crate::data::{Dataset, Frame, SynthDataset, SynthSplit};
+use crate::error::{AlldayError, Result};
+use crate::evaluate::{Evaluation, Predictor, evaluate_synth};
+use crate::predict::{Colormap, colorize_inverse_depth, frame_tensor};
+use crate::session::offsets;
+use crate::train::Trainer;
+use allday_synth::{Condition, Sequence, SynthConfig};
+use candle_core::Device;
+use image::RgbImage;
+use std::path::{Path, PathBuf};
+
+fn io(path: &Path, e: impl std::fmt::Display) -> AlldayError {
+    AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() }
+}
+
+/// Renders the street of `seed` under `condition` into `dir` unless a complete sequence
+/// is there already (its `sequence.toml` is written last).
+pub fn render_street(
+    dir: &Path,
+    condition: Condition,
+    frames: usize,
+    (width, height): (usize, usize),
+    seed: u64,
+    progress: impl FnMut(usize, usize),
+) -> Result<()> {
+    if dir.join("sequence.toml").is_file() && dir.join("splits").join("test.txt").is_file() {
+        return Ok(());
+    }
+    let config = SynthConfig { condition, width, height, frames, seed, ..Default::default() };
+    let sequence = Sequence::new(&config).map_err(|e| io(dir, e))?;
+    allday_synth::write::write_sequence(&sequence, dir, progress).map_err(|e| io(dir, e))?;
+    Ok(())
+}
+
+/// Evaluates the networks of checkpoint `checkpoint` (or, with None, the untrained
+/// networks of `config.seed`) on the test split under `data_root`.
+pub fn evaluate_checkpoint(config: &Config, checkpoint: Option<&Path>, data_root: &Path, device: &Device) -> Result<Evaluation> {
+    let trainer = Trainer::new(config, device)?;
+    if let Some(dir) = checkpoint {
+        crate::checkpoint::load_networks(dir, &trainer.depth, &trainer.motion)?;
+    }
+    let test = test_split(config, data_root)?;
+    evaluate_synth(Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion }, config, &test, device)
+}
+
+/// The synthetic test split under `data_root` at `config`'s resolution.
+pub fn test_split(config: &Config, data_root: &Path) -> Result<SynthDataset> {
+    Ok(SynthDataset::open(data_root, SynthSplit::Test, 1, &offsets(config), config.data.width, config.data.height)?)
+}
+
+/// Abs Rel of `condition` under `protocol` in `e`.
+pub fn abs_rel(e: &Evaluation, condition: &str, protocol: &str) -> Option<f64> {
+    Some(e.get(condition)?.depth.get(protocol)?.abs_rel)
+}
+
+fn frame_image(f: &Frame) -> RgbImage {
+    RgbImage::from_fn(f.width as u32, f.height as u32, |x, y| {
+        let p = f.pixels[y as usize * f.width + x as usize];
+        image::Rgb(p.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8))
+    })
+}
+
+/// Input | predicted depth | true depth (magma of the inverse depth, each normalised at
+/// its own 95th percentile) for test sample `index`, enlarged `zoom` times.
+pub fn depth_strip(depth_net: &allday_nets::DepthNet, config: &Config, test: &SynthDataset, index: usize, zoom: u32, device: &Device) -> Result<RgbImage> {
+    let sample = test.sample(index)?;
+    let frame = &sample.frames[0];
+    let (w, h) = (frame.width, frame.height);
+    let pred = crate::run::predict_depth(depth_net, &frame_tensor(frame, device)?, config)?;
+    let pred = pred.flatten_all()?.to_vec1::<f32>()?;
+    let truth = test.truth(index)?.depth;
+    let size_err = || AlldayError::Invalid { arg: "index", reason: "prediction and truth differ in size".into() };
+    let parts = [
+        frame_image(frame),
+        colorize_inverse_depth(&pred, w, h, Colormap::Magma).ok_or_else(size_err)?,
+        colorize_inverse_depth(&truth, w, h, Colormap::Magma).ok_or_else(size_err)?,
+    ];
+    let mut strip = RgbImage::new(3 * w as u32 * zoom, h as u32 * zoom);
+    for (i, part) in parts.iter().enumerate() {
+        let big = image::imageops::resize(part, w as u32 * zoom, h as u32 * zoom, image::imageops::FilterType::Nearest);
+        image::imageops::replace(&mut strip, &big, (i as u32 * w as u32 * zoom) as i64, 0);
+    }
+    Ok(strip)
+}
+
+/// The first test sample of `condition`, if any.
+pub fn first_of(test: &SynthDataset, condition: &str) -> Option<usize> {
+    (0..test.len()).find(|&i| test.condition(i).is_ok_and(|c| c == condition))
+}
+
+/// Writes `markdown` to `path` and an HTML rendering of it beside it (headings,
+/// paragraphs, pipe tables, images and code blocks — what the reports use).
+pub fn write_report(path: &Path, markdown: &str) -> Result<PathBuf> {
+    std::fs::write(path, markdown).map_err(|e| io(path, e))?;
+    let html_path = path.with_extension("html");
+    std::fs::write(&html_path, markdown_to_html(markdown)).map_err(|e| io(&html_path, e))?;
+    Ok(html_path)
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// Inline Markdown: images, bold and code spans.
+fn inline(s: &str) -> String {
+    let mut out = escape(s);
+    while let (Some(a), Some(b)) = (out.find("!["), out.find("](")) {
+        let Some(c) = out[b..].find(')').map(|c| b + c) else { break };
+        if b < a {
+            break;
+        }
+        let (alt, src) = (out[a + 2..b].to_string(), out[b + 2..c].to_string());
+        out.replace_range(a..=c, &format!("<img alt=\"{alt}\" src=\"{src}\">"));
+    }
+    for (marker, tag) in [("**", "strong"), ("`", "code")] {
+        let mut parts = out.split(marker).collect::<Vec<_>>();
+        if parts.len() % 2 == 1 && parts.len() > 1 {
+            let mut s = String::new();
+            for (i, p) in parts.drain(..).enumerate() {
+                if i % 2 == 1 {
+                    s.push_str(&format!("<{tag}>{p}</{tag}>"));
+                } else {
+                    s.push_str(p);
+                }
+            }
+            out = s;
+        }
+    }
+    out
+}
+
+/// A small Markdown-to-HTML conversion for the reports.
+pub fn markdown_to_html(markdown: &str) -> String {
+    let mut html = String::from(
+        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>allday report</title><style>\
+         body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em}\
+         table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:.2em .5em;text-align:right}\
+         td:first-child,th:first-child{text-align:left}img{max-width:100%;image-rendering:pixelated}\
+         pre{background:#f4f4f4;padding:.5em}</style></head><body>\n",
+    );
+    let mut lines = markdown.lines().peekable();
+    while let Some(line) = lines.next() {
+        if line.starts_with("```") {
+            html.push_str("<pre>");
+            for l in lines.by_ref() {
+                if l.starts_with("```") {
+                    break;
+                }
+                html.push_str(&escape(l));
+                html.push('\n');
+            }
+            html.push_str("</pre>\n");
+        } else if let Some(level) = (1..=4).find(|&n| line.starts_with(&format!("{} ", "#".repeat(n)))) {
+            html.push_str(&format!("<h{level}>{}</h{level}>\n", inline(&line[level + 1..])));
+        } else if line.starts_with('|') {
+            html.push_str("<table>\n");
+            let mut rows = vec![line];
+            while let Some(l) = lines.peek().filter(|l| l.starts_with('|')) {
+                rows.push(l);
+                lines.next();
+            }
+            for (i, row) in rows.iter().enumerate() {
+                let cells: Vec<&str> = row.trim().trim_matches('|').split('|').map(str::trim).collect();
+                if cells.iter().all(|c| c.chars().all(|ch| matches!(ch, '-' | ':'))) {
+                    continue;
+                }
+                let tag = if i == 0 { "th" } else { "td" };
+                html.push_str("<tr>");
+                for c in cells {
+                    html.push_str(&format!("<{tag}>{}</{tag}>", inline(c)));
+                }
+                html.push_str("</tr>\n");
+            }
+            html.push_str("</table>\n");
+        } else if line.starts_with("- ") {
+            html.push_str("<ul>\n");
+            html.push_str(&format!("<li>{}</li>\n", inline(&line[2..])));
+            while let Some(l) = lines.peek().filter(|l| l.starts_with("- ")) {
+                html.push_str(&format!("<li>{}</li>\n", inline(&l[2..])));
+                lines.next();
+            }
+            html.push_str("</ul>\n");
+        } else if !line.trim().is_empty() {
+            html.push_str(&format!("<p>{}</p>\n", inline(line)));
+        }
+    }
+    html.push_str("</body></html>\n");
+    html
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reports_convert_tables_images_and_headings() {
+        let html = markdown_to_html("# Title\n\n| a | b |\n|---|---:|\n| x & y | 1.0 |\n\n![depth](night.png)\n- **one**\n- `two`\n");
+        assert!(html.contains("<h1>Title</h1>"));
+        assert!(html.contains("<tr><th>a</th><th>b</th></tr>"));
+        assert!(html.contains("<td>x &amp; y</td><td>1.0</td>"));
+        assert!(!html.contains("---"));
+        assert!(html.contains("<img alt=\"depth\" src=\"night.png\">"));
+        assert!(html.contains("<li><strong>one</strong></li>") && html.contains("<li><code>two</code></li>"));
+    }
+}
