@@ -3,10 +3,11 @@
 this machine and prints a Markdown table: the median over rounds of each round's median,
 and the ratio. A benchmarking aid; needs a Python with torch (see docs/benchmarks.md).
 
-Suites: `ops` (benches/sampler_ssim.rs vs benches/pytorch/bench_ops.py) and `nets`
-(benches/nets.rs vs benches/pytorch/torch_bench.py, which also needs torchvision).
+Suites: `ops` (benches/sampler_ssim.rs vs benches/pytorch/bench_ops.py), `nets`
+(benches/nets.rs vs benches/pytorch/torch_bench.py, which also needs torchvision) and
+`train` (benches/training_step.rs vs torch_bench.py's Monodepth2 training step).
 
-Usage: python benches/compare.py [--suite ops|nets] [--rounds 3] [--python PATH]
+Usage: python benches/compare.py [--suite ops|nets|train] [--rounds 3] [--python PATH]
 """
 import argparse
 import json
@@ -31,6 +32,13 @@ NETS = [  # (row label, criterion id, torch_bench result name)
     ("DepthNet + MotionNet (pose) fwd + bwd", "depth_motion_fwdbwd/pose_b4_320x96", "depth_motion_fwdbwd_b4_320x96", "B=4, 320x96"),
 ]
 
+TRAIN = [  # (row label, criterion id, torch_bench result name, shape)
+    ("training step, baseline (Monodepth2)", "train_step/baseline_b4_320x192_b4_320x192", "train_step_b4_320x192", "B=4, 320x192"),
+    ("training step, baseline (Monodepth2)", "train_step/baseline_quickstart_b4_128x64", "train_step_b4_128x64", "B=4, 128x64"),
+]
+TRAIN_REPAIRS = [("full model", "train_step/full_b4_320x192_b4_320x192", "B=4, 320x192"),
+                 ("full model", "train_step/full_quickstart_b4_128x64", "B=4, 128x64")]
+
 
 def criterion_round(bench="sampler_ssim"):
     subprocess.run(["cargo", "bench", "--bench", bench, "--", "--warm-up-time", "1",
@@ -50,9 +58,9 @@ def torch_round(python):
         return json.loads(pathlib.Path(f.name).read_text())
 
 
-def torch_nets_round(python):
+def torch_nets_round(python, rows=NETS):
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
-        only = ",".join(n[2] for n in NETS)
+        only = ",".join(n[2] for n in rows)
         subprocess.run([python, str(ROOT / "benches" / "pytorch" / "torch_bench.py"), "--only", only, "--runs", "5",
                         "--out", f.name], check=True, stdout=subprocess.DEVNULL)
         res = json.loads(pathlib.Path(f.name).read_text())
@@ -78,14 +86,36 @@ def nets(args):
     print(f"\nallday DepthNet + MotionNet with flow and lighting heads, fwd + bwd, B=4 320x96: {full:.0f} ms")
 
 
+def train(args):
+    ours, theirs = [], []
+    for r in range(args.rounds):
+        print(f"round {r + 1}/{args.rounds}", file=sys.stderr, flush=True)
+        ours.append(criterion_round("training_step"))
+        t = torch_nets_round(args.python, TRAIN)
+        theirs.append(t["median_ms"])
+    med = lambda rows, key: statistics.median(r[key] for r in rows)
+    print(f"torch {t['torch']}, {t['threads']} threads; {args.rounds} alternating rounds; ms, median of round medians\n")
+    print("| benchmark | shape | allday ms | PyTorch ms | PyTorch / allday | allday samples/s | PyTorch samples/s |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for label, ck, tk, shape in TRAIN:
+        a, b = med(ours, ck), med(theirs, tk)
+        print(f"| {label} | {shape} | {a:.0f} | {b:.0f} | {b / a:.2f}x | {4000 / a:.2f} | {4000 / b:.2f} |")
+    print("\n| allday, all repairs | shape | ms | extra over our baseline |\n|---|---|---:|---:|")
+    for (label, ck, shape), (_, bk, _, _) in zip(TRAIN_REPAIRS, TRAIN):
+        a, b = med(ours, ck), med(ours, bk)
+        print(f"| {label} | {shape} | {a:.0f} | +{100 * (a / b - 1):.0f} % |")
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--suite", choices=["ops", "nets"], default="ops")
+    ap.add_argument("--suite", choices=["ops", "nets", "train"], default="ops")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--python", default=sys.executable)
     args = ap.parse_args()
     if args.suite == "nets":
         return nets(args)
+    if args.suite == "train":
+        return train(args)
     ours, theirs, meta = [], [], {}
     for r in range(args.rounds):
         print(f"round {r + 1}/{args.rounds}", file=sys.stderr, flush=True)

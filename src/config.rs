@@ -290,12 +290,11 @@ impl Config {
     }
 
     /// The `quickstart` preset: the full model at 128x64 (the decoders' minimum height),
-    /// batch 4, learning rate 3e-4 (training from scratch, no pretrained encoder), a
-    /// 100-step denoiser, epochs bounded by the time budget rather than their number.
+    /// batch 4, the paper's learning rate, a 100-step denoiser, epochs bounded by the time
+    /// budget rather than their number.
     fn quickstart() -> Config {
         let mut c = Config { preset: "quickstart".into(), ..Config::default() };
         (c.data.width, c.data.height, c.data.batch_size) = (128, 64, 4);
-        c.optim.learning_rate = 3e-4;
         (c.optim.epochs, c.optim.decay_epoch) = (1000, 1000);
         c.repairs.denoiser_steps = 100;
         (c.run.log_every, c.run.checkpoint_every, c.run.keep_last) = (5, 50, 2);

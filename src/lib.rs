@@ -3,7 +3,10 @@
 //! *When the Sun Goes Down* (Vankadari et al., CoRL 2022) — a per-pixel lighting-change
 //! transform, a residual flow for moving objects and blur, and denoised loss images.
 //!
-//! This root crate becomes the trainer; today it re-exports the foundation crates:
+//! This root crate is the trainer (library and the `allday` binary): [`config`] ->
+//! [`data`] -> [`denoised`] -> [`method`] (the loss) -> [`optim`] -> [`train`] (one step)
+//! -> [`run`] (epochs, checkpoints, validation) -> [`session`]; [`evaluate`], [`predict`],
+//! [`quickstart`], [`ablate`]. It re-exports the crates it composes:
 //!
 //! | module | crate | what |
 //! |---|---|---|

@@ -37,14 +37,7 @@ pub enum Colormap {
 
 /// A frame as a `[1,3,H,W]` tensor.
 pub fn frame_tensor(frame: &Frame, device: &Device) -> Result<Tensor> {
-    let n = frame.width * frame.height;
-    let mut chw = vec![0f32; 3 * n];
-    for (i, p) in frame.pixels.iter().enumerate() {
-        for c in 0..3 {
-            chw[c * n + i] = p[c];
-        }
-    }
-    Ok(Tensor::from_vec(chw, (1, 3, frame.height, frame.width), device)?)
+    Ok(crate::data::stack_frames(&[frame], device)?)
 }
 
 /// `image` `[1,C,H,W]` prepared for the network by `fit`.

@@ -102,6 +102,21 @@ pub fn quickstart(
         })?;
     }
     let test = test_split(&config, &config.data.path)?;
+    // The denoiser and the denoised loss images first (cached: the training chunks below
+    // find them ready), so that the chunks' time limits see what is left of the budget.
+    on_event(QuickstartEvent::Phase("training the denoiser and denoising the loss images"));
+    {
+        let train = open_dataset(&config, Split::Train)?;
+        let files = train.image_files();
+        let model = config.run.dir.join("denoiser.safetensors");
+        let net = crate::denoised::denoiser_for(&model, &files, config.repairs.denoiser_steps, config.seed, device, |s, l| {
+            on_event(QuickstartEvent::Preparing(&Preparation::DenoiserStep(s, l)))
+        })?;
+        let id = crate::session::model_id(&model);
+        crate::denoised::cache_denoised(&net, &id, &files, &config.run.dir.join("denoised"), device, |d, t| {
+            on_event(QuickstartEvent::Preparing(&Preparation::Denoised(d, t)))
+        })?;
+    }
     let progress_path = options.dir.join("progress.json");
     let mut progress = read_progress(&progress_path);
     // Evaluation of the final models takes about a minute at this size; keep it in the budget.
@@ -115,7 +130,7 @@ pub fn quickstart(
         let chunk_min = (left_s / 60.0).clamp(0.25, (options.minutes / 4.0).max(2.0));
         let mut run = config.clone();
         run.run.max_minutes = chunk_min;
-        on_event(QuickstartEvent::Phase(if first_chunk { "preparing the denoised loss images, then training" } else { "training" }));
+        on_event(QuickstartEvent::Phase("training"));
         let resume = crate::checkpoint::latest(&run.run.dir).is_some();
         // The two callbacks are never active at once; they share the caller's one.
         let shared = std::cell::RefCell::new(&mut on_event);
@@ -171,6 +186,7 @@ fn report(
     let e_constant = evaluate_synth(Predictor::ConstantDepth, config, test, device)?;
     let val = open_dataset(config, Split::Val)?;
     let (v_trained, v_untrained) = (validate(&trained, val.as_ref(), device)?, validate(&untrained, val.as_ref(), device)?);
+    let relative = 100.0 * (1.0 - v_trained.photometric / v_untrained.photometric);
 
     let out = options.dir.join("report");
     std::fs::create_dir_all(&out).map_err(|e| AlldayError::Checkpoint { path: out.clone(), reason: e.to_string() })?;
@@ -194,8 +210,10 @@ fn report(
         .find(|r| matches!((r.night_abs_rel, constant_night), (Some(a), Some(c)) if a < c));
     let verdict = match (beat, constant_night) {
         (Some(r), Some(c)) => format!(
-            "The trained model first beat constant depth at night (Abs Rel {:.3} < {c:.3}) after **{} steps, {:.1} training minutes**.",
+            "The trained model first had a lower night Abs Rel than constant depth ({:.3} vs {c:.3}, {:.1} % lower) after \
+             **{} steps, {:.1} training minutes**; the progress table below shows whether it stayed ahead.",
             r.night_abs_rel.unwrap_or(f64::NAN),
+            100.0 * (1.0 - r.night_abs_rel.unwrap_or(f64::NAN) / c),
             r.steps,
             r.minutes
         ),
@@ -213,7 +231,9 @@ fn report(
          synthetic street by day and by night, `{w}x{h}`, batch {b}, learning rate {lr:e}, seed {seed}; \
          {steps} steps in {train_min:.1} training minutes ({wall:.1} minutes of wall clock in this invocation, \
          rendering and denoiser included). The denoiser: {denoiser}.\n\n{verdict}\n\n\
-         ## Validation photometric loss\n\n| Model | photometric loss |\n|---|---:|\n| trained | {vt:.4} |\n| untrained | {vu:.4} |\n\n\
+         ## Validation photometric loss\n\nOn the validation frames ({vn}), networks in eval mode, raw frames as loss images.\n\n\
+         | Model | photometric loss |\n|---|---:|\n| trained | {vt:.4} |\n| untrained | {vu:.4} |\n\n\
+         The trained network's validation photometric loss is {relative:.1} % below the untrained one's.\n\n\
          ## Test metrics\n\nMedian-scaled, ground truth from the renderer.\n\n",
         w = config.data.width,
         h = config.data.height,
@@ -225,6 +245,7 @@ fn report(
             "Neighbor2Neighbor, {} steps on the training frames, frozen (`train/denoiser.safetensors`)",
             config.repairs.denoiser_steps
         ),
+        vn = v_trained.samples,
         vt = v_trained.photometric,
         vu = v_untrained.photometric,
     );

@@ -129,9 +129,12 @@ pub fn predict_depth(trainer_depth: &allday_nets::DepthNet, images: &Tensor, con
     Ok(allday_nets::disp_to_depth(&disps[0], config.model.min_depth, config.model.max_depth)?)
 }
 
-/// Mean validation loss and depth errors of `trainer` on `data`.
+/// Mean validation loss and depth errors of `trainer` on `data` (not empty).
 pub fn validate(trainer: &Trainer, data: &dyn Dataset, device: &Device) -> Result<Validation> {
     let config = trainer.config();
+    if data.is_empty() {
+        return Err(AlldayError::Invalid { arg: "data", reason: "no validation samples".into() });
+    }
     let stream = allday_ops::SeededRng::new(0);
     let (mut photometric, mut samples, mut errors) = (0.0, 0, Vec::new());
     let indices: Vec<usize> = (0..data.len()).collect();
@@ -346,7 +349,7 @@ pub fn train(
             let out_of_time = config.run.max_minutes > 0.0 && started.elapsed().as_secs_f64() >= config.run.max_minutes * 60.0;
             let interrupted = stop.load(Ordering::SeqCst);
             let last = done == total || out_of_time || interrupted;
-            if let (Some(val), true) = (data.val, epoch_end || last) {
+            if let (Some(val), true) = (data.val.filter(|v| !v.is_empty()), epoch_end || last) {
                 let v = validate(&trainer, val, device)?;
                 log.write(serde_json::json!({
                     "step": step, "epoch": epoch, "val_photometric": num(v.photometric),

@@ -53,6 +53,12 @@ pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
     }
 }
 
+/// Names a denoiser model file for the cache index (path and size: a retrained model
+/// invalidates the cache).
+pub fn model_id(model: &std::path::Path) -> String {
+    format!("{} ({} bytes)", model.display(), std::fs::metadata(model).map(|m| m.len()).unwrap_or(0))
+}
+
 /// What the session reports besides the run's events.
 #[derive(Debug)]
 pub enum Preparation {
@@ -86,7 +92,7 @@ pub fn train_session(
         let net = denoiser_for(&model, &files, config.repairs.denoiser_steps, config.seed, device, |s, l| {
             on_prepare(Preparation::DenoiserStep(s, l))
         })?;
-        let id = format!("{} ({} bytes)", model.display(), std::fs::metadata(&model).map(|m| m.len()).unwrap_or(0));
+        let id = model_id(&model);
         let map = cache_denoised(&net, &id, &files, &cache, device, |d, t| on_prepare(Preparation::Denoised(d, t)))?;
         denoised = DenoisedLossImages::new(train_set.as_ref(), map);
         &denoised

@@ -31,7 +31,10 @@ pub fn render_street(
     if dir.join("sequence.toml").is_file() && dir.join("splits").join("test.txt").is_file() {
         return Ok(());
     }
-    let config = SynthConfig { condition, width, height, frames, seed, ..Default::default() };
+    let mut config = SynthConfig { condition, width, height, frames, seed, ..Default::default() };
+    // A short street (a few hundred frames, ~150 m): 4 m gaps between the splits instead of
+    // 30 m, which would swallow the validation part.
+    config.split.gap_m = 4.0;
     let sequence = Sequence::new(&config).map_err(|e| io(dir, e))?;
     allday_synth::write::write_sequence(&sequence, dir, progress).map_err(|e| io(dir, e))?;
     Ok(())

@@ -3,7 +3,8 @@
 
 A copy of the project's shared yardstick, extended for the shapes and work of
 benches/nets.rs: DepthNet inference at B=4 320x96, and DepthNet + MotionNet (target-first
-pair, pose head, both sources) forward + backward at B=4 320x96. A benchmarking aid only.
+pair, pose head, both sources) forward + backward at B=4 320x96; and the Monodepth2 training
+step at B=4 320x192 and 128x64 for benches/training_step.rs. A benchmarking aid only.
 
 DepthNet = torchvision resnet18 encoder (weights=None) + Monodepth2 depth decoder.
 PoseNet  = resnet18 with 6-channel input + Monodepth2 pose decoder.
@@ -490,7 +491,8 @@ def main():
         rec(name, f"B={b} {w}x{h} depth+motion fwd+bwd", bench(dm_step, 2, R))
 
     # ---- (b) full training step
-    for (b, h, w, runs) in ((4, 96, 320, R), (1, 192, 640, R)):
+    # Extended for benches/training_step.rs: 320x192 and the quick-start's 128x64, batch 4.
+    for (b, h, w, runs) in ((4, 96, 320, R), (1, 192, 640, R), (4, 192, 320, R), (4, 64, 128, R)):
         name = f"train_step_b{b}_{w}x{h}"
         if not want(name):
             continue

@@ -54,25 +54,11 @@ impl FolderDataset {
         width: usize,
         height: usize,
     ) -> Result<Self, DataError> {
-        if offsets.first() != Some(&0) || offsets.iter().any(|o| !(-1..=1).contains(o)) {
-            return Err(DataError::Invalid { arg: "offsets", reason: format!("need 0 first, then -1 and/or 1, got {offsets:?}") });
-        }
+        super::check_offsets(offsets)?;
         if stride == 0 || width == 0 || height == 0 {
             return Err(DataError::Invalid { arg: "stride/width/height", reason: "must be positive".into() });
         }
-        let mut dirs: Vec<PathBuf> = if root.join("intrinsics.toml").is_file() {
-            vec![root.to_path_buf()]
-        } else {
-            std::fs::read_dir(root)
-                .map_err(|e| DataError::file(root, None, e))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.join("intrinsics.toml").is_file())
-                .collect()
-        };
-        dirs.sort();
-        if dirs.is_empty() {
-            return Err(DataError::file(root, None, "no sequence folder (with intrinsics.toml) here"));
-        }
+        let dirs = super::sequence_dirs(root, "intrinsics.toml", "sequence folder")?;
         let (mut sequences, mut entries) = (Vec::new(), Vec::new());
         for (s, dir) in dirs.iter().enumerate() {
             let intrinsics = read_intrinsics_file(&dir.join("intrinsics.toml"))?;

@@ -28,7 +28,8 @@ struct Loaded {
     camera: Intrinsics,
 }
 
-fn stack(frames: &[&Frame], device: &Device) -> candle_core::Result<Tensor> {
+/// `frames` (one size) as a `[N,3,H,W]` tensor.
+pub fn stack_frames(frames: &[&Frame], device: &Device) -> candle_core::Result<Tensor> {
     let (w, h) = (frames[0].width, frames[0].height);
     let mut data = Vec::with_capacity(frames.len() * 3 * w * h);
     for f in frames {
@@ -79,7 +80,7 @@ pub fn load_batch(
     let candle = |e: candle_core::Error| DataError::Invalid { arg: "batch", reason: e.to_string() };
     let per_offset = |pick: fn(&Loaded) -> &Vec<Frame>| -> Result<Vec<Tensor>, DataError> {
         (0..offsets)
-            .map(|o| stack(&loaded.iter().map(|s| &pick(s)[o]).collect::<Vec<_>>(), device).map_err(candle))
+            .map(|o| stack_frames(&loaded.iter().map(|s| &pick(s)[o]).collect::<Vec<_>>(), device).map_err(candle))
             .collect()
     };
     let cameras: Vec<Intrinsics> = loaded.iter().map(|s| s.camera).collect();

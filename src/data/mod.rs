@@ -9,7 +9,7 @@ mod synth;
 
 pub use augment::{Augmentation, ColorJitter};
 pub use folder::{FolderDataset, read_intrinsics_file};
-pub use loader::{TensorBatch, load_batch};
+pub use loader::{TensorBatch, load_batch, stack_frames};
 pub use synth::{SynthDataset, SynthSplit, SynthTruth};
 
 use allday_geometry::Intrinsics;
@@ -42,6 +42,33 @@ impl DataError {
     pub(crate) fn file(path: &std::path::Path, line: Option<usize>, reason: impl std::fmt::Display) -> Self {
         DataError::File { path: path.to_path_buf(), line, reason: reason.to_string() }
     }
+}
+
+/// Checks a dataset's sample offsets: the target 0 first, then -1 and/or 1.
+pub(crate) fn check_offsets(offsets: &[i32]) -> Result<(), DataError> {
+    if offsets.first() != Some(&0) || offsets.iter().any(|o| !(-1..=1).contains(o)) {
+        return Err(DataError::Invalid { arg: "offsets", reason: format!("need 0 first, then -1 and/or 1, got {offsets:?}") });
+    }
+    Ok(())
+}
+
+/// `root` itself if it holds `marker`, else its sub-folders that do, sorted; none is an
+/// error saying what was looked for.
+pub(crate) fn sequence_dirs(root: &std::path::Path, marker: &str, what: &str) -> Result<Vec<PathBuf>, DataError> {
+    let mut dirs: Vec<PathBuf> = if root.join(marker).is_file() {
+        vec![root.to_path_buf()]
+    } else {
+        std::fs::read_dir(root)
+            .map_err(|e| DataError::file(root, None, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join(marker).is_file())
+            .collect()
+    };
+    dirs.sort();
+    if dirs.is_empty() {
+        return Err(DataError::file(root, None, format!("no {what} ({marker}) here")));
+    }
+    Ok(dirs)
 }
 
 /// Reads an RGB image, resized (triangle filter) to `size` (width, height) if it differs.

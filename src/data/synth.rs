@@ -97,31 +97,14 @@ impl SynthDataset {
         width: usize,
         height: usize,
     ) -> Result<Self, DataError> {
-        if offsets.first() != Some(&0) || offsets.iter().any(|o| !(-1..=1).contains(o)) {
-            return Err(DataError::Invalid {
-                arg: "offsets",
-                reason: format!("need 0 first, then -1 and/or 1, got {offsets:?}"),
-            });
-        }
+        super::check_offsets(offsets)?;
         if !(1..=2).contains(&stride) {
             return Err(DataError::Invalid { arg: "stride", reason: format!("must be 1 or 2, got {stride}") });
         }
         if width == 0 || height == 0 {
             return Err(DataError::Invalid { arg: "width/height", reason: "must be positive".into() });
         }
-        let mut dirs: Vec<PathBuf> = if root.join("sequence.toml").is_file() {
-            vec![root.to_path_buf()]
-        } else {
-            std::fs::read_dir(root)
-                .map_err(|e| DataError::file(root, None, e))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.join("sequence.toml").is_file())
-                .collect()
-        };
-        dirs.sort();
-        if dirs.is_empty() {
-            return Err(DataError::file(root, None, "no synthetic sequence (sequence.toml) here"));
-        }
+        let dirs = super::sequence_dirs(root, "sequence.toml", "synthetic sequence")?;
         let file = match split {
             SynthSplit::Train => format!("train_stride_{stride}.txt"),
             SynthSplit::Val => "val.txt".into(),
