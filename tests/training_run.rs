@@ -111,3 +111,73 @@ fn non_finite_steps_stop_the_run_without_a_checkpoint() {
     assert!(allday::checkpoint::latest(&dir).is_none(), "a checkpoint was written after non-finite steps");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn denoised_loss_images_feed_the_loss_and_the_cache_follows_the_model() {
+    use allday::denoised::{DenoisedLossImages, cache_denoised};
+    let data_root = temp("denoise-data");
+    let data = street(&data_root);
+    let dev = Device::Cpu;
+    let files: Vec<PathBuf> = data.image_files().into_iter().take(6).collect();
+    let net = allday::denoise::Unet::initialised_scaled(3, 1.0, &dev).unwrap();
+    let cache = data_root.join("cache");
+    let map = cache_denoised(&net, "model-a", &files, &cache, &dev, |_, _| {}).unwrap();
+    assert_eq!(map.len(), 6);
+    let first = cache.join("000000.png");
+    let written = std::fs::metadata(&first).unwrap().modified().unwrap();
+    // Same files and model: nothing is recomputed.
+    cache_denoised(&net, "model-a", &files, &cache, &dev, |_, _| {}).unwrap();
+    assert_eq!(std::fs::metadata(&first).unwrap().modified().unwrap(), written);
+    // Another model: the cache is rebuilt.
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let map = cache_denoised(&net, "model-b", &files, &cache, &dev, |_, _| {}).unwrap();
+    assert_ne!(std::fs::metadata(&first).unwrap().modified().unwrap(), written);
+    let all = cache_denoised(&net, "model-b", &data.image_files(), &cache, &dev, |_, _| {}).unwrap();
+    assert!(all.len() > map.len());
+    let wrapped = DenoisedLossImages::new(&data, all);
+    let (raw, denoised) = (data.sample(0).unwrap(), wrapped.sample(0).unwrap());
+    assert_eq!(raw.frames, denoised.frames, "the networks must see the raw frames");
+    let loss = denoised.loss_frames.expect("denoised loss images");
+    assert_eq!((loss.len(), loss[0].width, loss[0].height), (3, 64, 64));
+    assert_ne!(loss[0].pixels, raw.frames[0].pixels, "loss images are not denoised");
+    std::fs::remove_dir_all(data_root).unwrap();
+}
+
+#[test]
+fn a_checkpoint_evaluates_and_predicts() {
+    use allday::evaluate::{Predictor, evaluate_synth, protocols};
+    let data_root = temp("eval-data");
+    let data = street(&data_root);
+    let dir = temp("eval-run");
+    let config = tiny(&dir, 2);
+    let dev = Device::Cpu;
+    let summary = train(&config, RunData { train: &data, val: None }, false, &AtomicBool::new(false), &dev, |_| {}).unwrap();
+    let trainer = allday::train::Trainer::new(&config, &dev).unwrap();
+    allday::checkpoint::load_networks(summary.last_checkpoint.as_deref().unwrap(), &trainer.depth, &trainer.motion)
+        .unwrap();
+    let test = SynthDataset::open(&data_root, SynthSplit::Test, 1, &[0, -1, 1], 64, 64).unwrap();
+    let networks = Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion };
+    let e = evaluate_synth(networks, &config, &test, &dev).unwrap();
+    let night = &e["night"];
+    assert_eq!((night.samples, night.depth.len()), (test.len(), protocols().len()));
+    let heads = night.heads.expect("heads of the full model");
+    assert!(heads.rigid_epe.is_some_and(|v| v.is_finite()) && heads.total_epe.is_some());
+    assert!(heads.moving_auroc.is_none_or(|a| (0.0..=1.0).contains(&a)));
+    let constant = evaluate_synth(Predictor::ConstantDepth, &config, &test, &dev).unwrap();
+    assert!(constant["night"].heads.is_none());
+    let md = allday::evaluate::markdown(&[("model", &e), ("constant", &constant)]);
+    assert!(md.contains("| model |") && md.contains("| constant |") && md.contains("AUROC"));
+    // Prediction at another size than training, both fits.
+    let frame = allday::data::Frame { width: 100, height: 70, pixels: vec![[0.3, 0.4, 0.5]; 7000] };
+    for fit in [allday::predict::Fit::Resize, allday::predict::Fit::Pad] {
+        let depth = allday::predict::predict_frame(&trainer.depth, &config, &frame, fit, &dev).unwrap();
+        assert_eq!(depth.len(), 7000);
+        assert!(depth.iter().all(|d| *d >= 0.1 && *d <= 100.0 + 1e-3), "{fit:?}");
+    }
+    let (c, b, f) = allday::predict::pair_maps(&trainer.motion, &config, &frame, &frame, allday::predict::Fit::Pad, &dev).unwrap();
+    assert_eq!(c.map(|i| i.dimensions()), Some((100, 70)));
+    assert!(b.is_some() && f.is_some());
+    for d in [data_root, dir] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
