@@ -32,7 +32,8 @@ fn steps(c: &mut Criterion) {
         }
         let (w, h, b) = (config.data.width, config.data.height, config.data.batch_size);
         let mut rng = SeededRng::new(1);
-        let frames: Vec<Tensor> = (0..3).map(|_| rng.uniform((b, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap()).collect();
+        let frames: Vec<Tensor> =
+            (0..3).map(|_| rng.uniform((b, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap()).collect();
         let camera = allday::synth::camera::robotcar_intrinsics(w, h).unwrap();
         let (k, inv_k) = (camera.to_tensor(b, &dev).unwrap(), camera.inverse_to_tensor(b, &dev).unwrap());
         let sources = [frames[0].clone(), frames[2].clone()];

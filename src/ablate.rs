@@ -96,7 +96,15 @@ pub fn variant_config(options: &AblateOptions, variant: &Variant) -> Result<Conf
 
 fn night(e: &Evaluation) -> Option<DepthErrors> {
     let j = e.get("night")?.depth.get(PROTOCOL)?;
-    Some(DepthErrors { abs_rel: j.abs_rel, sq_rel: j.sq_rel, rmse: j.rmse, rmse_log: j.rmse_log, a1: j.d1, a2: j.d2, a3: j.d3 })
+    Some(DepthErrors {
+        abs_rel: j.abs_rel,
+        sq_rel: j.sq_rel,
+        rmse: j.rmse,
+        rmse_log: j.rmse_log,
+        a1: j.d1,
+        a2: j.d2,
+        a3: j.d3,
+    })
 }
 
 /// What the study reports as it goes.
@@ -111,7 +119,12 @@ pub enum AblateEvent<'a> {
 }
 
 /// Runs (or continues) the study and writes `<dir>/table.md`; returns its path.
-pub fn ablate(options: &AblateOptions, stop: &AtomicBool, device: &Device, mut on_event: impl FnMut(AblateEvent<'_>)) -> Result<PathBuf> {
+pub fn ablate(
+    options: &AblateOptions,
+    stop: &AtomicBool,
+    device: &Device,
+    mut on_event: impl FnMut(AblateEvent<'_>),
+) -> Result<PathBuf> {
     let first = variant_config(options, &VARIANTS[0])?;
     render_street(
         &first.data.path.join("night"),
@@ -125,8 +138,10 @@ pub fn ablate(options: &AblateOptions, stop: &AtomicBool, device: &Device, mut o
     for variant in &VARIANTS {
         let config = variant_config(options, variant)?;
         let done = config.run.dir.join("done.json");
-        let finished: Option<RunResult> =
-            std::fs::read_to_string(&done).ok().and_then(|t| serde_json::from_str(&t).ok()).filter(|r: &RunResult| r.steps >= options.steps);
+        let finished: Option<RunResult> = std::fs::read_to_string(&done)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .filter(|r: &RunResult| r.steps >= options.steps);
         on_event(AblateEvent::Run(variant, finished.is_some()));
         let result = match finished {
             Some(r) => r,
@@ -144,12 +159,17 @@ pub fn ablate(options: &AblateOptions, stop: &AtomicBool, device: &Device, mut o
                 if summary.steps < options.steps {
                     return Err(AlldayError::Invalid {
                         arg: "ablate",
-                        reason: format!("run {} stopped at step {} ({:?}); run ablate again to continue", variant.name, summary.steps, summary.stop),
+                        reason: format!(
+                            "run {} stopped at step {} ({:?}); run ablate again to continue",
+                            variant.name, summary.steps, summary.stop
+                        ),
                     });
                 }
                 let e = evaluate_checkpoint(&config, summary.last_checkpoint.as_deref(), &config.data.path, device)?;
-                let errors = night(&e).ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
-                let r = RunResult { steps: summary.steps, minutes: summary.elapsed_s / 60.0, errors: errors.to_array() };
+                let errors = night(&e)
+                    .ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
+                let r =
+                    RunResult { steps: summary.steps, minutes: summary.elapsed_s / 60.0, errors: errors.to_array() };
                 std::fs::write(&done, serde_json::to_string_pretty(&r).unwrap_or_default())
                     .map_err(|e| AlldayError::Checkpoint { path: done.clone(), reason: e.to_string() })?;
                 r
@@ -216,10 +236,6 @@ pub fn table(options: &AblateOptions, rows: &[(Variant, RunResult)], constant: &
             md.push_str(&format!("- {claim}: **{held}** ({:.3} vs {:.3})\n", b[2], w[2]));
         }
     }
-    md.push_str(&format!(
-        "\nReproduce: `allday ablate --steps {} --dir {}`\n",
-        options.steps,
-        options.dir.display()
-    ));
+    md.push_str(&format!("\nReproduce: `allday ablate --steps {} --dir {}`\n", options.steps, options.dir.display()));
     md
 }

@@ -28,7 +28,10 @@ pub fn denoiser_for(
     let stride = files.len().div_ceil(256).max(1);
     let images = files.iter().step_by(stride).map(|f| Image::open(f)).collect::<allday_denoise::Result<Vec<_>>>()?;
     if images.is_empty() {
-        return Err(AlldayError::Invalid { arg: "files", reason: "no training frames to train the denoiser on".into() });
+        return Err(AlldayError::Invalid {
+            arg: "files",
+            reason: "no training frames to train the denoiser on".into(),
+        });
     }
     let net = Unet::initialised_scaled(seed, 1.0, device)?;
     let side = images.iter().map(|i| i.width.min(i.height)).min().unwrap_or(0);
@@ -36,7 +39,8 @@ pub fn denoiser_for(
     let config = TrainConfig { steps, batch: 8, crop, seed, ..Default::default() };
     Trainer::new(&net, config, Noise::AsIs)?.run(&images, |log| on_step(log.step, log.loss))?;
     if let Some(parent) = model.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| AlldayError::Checkpoint { path: parent.into(), reason: e.to_string() })?;
+        std::fs::create_dir_all(parent)
+            .map_err(|e| AlldayError::Checkpoint { path: parent.into(), reason: e.to_string() })?;
     }
     net.save(model)?;
     Ok(net)
@@ -54,7 +58,8 @@ pub fn cache_denoised(
     device: &Device,
     mut on_image: impl FnMut(usize, usize),
 ) -> Result<HashMap<PathBuf, PathBuf>> {
-    let err = |p: &Path, e: &dyn std::fmt::Display| AlldayError::Checkpoint { path: p.to_path_buf(), reason: e.to_string() };
+    let err =
+        |p: &Path, e: &dyn std::fmt::Display| AlldayError::Checkpoint { path: p.to_path_buf(), reason: e.to_string() };
     let index_path = cache.join("index.txt");
     let mut index = format!("# model {model_id}\n");
     for f in files {

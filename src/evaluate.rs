@@ -233,7 +233,12 @@ fn accumulate_heads(
 }
 
 /// Evaluates `predictor` on every sample of `data` (a synthetic split), per condition.
-pub fn evaluate_synth(predictor: Predictor<'_>, config: &Config, data: &SynthDataset, device: &Device) -> Result<Evaluation> {
+pub fn evaluate_synth(
+    predictor: Predictor<'_>,
+    config: &Config,
+    data: &SynthDataset,
+    device: &Device,
+) -> Result<Evaluation> {
     let protocols = protocols();
     let next = crate::session::offsets(config).iter().position(|&o| o == 1);
     let mut by_condition: BTreeMap<String, (Vec<Vec<DepthErrors>>, HeadAccumulator, usize)> = BTreeMap::new();
@@ -316,7 +321,10 @@ pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
                 continue;
             }
             let samples = results.iter().find_map(|(_, e)| e.get(condition)).map_or(0, |c| c.samples);
-            out.push_str(&format!("**{condition}** ({samples} test frames), {protocol}\n\n{}\n", markdown_table(&rows)));
+            out.push_str(&format!(
+                "**{condition}** ({samples} test frames), {protocol}\n\n{}\n",
+                markdown_table(&rows)
+            ));
         }
         let heads: Vec<(&str, HeadMetrics)> =
             results.iter().filter_map(|(name, e)| Some((*name, e.get(condition)?.heads?))).collect();

@@ -339,11 +339,17 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 other => return Err(format!("`--split`: expected test or val, got {other:?}").into()),
             };
             let offsets = allday::session::offsets(&c);
-            let dataset = allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
+            let dataset =
+                allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
             let trainer = allday::train::Trainer::new(&c, &device)?;
             allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
             use allday::evaluate::{Predictor, evaluate_synth, markdown};
-            let model = evaluate_synth(Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion }, &c, &dataset, &device)?;
+            let model = evaluate_synth(
+                Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion },
+                &c,
+                &dataset,
+                &device,
+            )?;
             let constant = evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?;
             let md = format!(
                 "# Evaluation of {}
@@ -358,7 +364,8 @@ Split `{split}` of {}.
             std::fs::write(&out, &md).map_err(|e| format!("{}: {e}", out.display()))?;
             let json = out.with_extension("json");
             let body = serde_json::json!({ "checkpoint": checkpoint, "split": split, "model": model, "constant_depth": constant });
-            std::fs::write(&json, serde_json::to_string_pretty(&body)?).map_err(|e| format!("{}: {e}", json.display()))?;
+            std::fs::write(&json, serde_json::to_string_pretty(&body)?)
+                .map_err(|e| format!("{}: {e}", json.display()))?;
             println!("{md}");
             eprintln!("wrote {} and {}", out.display(), json.display());
         }

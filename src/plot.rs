@@ -22,10 +22,8 @@ pub fn read_curves(log: &Path) -> Result<Curves> {
         .map_err(|e| AlldayError::Checkpoint { path: log.to_path_buf(), reason: e.to_string() })?;
     let mut c = Curves::default();
     for (i, line) in text.lines().enumerate() {
-        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| AlldayError::Checkpoint {
-            path: log.to_path_buf(),
-            reason: format!("line {}: {e}", i + 1),
-        })?;
+        let v: serde_json::Value = serde_json::from_str(line)
+            .map_err(|e| AlldayError::Checkpoint { path: log.to_path_buf(), reason: format!("line {}: {e}", i + 1) })?;
         let Some(step) = v.get("step").and_then(|s| s.as_f64()) else { continue };
         let push = |key: &str, into: &mut Vec<(f64, f64)>| {
             if let Some(x) = v.get(key).and_then(|x| x.as_f64()).filter(|x| x.is_finite()) {

@@ -70,7 +70,13 @@ fn from_network(map: &Tensor, fit: Fit, width: usize, height: usize) -> Result<T
 }
 
 /// Depth (up to scale) of `frame` at its own size, row-major.
-pub fn predict_frame(depth_net: &DepthNet, config: &Config, frame: &Frame, fit: Fit, device: &Device) -> Result<Vec<f32>> {
+pub fn predict_frame(
+    depth_net: &DepthNet,
+    config: &Config,
+    frame: &Frame,
+    fit: Fit,
+    device: &Device,
+) -> Result<Vec<f32>> {
     let input = to_network(&frame_tensor(frame, device)?, fit, config)?;
     let disp = from_network(&depth_net.forward(&input, false)?[0], fit, frame.width, frame.height)?;
     let depth = allday_nets::disp_to_depth(&disp, config.model.min_depth, config.model.max_depth)?;
@@ -124,7 +130,14 @@ fn save_err(path: &Path, e: impl std::fmt::Display) -> AlldayError {
 /// `<stem>_depth16.png` (depth x 256, 16-bit, 0 = none, as KITTI) and `<stem>_depth.png`
 /// (the inverse depth through `colormap`, normalised at its 95th percentile as
 /// Monodepth2's figures) under `out`.
-pub fn write_depth(out: &Path, stem: &str, depth: &[f32], width: usize, height: usize, colormap: Colormap) -> Result<()> {
+pub fn write_depth(
+    out: &Path,
+    stem: &str,
+    depth: &[f32],
+    width: usize,
+    height: usize,
+    colormap: Colormap,
+) -> Result<()> {
     std::fs::create_dir_all(out).map_err(|e| save_err(out, e))?;
     let npy = out.join(format!("{stem}.npy"));
     allday_geometry::npy::write_npy(&npy, &[height, width], depth)?;
@@ -193,7 +206,10 @@ pub fn pair_maps(
             reason: format!("{}x{} differs from the target's {w}x{h}", source.width, source.height),
         });
     }
-    let (t, s) = (to_network(&frame_tensor(target, device)?, fit, config)?, to_network(&frame_tensor(source, device)?, fit, config)?);
+    let (t, s) = (
+        to_network(&frame_tensor(target, device)?, fit, config)?,
+        to_network(&frame_tensor(source, device)?, fit, config)?,
+    );
     let m = motion.forward(&t, &s, false)?;
     let back = |x: &Tensor| -> Result<Vec<f32>> { Ok(from_network(x, fit, w, h)?.flatten_all()?.to_vec1::<f32>()?) };
     let (mut c, mut b, mut f) = (None, None, None);

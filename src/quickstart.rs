@@ -109,9 +109,14 @@ pub fn quickstart(
         let train = open_dataset(&config, Split::Train)?;
         let files = train.image_files();
         let model = config.run.dir.join("denoiser.safetensors");
-        let net = crate::denoised::denoiser_for(&model, &files, config.repairs.denoiser_steps, config.seed, device, |s, l| {
-            on_event(QuickstartEvent::Preparing(&Preparation::DenoiserStep(s, l)))
-        })?;
+        let net = crate::denoised::denoiser_for(
+            &model,
+            &files,
+            config.repairs.denoiser_steps,
+            config.seed,
+            device,
+            |s, l| on_event(QuickstartEvent::Preparing(&Preparation::DenoiserStep(s, l))),
+        )?;
         let id = crate::session::model_id(&model);
         crate::denoised::cache_denoised(&net, &id, &files, &config.run.dir.join("denoised"), device, |d, t| {
             on_event(QuickstartEvent::Preparing(&Preparation::Denoised(d, t)))
@@ -185,7 +190,8 @@ fn report(
     let (e_trained, e_untrained) = (eval(&trained)?, eval(&untrained)?);
     let e_constant = evaluate_synth(Predictor::ConstantDepth, config, test, device)?;
     let val = open_dataset(config, Split::Val)?;
-    let (v_trained, v_untrained) = (validate(&trained, val.as_ref(), device)?, validate(&untrained, val.as_ref(), device)?);
+    let (v_trained, v_untrained) =
+        (validate(&trained, val.as_ref(), device)?, validate(&untrained, val.as_ref(), device)?);
     let relative = 100.0 * (1.0 - v_trained.photometric / v_untrained.photometric);
 
     let out = options.dir.join("report");
@@ -196,7 +202,9 @@ fn report(
         let png = out.join(format!("{condition}.png"));
         let strip = depth_strip(&trained.depth, config, test, index, 3, device)?;
         strip.save(&png).map_err(|e| AlldayError::Checkpoint { path: png.clone(), reason: e.to_string() })?;
-        images.push_str(&format!("**{condition}** — input, predicted depth, true depth:\n\n![{condition}]({condition}.png)\n\n"));
+        images.push_str(&format!(
+            "**{condition}** — input, predicted depth, true depth:\n\n![{condition}]({condition}.png)\n\n"
+        ));
     }
     let curve = config.run.dir.join("loss.svg");
     if curve.is_file() {
@@ -205,9 +213,7 @@ fn report(
     let steps = state.as_ref().map_or(0, |s| s.step);
     let train_min = state.as_ref().map_or(0.0, |s| s.elapsed_s / 60.0);
     let constant_night = abs_rel(&e_constant, "night", HEADLINE);
-    let beat = progress
-        .iter()
-        .find(|r| matches!((r.night_abs_rel, constant_night), (Some(a), Some(c)) if a < c));
+    let beat = progress.iter().find(|r| matches!((r.night_abs_rel, constant_night), (Some(a), Some(c)) if a < c));
     let verdict = match (beat, constant_night) {
         (Some(r), Some(c)) => format!(
             "The trained model first had a lower night Abs Rel than constant depth ({:.3} vs {c:.3}, {:.1} % lower) after \
@@ -253,7 +259,14 @@ fn report(
     md.push_str("## Learning progress (night test split)\n\n| steps | training minutes | Abs Rel night | Abs Rel day | constant depth, night |\n|---:|---:|---:|---:|---:|\n");
     let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
     for r in progress {
-        md.push_str(&format!("| {} | {:.1} | {} | {} | {} |\n", r.steps, r.minutes, f(r.night_abs_rel), f(r.day_abs_rel), f(constant_night)));
+        md.push_str(&format!(
+            "| {} | {:.1} | {} | {} | {} |\n",
+            r.steps,
+            r.minutes,
+            f(r.night_abs_rel),
+            f(r.day_abs_rel),
+            f(constant_night)
+        ));
     }
     md.push_str(&format!("\n## Loss curve\n\n![loss](loss.svg)\n\n## Depth\n\n{images}"));
     md.push_str(&format!(

@@ -215,7 +215,14 @@ fn num(v: f64) -> serde_json::Value {
     serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
 }
 
-fn state_of(trainer: &Trainer, nan_streak: usize, skipped: usize, elapsed_s: f64, best: &Option<Best>, lr: f64) -> RunState {
+fn state_of(
+    trainer: &Trainer,
+    nan_streak: usize,
+    skipped: usize,
+    elapsed_s: f64,
+    best: &Option<Best>,
+    lr: f64,
+) -> RunState {
     let config = trainer.config();
     RunState {
         format_version: checkpoint::FORMAT_VERSION,
@@ -260,12 +267,17 @@ pub fn train(
     match (checkpoint::latest(dir), resume) {
         (Some(last), true) => {
             let state = checkpoint::restore(&last, &mut trainer)?;
-            (nan_streak, skipped, elapsed0, best) = (state.nan_streak, state.skipped_steps, state.elapsed_s, state.best);
+            (nan_streak, skipped, elapsed0, best) =
+                (state.nan_streak, state.skipped_steps, state.elapsed_s, state.best);
         }
         (Some(last), false) => {
             return Err(AlldayError::Invalid {
                 arg: "run.dir",
-                reason: format!("{} already holds checkpoints (newest {}); resume it or choose another folder", dir.display(), last.display()),
+                reason: format!(
+                    "{} already holds checkpoints (newest {}); resume it or choose another folder",
+                    dir.display(),
+                    last.display()
+                ),
             });
         }
         (None, _) => {}
@@ -312,7 +324,13 @@ pub fn train(
                 }
             }
         });
-        let save = |trainer: &Trainer, best: &Option<Best>, lr: f64, nan_streak: usize, skipped: usize, t: f64| -> Result<PathBuf> {
+        let save = |trainer: &Trainer,
+                    best: &Option<Best>,
+                    lr: f64,
+                    nan_streak: usize,
+                    skipped: usize,
+                    t: f64|
+         -> Result<PathBuf> {
             let path = checkpoint::step_dir(dir, trainer.steps_done());
             checkpoint::save(&path, trainer, &state_of(trainer, nan_streak, skipped, t, best, lr))?;
             checkpoint::prune(dir, config.run.keep_last)?;
@@ -322,7 +340,8 @@ pub fn train(
             let epoch = step / spe;
             let lr = learning_rate_at(config, epoch);
             trainer.set_learning_rate(lr);
-            let batch = rx.recv().map_err(|_| AlldayError::Invalid { arg: "loader", reason: "stopped early".into() })??;
+            let batch =
+                rx.recv().map_err(|_| AlldayError::Invalid { arg: "loader", reason: "stopped early".into() })??;
             let report = trainer.step(&as_batch(&batch))?;
             if report.skipped {
                 nan_streak += 1;
@@ -346,7 +365,8 @@ pub fn train(
                 return Ok(());
             }
             let epoch_end = done % spe == 0;
-            let out_of_time = config.run.max_minutes > 0.0 && started.elapsed().as_secs_f64() >= config.run.max_minutes * 60.0;
+            let out_of_time =
+                config.run.max_minutes > 0.0 && started.elapsed().as_secs_f64() >= config.run.max_minutes * 60.0;
             let interrupted = stop.load(Ordering::SeqCst);
             let last = done == total || out_of_time || interrupted;
             if let (Some(val), true) = (data.val.filter(|v| !v.is_empty()), epoch_end || last) {
@@ -360,7 +380,11 @@ pub fn train(
                 if best.as_ref().is_none_or(|b: &Best| v.photometric < b.val_photometric) {
                     best = Some(Best { step: done, val_photometric: v.photometric });
                     let path = checkpoint::best_dir(dir);
-                    checkpoint::save(&path, &trainer, &state_of(&trainer, nan_streak, skipped, elapsed(&started), &best, lr))?;
+                    checkpoint::save(
+                        &path,
+                        &trainer,
+                        &state_of(&trainer, nan_streak, skipped, elapsed(&started), &best, lr),
+                    )?;
                 }
                 last_validation = Some(v);
             }

@@ -42,7 +42,12 @@ pub fn render_street(
 
 /// Evaluates the networks of checkpoint `checkpoint` (or, with None, the untrained
 /// networks of `config.seed`) on the test split under `data_root`.
-pub fn evaluate_checkpoint(config: &Config, checkpoint: Option<&Path>, data_root: &Path, device: &Device) -> Result<Evaluation> {
+pub fn evaluate_checkpoint(
+    config: &Config,
+    checkpoint: Option<&Path>,
+    data_root: &Path,
+    device: &Device,
+) -> Result<Evaluation> {
     let trainer = Trainer::new(config, device)?;
     if let Some(dir) = checkpoint {
         crate::checkpoint::load_networks(dir, &trainer.depth, &trainer.motion)?;
@@ -70,7 +75,14 @@ fn frame_image(f: &Frame) -> RgbImage {
 
 /// Input | predicted depth | true depth (magma of the inverse depth, each normalised at
 /// its own 95th percentile) for test sample `index`, enlarged `zoom` times.
-pub fn depth_strip(depth_net: &allday_nets::DepthNet, config: &Config, test: &SynthDataset, index: usize, zoom: u32, device: &Device) -> Result<RgbImage> {
+pub fn depth_strip(
+    depth_net: &allday_nets::DepthNet,
+    config: &Config,
+    test: &SynthDataset,
+    index: usize,
+    zoom: u32,
+    device: &Device,
+) -> Result<RgbImage> {
     let sample = test.sample(index)?;
     let frame = &sample.frames[0];
     let (w, h) = (frame.width, frame.height);
@@ -202,7 +214,9 @@ mod tests {
 
     #[test]
     fn reports_convert_tables_images_and_headings() {
-        let html = markdown_to_html("# Title\n\n| a | b |\n|---|---:|\n| x & y | 1.0 |\n\n![depth](night.png)\n- **one**\n- `two`\n");
+        let html = markdown_to_html(
+            "# Title\n\n| a | b |\n|---|---:|\n| x & y | 1.0 |\n\n![depth](night.png)\n- **one**\n- `two`\n",
+        );
         assert!(html.contains("<h1>Title</h1>"));
         assert!(html.contains("<tr><th>a</th><th>b</th></tr>"));
         assert!(html.contains("<td>x &amp; y</td><td>1.0</td>"));

@@ -149,7 +149,12 @@ impl Trainer {
     }
 
     /// Restores the step counter and the optimiser's moments from a checkpoint.
-    pub fn restore(&mut self, step: usize, moments: &std::collections::HashMap<String, candle_core::Tensor>, adam_steps: usize) -> Result<()> {
+    pub fn restore(
+        &mut self,
+        step: usize,
+        moments: &std::collections::HashMap<String, candle_core::Tensor>,
+        adam_steps: usize,
+    ) -> Result<()> {
         self.optimiser.restore(moments, adam_steps)?;
         self.step = step;
         Ok(())

@@ -17,7 +17,8 @@ fn temp(name: &str) -> PathBuf {
 }
 
 fn street(root: &Path) -> SynthDataset {
-    let config = SynthConfig { condition: Condition::Night, width: 96, height: 64, frames: 40, seed: 2, ..Default::default() };
+    let config =
+        SynthConfig { condition: Condition::Night, width: 96, height: 64, frames: 40, seed: 2, ..Default::default() };
     let seq = Sequence::new(&config).unwrap();
     allday::synth::write::write_sequence(&seq, &root.join("street"), |_, _| {}).unwrap();
     SynthDataset::open(root, SynthSplit::Train, 1, &[0, -1, 1], 64, 64).unwrap()
@@ -151,7 +152,8 @@ fn a_checkpoint_evaluates_and_predicts() {
     let dir = temp("eval-run");
     let config = tiny(&dir, 2);
     let dev = Device::Cpu;
-    let summary = train(&config, RunData { train: &data, val: None }, false, &AtomicBool::new(false), &dev, |_| {}).unwrap();
+    let summary =
+        train(&config, RunData { train: &data, val: None }, false, &AtomicBool::new(false), &dev, |_| {}).unwrap();
     let trainer = allday::train::Trainer::new(&config, &dev).unwrap();
     allday::checkpoint::load_networks(summary.last_checkpoint.as_deref().unwrap(), &trainer.depth, &trainer.motion)
         .unwrap();
@@ -174,7 +176,8 @@ fn a_checkpoint_evaluates_and_predicts() {
         assert_eq!(depth.len(), 7000);
         assert!(depth.iter().all(|d| *d >= 0.1 && *d <= 100.0 + 1e-3), "{fit:?}");
     }
-    let (c, b, f) = allday::predict::pair_maps(&trainer.motion, &config, &frame, &frame, allday::predict::Fit::Pad, &dev).unwrap();
+    let (c, b, f) =
+        allday::predict::pair_maps(&trainer.motion, &config, &frame, &frame, allday::predict::Fit::Pad, &dev).unwrap();
     assert_eq!(c.map(|i| i.dimensions()), Some((100, 70)));
     assert!(b.is_some() && f.is_some());
     for d in [data_root, dir] {

@@ -63,7 +63,8 @@ impl FolderDataset {
         for (s, dir) in dirs.iter().enumerate() {
             let intrinsics = read_intrinsics_file(&dir.join("intrinsics.toml"))?;
             let images_dir = dir.join("images");
-            let images = allday_denoise::image::image_paths(&images_dir).map_err(|e| DataError::file(&images_dir, None, e))?;
+            let images =
+                allday_denoise::image::image_paths(&images_dir).map_err(|e| DataError::file(&images_dir, None, e))?;
             let name = match split {
                 Split::Train => "train.txt",
                 Split::Val => "val.txt",
@@ -71,8 +72,10 @@ impl FolderDataset {
             };
             let split_file = dir.join("splits").join(name);
             if split_file.is_file() {
-                let stems: Vec<String> =
-                    images.iter().map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()).collect();
+                let stems: Vec<String> = images
+                    .iter()
+                    .map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default())
+                    .collect();
                 let text = std::fs::read_to_string(&split_file).map_err(|e| DataError::file(&split_file, None, e))?;
                 for (l, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
                     let idx: Vec<usize> = line
@@ -127,13 +130,21 @@ impl Dataset for FolderDataset {
             reason: format!("{index} is out of range for {} samples", self.entries.len()),
         })?;
         let seq = &self.sequences[s];
-        let paths: Vec<PathBuf> = self.offsets.iter().map(|&o| seq.images[[a, b, c][(o + 1) as usize]].clone()).collect();
+        let paths: Vec<PathBuf> =
+            self.offsets.iter().map(|&o| seq.images[[a, b, c][(o + 1) as usize]].clone()).collect();
         let frames = paths.iter().map(|p| self.load(p, &seq.intrinsics)).collect::<Result<Vec<_>, _>>()?;
         let intrinsics = seq
             .intrinsics
             .resized(self.size.0, self.size.1)
             .map_err(|e| DataError::Invalid { arg: "width/height", reason: e.to_string() })?;
-        Ok(Sample { frames, offsets: self.offsets.clone(), intrinsics, timestamp_us: b as u64, loss_frames: None, paths })
+        Ok(Sample {
+            frames,
+            offsets: self.offsets.clone(),
+            intrinsics,
+            timestamp_us: b as u64,
+            loss_frames: None,
+            paths,
+        })
     }
 
     fn image_files(&self) -> Vec<PathBuf> {
@@ -160,10 +171,14 @@ mod tests {
         let _ = std::fs::remove_dir_all(&root);
         let seq = root.join("drive");
         std::fs::create_dir_all(seq.join("images")).unwrap();
-        std::fs::write(seq.join("intrinsics.toml"), "fx = 40.0\nfy = 40.0\ncx = 31.5\ncy = 15.5\nwidth = 64\nheight = 32\n")
-            .unwrap();
+        std::fs::write(
+            seq.join("intrinsics.toml"),
+            "fx = 40.0\nfy = 40.0\ncx = 31.5\ncy = 15.5\nwidth = 64\nheight = 32\n",
+        )
+        .unwrap();
         for i in 0..12 {
-            let img = image::RgbImage::from_fn(64, 32, |x, y| image::Rgb([(x * 4) as u8, (y * 8) as u8, (i * 20) as u8]));
+            let img =
+                image::RgbImage::from_fn(64, 32, |x, y| image::Rgb([(x * 4) as u8, (y * 8) as u8, (i * 20) as u8]));
             img.save(seq.join("images").join(format!("{i:04}.png"))).unwrap();
         }
         let train = FolderDataset::open(&root, Split::Train, 1, &[0, -1, 1], 32, 32).unwrap();
@@ -182,8 +197,11 @@ mod tests {
         std::fs::write(seq.join("splits").join("test.txt"), "0002 0003 0004\n0003 0004 nope\n").unwrap();
         let err = FolderDataset::open(&root, Split::Test, 1, &[0, -1, 1], 32, 32).unwrap_err().to_string();
         assert!(err.contains("test.txt:2") && err.contains("nope"), "{err}");
-        std::fs::write(seq.join("intrinsics.toml"), "fx = 40.0\nfy = 40.0\ncx = 31.5\ncy = 15.5\nwidth = 64\nheight = 32\nk1 = 0.1\n")
-            .unwrap();
+        std::fs::write(
+            seq.join("intrinsics.toml"),
+            "fx = 40.0\nfy = 40.0\ncx = 31.5\ncy = 15.5\nwidth = 64\nheight = 32\nk1 = 0.1\n",
+        )
+        .unwrap();
         let err = FolderDataset::open(&root, Split::Train, 1, &[0, -1, 1], 32, 32).unwrap_err().to_string();
         assert!(err.contains("intrinsics.toml") && err.contains("k1"), "{err}");
         std::fs::remove_dir_all(&root).unwrap();

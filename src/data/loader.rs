@@ -62,7 +62,10 @@ pub fn load_batch(
             let frames = match sample.loss_frames {
                 Some(loss) if loss.len() == sample.frames.len() => loss,
                 Some(_) => {
-                    return Err(DataError::Invalid { arg: "dataset", reason: format!("sample {i}: one loss image per frame") });
+                    return Err(DataError::Invalid {
+                        arg: "dataset",
+                        reason: format!("sample {i}: one loss image per frame"),
+                    });
                 }
                 None => sample.frames,
             };

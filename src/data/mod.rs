@@ -47,7 +47,10 @@ impl DataError {
 /// Checks a dataset's sample offsets: the target 0 first, then -1 and/or 1.
 pub(crate) fn check_offsets(offsets: &[i32]) -> Result<(), DataError> {
     if offsets.first() != Some(&0) || offsets.iter().any(|o| !(-1..=1).contains(o)) {
-        return Err(DataError::Invalid { arg: "offsets", reason: format!("need 0 first, then -1 and/or 1, got {offsets:?}") });
+        return Err(DataError::Invalid {
+            arg: "offsets",
+            reason: format!("need 0 first, then -1 and/or 1, got {offsets:?}"),
+        });
     }
     Ok(())
 }

@@ -150,15 +150,28 @@ impl SynthDataset {
         let (w, h) = self.size;
         let read = |folder: &str, channels: usize| -> Result<Vec<f32>, DataError> {
             let path = Self::path(seq, folder, t, "npy");
-            let (shape, data) =
-                allday_geometry::npy::read_npy(&path).map_err(|e| DataError::file(&path, None, e))?;
+            let (shape, data) = allday_geometry::npy::read_npy(&path).map_err(|e| DataError::file(&path, None, e))?;
             let (gh, gw) = match shape[..] {
                 [gh, gw] if channels == 1 => (gh, gw),
                 [gh, gw, c] if c == channels => (gh, gw),
-                _ => return Err(DataError::file(&path, None, format!("expected [H, W{}], got {shape:?}", if channels == 1 { "" } else { ", 2" }))),
+                _ => {
+                    return Err(DataError::file(
+                        &path,
+                        None,
+                        format!("expected [H, W{}], got {shape:?}", if channels == 1 { "" } else { ", 2" }),
+                    ));
+                }
             };
-            resample_nearest(&data, gw, gh, channels, w, h, if folder == "flow" { (w as f32 / gw as f32, h as f32 / gh as f32) } else { (1.0, 1.0) })
-                .ok_or_else(|| DataError::file(&path, None, "empty map"))
+            resample_nearest(
+                &data,
+                gw,
+                gh,
+                channels,
+                w,
+                h,
+                if folder == "flow" { (w as f32 / gw as f32, h as f32 / gh as f32) } else { (1.0, 1.0) },
+            )
+            .ok_or_else(|| DataError::file(&path, None, "empty map"))
         };
         let mask_path = Self::path(seq, "mask", t, "png");
         let mask = image::open(&mask_path).map_err(|e| DataError::file(&mask_path, None, e))?.to_luma8();

@@ -15,7 +15,12 @@ pub fn gaussian_kernel<T: Real>(sigma: f64) -> Vec<T> {
 
 /// Separable Gaussian blur of a row-major `width x height` plane, edges clamped; a
 /// non-positive `sigma` returns the plane unchanged.
-pub fn gaussian_blur_plane<T: Real + std::ops::AddAssign>(src: &[T], width: usize, height: usize, sigma: f64) -> Result<Vec<T>> {
+pub fn gaussian_blur_plane<T: Real + std::ops::AddAssign>(
+    src: &[T],
+    width: usize,
+    height: usize,
+    sigma: f64,
+) -> Result<Vec<T>> {
     if src.len() != width * height || width == 0 || height == 0 {
         return Err(OpsError::invalid("src", format!("{} values cannot be a {width}x{height} plane", src.len())));
     }
