@@ -132,32 +132,20 @@ impl Dataset for FolderDataset {
         let seq = &self.sequences[s];
         let paths: Vec<PathBuf> =
             self.offsets.iter().map(|&o| seq.images[[a, b, c][(o + 1) as usize]].clone()).collect();
-        let frames = paths.iter().map(|p| self.load(p, &seq.intrinsics)).collect::<Result<Vec<_>, _>>()?;
-        let intrinsics = seq
-            .intrinsics
-            .resized(self.size.0, self.size.1)
-            .map_err(|e| DataError::Invalid { arg: "width/height", reason: e.to_string() })?;
-        Ok(Sample {
-            frames,
-            offsets: self.offsets.clone(),
-            intrinsics,
-            timestamp_us: b as u64,
-            loss_frames: None,
+        super::sample_from_files(
             paths,
-        })
+            |p| self.load(p, &seq.intrinsics),
+            &seq.intrinsics,
+            self.size,
+            &self.offsets,
+            b as u64,
+        )
     }
 
     fn image_files(&self) -> Vec<PathBuf> {
-        let mut files: Vec<PathBuf> = self
-            .entries
-            .iter()
-            .flat_map(|&(s, a, b, c)| {
-                self.offsets.iter().map(move |&o| self.sequences[s].images[[a, b, c][(o + 1) as usize]].clone())
-            })
-            .collect();
-        files.sort();
-        files.dedup();
-        files
+        super::unique_sorted(self.entries.iter().flat_map(|&(s, a, b, c)| {
+            self.offsets.iter().map(move |&o| self.sequences[s].images[[a, b, c][(o + 1) as usize]].clone())
+        }))
     }
 }
 

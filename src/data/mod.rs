@@ -74,6 +74,31 @@ pub(crate) fn sequence_dirs(root: &std::path::Path, marker: &str, what: &str) ->
     Ok(dirs)
 }
 
+/// A sample from the files of its frames: each loaded by `load`, the camera resized to
+/// `size`.
+pub(crate) fn sample_from_files(
+    paths: Vec<PathBuf>,
+    load: impl Fn(&std::path::Path) -> Result<Frame, DataError>,
+    camera: &Intrinsics,
+    size: (usize, usize),
+    offsets: &[i32],
+    timestamp_us: u64,
+) -> Result<Sample, DataError> {
+    let frames = paths.iter().map(|p| load(p)).collect::<Result<Vec<_>, _>>()?;
+    let intrinsics = camera
+        .resized(size.0, size.1)
+        .map_err(|e| DataError::Invalid { arg: "width/height", reason: e.to_string() })?;
+    Ok(Sample { frames, offsets: offsets.to_vec(), intrinsics, timestamp_us, loss_frames: None, paths })
+}
+
+/// Sorted, without repeats.
+pub(crate) fn unique_sorted(files: impl IntoIterator<Item = PathBuf>) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = files.into_iter().collect();
+    files.sort();
+    files.dedup();
+    files
+}
+
 /// Reads an RGB image, resized (triangle filter) to `size` (width, height) if it differs.
 pub fn load_frame(path: &std::path::Path, size: (usize, usize)) -> Result<Frame, DataError> {
     let img = image::open(path).map_err(|e| DataError::file(path, None, e))?.to_rgb32f();

@@ -250,33 +250,21 @@ impl Dataset for SynthDataset {
         let (entry, seq) = self.entry(index)?;
         let paths: Vec<PathBuf> =
             self.offsets.iter().map(|&o| Self::path(seq, "rgb", entry.timestamps[(o + 1) as usize], "png")).collect();
-        let frames = paths.iter().map(|p| self.load(p)).collect::<Result<Vec<_>, _>>()?;
-        let intrinsics = seq
-            .intrinsics
-            .resized(self.size.0, self.size.1)
-            .map_err(|e| DataError::Invalid { arg: "width/height", reason: e.to_string() })?;
-        Ok(Sample {
-            frames,
-            offsets: self.offsets.clone(),
-            intrinsics,
-            timestamp_us: entry.timestamps[1],
-            loss_frames: None,
+        super::sample_from_files(
             paths,
-        })
+            |p| self.load(p),
+            &seq.intrinsics,
+            self.size,
+            &self.offsets,
+            entry.timestamps[1],
+        )
     }
 
     fn image_files(&self) -> Vec<PathBuf> {
-        let mut files: Vec<PathBuf> = self
-            .entries
-            .iter()
-            .flat_map(|e| {
-                let seq = &self.sequences[e.sequence];
-                self.offsets.iter().map(move |&o| Self::path(seq, "rgb", e.timestamps[(o + 1) as usize], "png"))
-            })
-            .collect();
-        files.sort();
-        files.dedup();
-        files
+        super::unique_sorted(self.entries.iter().flat_map(|e| {
+            let seq = &self.sequences[e.sequence];
+            self.offsets.iter().map(move |&o| Self::path(seq, "rgb", e.timestamps[(o + 1) as usize], "png"))
+        }))
     }
 
     fn depth_truth(&self, index: usize) -> Result<Option<Vec<f32>>, DataError> {
