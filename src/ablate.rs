@@ -165,7 +165,13 @@ pub fn ablate(
                         ),
                     });
                 }
-                let e = evaluate_checkpoint(&config, summary.last_checkpoint.as_deref(), &config.data.path, device)?;
+                let e = evaluate_checkpoint(
+                    &config,
+                    summary.last_checkpoint.as_deref(),
+                    &config.data.path,
+                    crate::data::SynthSplit::Test,
+                    device,
+                )?;
                 let errors = night(&e)
                     .ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
                 let r =

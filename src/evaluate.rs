@@ -176,9 +176,11 @@ fn plane(t: &Tensor, row: usize) -> Result<Vec<f32>> {
     Ok(t.get(row)?.flatten_all()?.to_vec1::<f32>()?)
 }
 
-/// The heads of one batch against the truth of its samples (target and next frame).
+/// The heads of one batch against the truth of its samples (target and next frame), into
+/// the accumulator of each sample's condition.
 fn accumulate_heads(
-    acc: &mut HeadAccumulator,
+    heads: &mut BTreeMap<String, HeadAccumulator>,
+    conditions: &[String],
     motion: &MotionNet,
     depth: &Tensor,
     batch: &crate::data::TensorBatch,
@@ -198,7 +200,8 @@ fn accumulate_heads(
         Some(l) => Some(l.contrast.mean_keepdim(1)?),
         None => None,
     };
-    for (row, truth) in truths.iter().enumerate() {
+    for (row, (truth, condition)) in truths.iter().zip(conditions).enumerate() {
+        let acc = heads.entry(condition.clone()).or_default();
         let coords = plane(&rigid, row)?;
         let res = residual.as_ref().map(|r| plane(r, row)).transpose()?;
         for (p, flow) in truth.flow.iter().enumerate() {
@@ -241,7 +244,8 @@ pub fn evaluate_synth(
 ) -> Result<Evaluation> {
     let protocols = protocols();
     let next = crate::session::offsets(config).iter().position(|&o| o == 1);
-    let mut by_condition: BTreeMap<String, (Vec<Vec<DepthErrors>>, HeadAccumulator, usize)> = BTreeMap::new();
+    let mut by_condition: BTreeMap<String, (Vec<Vec<DepthErrors>>, usize)> = BTreeMap::new();
+    let mut heads: BTreeMap<String, HeadAccumulator> = BTreeMap::new();
     let indices: Vec<usize> = (0..data.len()).collect();
     let stream = allday_ops::SeededRng::new(0);
     for chunk in indices.chunks(config.data.batch_size.max(1)) {
@@ -254,10 +258,8 @@ pub fn evaluate_synth(
         };
         for (row, &index) in chunk.iter().enumerate() {
             let condition = data.condition(index)?.to_string();
-            let entry = by_condition
-                .entry(condition)
-                .or_insert_with(|| (vec![Vec::new(); protocols.len()], HeadAccumulator::default(), 0));
-            entry.2 += 1;
+            let entry = by_condition.entry(condition).or_insert_with(|| (vec![Vec::new(); protocols.len()], 0));
+            entry.1 += 1;
             let pred = match &depth {
                 Some(d) => plane(d, row)?,
                 None => vec![1.0; w * h],
@@ -272,21 +274,11 @@ pub fn evaluate_synth(
             }
         }
         if let (Predictor::Networks { motion, .. }, Some(d), Some(next)) = (predictor, &depth, next) {
-            // Heads per condition: one accumulator per row's condition.
-            for (row, &index) in chunk.iter().enumerate() {
-                let condition = data.condition(index)?.to_string();
-                let one = |t: &Tensor| t.narrow(0, row, 1);
-                let single = crate::data::TensorBatch {
-                    inputs: batch.inputs.iter().map(one).collect::<candle_core::Result<_>>()?,
-                    loss_images: Vec::new(),
-                    k: one(&batch.k)?,
-                    inv_k: one(&batch.inv_k)?,
-                };
-                let d_row = d.narrow(0, row, 1)?;
-                if let Some(entry) = by_condition.get_mut(&condition) {
-                    accumulate_heads(&mut entry.1, motion, &d_row, &single, next, &truths[row..row + 1])?;
-                }
-            }
+            let conditions = chunk
+                .iter()
+                .map(|&i| data.condition(i).map(str::to_string))
+                .collect::<std::result::Result<Vec<_>, _>>()?;
+            accumulate_heads(&mut heads, &conditions, motion, d, &batch, next, &truths)?;
         }
     }
     if by_condition.is_empty() {
@@ -295,13 +287,14 @@ pub fn evaluate_synth(
     let networks = matches!(predictor, Predictor::Networks { .. });
     Ok(by_condition
         .into_iter()
-        .map(|(condition, (errors, heads, samples))| {
+        .map(|(condition, (errors, samples))| {
             let depth = protocols
                 .iter()
                 .zip(errors)
                 .filter_map(|((name, _), e)| DepthErrors::mean(&e).map(|m| (name.to_string(), m.into())))
                 .collect();
-            (condition, ConditionResult { samples, depth, heads: networks.then(|| heads.finish()) })
+            let h = networks.then(|| heads.remove(&condition).unwrap_or_default().finish());
+            (condition, ConditionResult { samples, depth, heads: h })
         })
         .collect())
 }

@@ -338,25 +338,14 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 "val" => allday::data::SynthSplit::Val,
                 other => return Err(format!("`--split`: expected test or val, got {other:?}").into()),
             };
+            use allday::evaluate::{Predictor, evaluate_synth, markdown};
+            let model = allday::study::evaluate_checkpoint(&c, Some(&checkpoint), &c.data.path, which, &device)?;
             let offsets = allday::session::offsets(&c);
             let dataset =
                 allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
-            let trainer = allday::train::Trainer::new(&c, &device)?;
-            allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
-            use allday::evaluate::{Predictor, evaluate_synth, markdown};
-            let model = evaluate_synth(
-                Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion },
-                &c,
-                &dataset,
-                &device,
-            )?;
             let constant = evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?;
             let md = format!(
-                "# Evaluation of {}
-
-Split `{split}` of {}.
-
-{}",
+                "# Evaluation of {}\n\nSplit `{split}` of {}.\n\n{}",
                 checkpoint.display(),
                 c.data.path.display(),
                 markdown(&[("model", &model), ("constant depth", &constant)])

@@ -105,23 +105,8 @@ pub fn quickstart(
     // The denoiser and the denoised loss images first (cached: the training chunks below
     // find them ready), so that the chunks' time limits see what is left of the budget.
     on_event(QuickstartEvent::Phase("training the denoiser and denoising the loss images"));
-    {
-        let train = open_dataset(&config, Split::Train)?;
-        let files = train.image_files();
-        let model = config.run.dir.join("denoiser.safetensors");
-        let net = crate::denoised::denoiser_for(
-            &model,
-            &files,
-            config.repairs.denoiser_steps,
-            config.seed,
-            device,
-            |s, l| on_event(QuickstartEvent::Preparing(&Preparation::DenoiserStep(s, l))),
-        )?;
-        let id = crate::session::model_id(&model);
-        crate::denoised::cache_denoised(&net, &id, &files, &config.run.dir.join("denoised"), device, |d, t| {
-            on_event(QuickstartEvent::Preparing(&Preparation::Denoised(d, t)))
-        })?;
-    }
+    let train = open_dataset(&config, Split::Train)?;
+    crate::session::prepare_loss_images(&config, train.as_ref(), device, |p| on_event(QuickstartEvent::Preparing(&p)))?;
     let progress_path = options.dir.join("progress.json");
     let mut progress = read_progress(&progress_path);
     // Evaluation of the final models takes about a minute at this size; keep it in the budget.
@@ -149,7 +134,13 @@ pub fn quickstart(
         )?;
         first_chunk = false;
         let checkpoint = summary.last_checkpoint.clone();
-        let evaluation = evaluate_checkpoint(&config, checkpoint.as_deref(), &config.data.path, device)?;
+        let evaluation = evaluate_checkpoint(
+            &config,
+            checkpoint.as_deref(),
+            &config.data.path,
+            crate::data::SynthSplit::Test,
+            device,
+        )?;
         let row = ProgressRow {
             steps: summary.steps,
             minutes: summary.elapsed_s / 60.0,

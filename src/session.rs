@@ -68,6 +68,28 @@ pub enum Preparation {
     Denoised(usize, usize),
 }
 
+/// The denoising repair's preparation for `train_set`: the denoiser (`repairs.denoiser`,
+/// or one trained into `<run>/denoiser.safetensors`) and every training frame denoised
+/// into `<run>/denoised/` (both cached); returns the map from frame to denoised file.
+pub fn prepare_loss_images(
+    config: &Config,
+    train_set: &dyn Dataset,
+    device: &Device,
+    mut on_prepare: impl FnMut(Preparation),
+) -> Result<std::collections::HashMap<std::path::PathBuf, std::path::PathBuf>> {
+    let files = train_set.image_files();
+    let model = if config.repairs.denoiser.as_os_str().is_empty() {
+        config.run.dir.join("denoiser.safetensors")
+    } else {
+        config.repairs.denoiser.clone()
+    };
+    let net = denoiser_for(&model, &files, config.repairs.denoiser_steps, config.seed, device, |s, l| {
+        on_prepare(Preparation::DenoiserStep(s, l))
+    })?;
+    let cache = config.run.dir.join("denoised");
+    cache_denoised(&net, &model_id(&model), &files, &cache, device, |d, t| on_prepare(Preparation::Denoised(d, t)))
+}
+
 /// Trains `config`: opens its data, prepares the denoised loss images when the denoising
 /// repair is on (the model `repairs.denoiser`, or one trained into `<run>/denoiser.safetensors`),
 /// and runs [`train`].
@@ -83,17 +105,7 @@ pub fn train_session(
     let val_set = open_dataset(config, Split::Val).ok().filter(|v| !v.is_empty());
     let denoised;
     let train_data: &dyn Dataset = if config.repairs.denoising {
-        let files = train_set.image_files();
-        let (model, cache) = if config.repairs.denoiser.as_os_str().is_empty() {
-            (config.run.dir.join("denoiser.safetensors"), config.run.dir.join("denoised"))
-        } else {
-            (config.repairs.denoiser.clone(), config.run.dir.join("denoised"))
-        };
-        let net = denoiser_for(&model, &files, config.repairs.denoiser_steps, config.seed, device, |s, l| {
-            on_prepare(Preparation::DenoiserStep(s, l))
-        })?;
-        let id = model_id(&model);
-        let map = cache_denoised(&net, &id, &files, &cache, device, |d, t| on_prepare(Preparation::Denoised(d, t)))?;
+        let map = prepare_loss_images(config, train_set.as_ref(), device, &mut on_prepare)?;
         denoised = DenoisedLossImages::new(train_set.as_ref(), map);
         &denoised
     } else {

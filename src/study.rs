@@ -41,19 +41,20 @@ pub fn render_street(
 }
 
 /// Evaluates the networks of checkpoint `checkpoint` (or, with None, the untrained
-/// networks of `config.seed`) on the test split under `data_root`.
+/// networks of `config.seed`) on `split` under `data_root`.
 pub fn evaluate_checkpoint(
     config: &Config,
     checkpoint: Option<&Path>,
     data_root: &Path,
+    split: SynthSplit,
     device: &Device,
 ) -> Result<Evaluation> {
     let trainer = Trainer::new(config, device)?;
     if let Some(dir) = checkpoint {
         crate::checkpoint::load_networks(dir, &trainer.depth, &trainer.motion)?;
     }
-    let test = test_split(config, data_root)?;
-    evaluate_synth(Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion }, config, &test, device)
+    let data = SynthDataset::open(data_root, split, 1, &offsets(config), config.data.width, config.data.height)?;
+    evaluate_synth(Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion }, config, &data, device)
 }
 
 /// The synthetic test split under `data_root` at `config`'s resolution.
