@@ -5,9 +5,10 @@ and the ratio. A benchmarking aid; needs a Python with torch (see docs/benchmark
 
 Suites: `ops` (benches/sampler_ssim.rs vs benches/pytorch/bench_ops.py), `nets`
 (benches/nets.rs vs benches/pytorch/torch_bench.py, which also needs torchvision) and
-`train` (benches/training_step.rs vs torch_bench.py's Monodepth2 training step).
+`train` (benches/training_step.rs vs torch_bench.py's Monodepth2 training step) and
+`conv` (benches/conv.rs: 3x3 conv and the ResNet-18 encoder vs torch_bench.py).
 
-Usage: python benches/compare.py [--suite ops|nets|train] [--rounds 3] [--python PATH]
+Usage: python benches/compare.py [--suite ops|nets|train|conv] [--rounds 3] [--python PATH]
 """
 import argparse
 import json
@@ -30,6 +31,15 @@ NETS = [  # (row label, criterion id, torch_bench result name)
     ("DepthNet inference", "depthnet_infer/b1_640x192", "depthnet_infer_b1_640x192", "B=1, 640x192"),
     ("DepthNet inference", "depthnet_infer/b4_320x96", "depthnet_infer_b4_320x96", "B=4, 320x96"),
     ("DepthNet + MotionNet (pose) fwd + bwd", "depth_motion_fwdbwd/pose_b4_320x96", "depth_motion_fwdbwd_b4_320x96", "B=4, 320x96"),
+]
+
+CONV = [  # (row label, criterion id, torch_bench result name, shape, GFLOP per call)
+    ("conv 3x3 64->64 forward", "conv3x3/fwd", "conv3x3_fwd", "[4,64,48,160]", 2 * 64 * 64 * 9 * 48 * 160 * 4 / 1e9),
+    ("conv 3x3 64->64 forward + backward", "conv3x3/fwdbwd", "conv3x3_fwdbwd", "[4,64,48,160]",
+     3 * 2 * 64 * 64 * 9 * 48 * 160 * 4 / 1e9),
+    ("ResNet-18 encoder forward (eval BN)", "encoder/fwd_b1_640x192", "enc_fwd_b1_640x192", "[1,3,192,640]", None),
+    ("ResNet-18 encoder forward + backward (train BN)", "encoder/fwdbwd_b4_320x96", "enc_fwdbwd_b4_320x96",
+     "[4,3,96,320]", None),
 ]
 
 TRAIN = [  # (row label, criterion id, torch_bench result name, shape)
@@ -86,6 +96,22 @@ def nets(args):
     print(f"\nallday DepthNet + MotionNet with flow and lighting heads, fwd + bwd, B=4 320x96: {full:.0f} ms")
 
 
+def conv(args):
+    ours, theirs = [], []
+    for r in range(args.rounds):
+        print(f"round {r + 1}/{args.rounds}", file=sys.stderr, flush=True)
+        ours.append(criterion_round("conv"))
+        theirs.append(torch_nets_round(args.python, CONV)["median_ms"])
+    med = lambda rows, key: statistics.median(r[key] for r in rows)
+    print(f"{args.rounds} alternating rounds; ms, median of round medians\n")
+    print("| benchmark | shape | allday ms | PyTorch ms | allday / PyTorch | allday GFLOP/s | PyTorch GFLOP/s |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for label, ck, tk, shape, gf in CONV:
+        a, b = med(ours, ck), med(theirs, tk)
+        rate = lambda t: f"{gf / t * 1e3:.0f}" if gf else "-"
+        print(f"| {label} | {shape} | {a:.1f} | {b:.1f} | {a / b:.2f} | {rate(a)} | {rate(b)} |")
+
+
 def train(args):
     ours, theirs = [], []
     for r in range(args.rounds):
@@ -108,7 +134,7 @@ def train(args):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--suite", choices=["ops", "nets", "train"], default="ops")
+    ap.add_argument("--suite", choices=["ops", "nets", "train", "conv"], default="ops")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--python", default=sys.executable)
     args = ap.parse_args()
@@ -116,6 +142,8 @@ def main():
         return nets(args)
     if args.suite == "train":
         return train(args)
+    if args.suite == "conv":
+        return conv(args)
     ours, theirs, meta = [], [], {}
     for r in range(args.rounds):
         print(f"round {r + 1}/{args.rounds}", file=sys.stderr, flush=True)

@@ -1,24 +1,24 @@
-//! 2-D convolution through a fast, multi-threaded im2col and candle's GEMM.
+//! 2-D convolution with a fused, multi-threaded CPU path (custom candle ops).
 //!
-//! candle 0.11's CPU `conv2d` spends most of its time in a scalar im2col gather and
-//! computes its input gradient with a direct `conv_transpose2d` loop. Here the
-//! convolution is `W_aug · cols(x)` per batch item: [`Im2Col`] is a custom op whose
-//! forward gathers the (optionally reflection-padded) patches in parallel and whose
-//! backward is the matching col2im scatter — skipped when the input needs no gradient,
-//! e.g. the image entering the first layer — and the product is candle's `matmul` (the
-//! `gemm` crate), whose backward gives the weight gradient. The bias rides in the GEMM as
-//! an extra row of ones in `cols`, so no separate broadcast add runs.
+//! candle 0.11's CPU `conv2d` spends most of its time in a scalar im2col gather, lays its
+//! GEMM out the slow way round, computes its input gradient with a direct
+//! `conv_transpose2d` loop at ~10 GFLOP/s and keeps a full-size patch matrix alive for the
+//! backward pass. Here one custom op runs the forward pass as tiled im2col + GEMM
+//! (`conv_kernels`), keeps only its input, and its backward computes the input gradient as
+//! GEMM + col2im — skipped when the input needs no gradient, e.g. the image entering the
+//! first layer — and the weight and bias gradient as one GEMM accumulation over the batch
+//! that re-gathers the patches tile by tile. Reflection padding (Monodepth2's `Conv3x3`)
+//! is folded into the gather: no padded copy is made.
 //!
 //! [`conv2d_composed`] is the reference: candle's own `conv2d` (after the composed
-//! reflection padding where asked). [`set_fast_conv`] switches the fast path off.
+//! reflection padding where asked). [`set_fast_conv`] switches the fast path off; other
+//! devices always take the composed path.
 
 use crate::check;
-use crate::cpu::{slice, with_real, zeroed};
+use crate::conv_kernels::{self, ConvShape};
+use crate::cpu::{slice, with_real};
 use crate::error::{OpsError, Result};
-use crate::real::Real;
-use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, WithDType, bail};
-use num_traits::One;
-use rayon::prelude::*;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType, bail};
 use std::sync::atomic::{AtomicU8, Ordering};
 
 /// How a convolution pads its input.
@@ -130,19 +130,16 @@ fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) 
 /// # Ok::<(), allday_ops::OpsError>(())
 /// ```
 pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) -> Result<Tensor> {
-    let (ho, wo) = validate(x, weight, bias, spec)?;
+    validate(x, weight, bias, spec)?;
     if !(x.device().is_cpu() && fast_conv_enabled()) {
         return conv2d_composed(x, weight, bias, spec);
     }
-    let (b, _, _, _) = x.dims4()?;
-    let (cout, cin, k, _) = weight.dims4()?;
-    let cols = x.contiguous()?.apply_op1(Im2Col { k, spec, ones_row: bias.is_some() })?; // [B, K(+1), Ho*Wo]
-    let mut w = weight.reshape((cout, cin * k * k))?;
-    if let Some(bias) = bias {
-        w = Tensor::cat(&[w, bias.reshape((cout, 1))?], 1)?;
-    }
-    let y = w.unsqueeze(0)?.broadcast_as((b, cout, w.dim(1)?))?.matmul(&cols)?;
-    Ok(y.reshape((b, cout, ho, wo))?)
+    let op = ConvOp { k: weight.dim(2)?, spec };
+    let (x, weight) = (x.contiguous()?, weight.contiguous()?);
+    Ok(match bias {
+        Some(b) => x.apply_op3(&weight, &b.contiguous()?, ConvWithBias(op))?,
+        None => x.apply_op2(&weight, op)?,
+    })
 }
 
 /// Reference convolution from candle's own ops (any device): the same contract as
@@ -160,154 +157,180 @@ pub fn conv2d_composed(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec:
     })
 }
 
-/// Gathers the `k x k` patches of `[B,C,H,W]` into `[B, C k k (+1), Ho Wo]` (rows ordered
-/// channel, kernel row, kernel column, as the flattened weight); the optional last row is
-/// ones (for the bias).
+/// The fused convolution without bias: `(x, weight) -> y`.
 #[derive(Clone, Copy)]
-struct Im2Col {
+struct ConvOp {
     k: usize,
     spec: ConvSpec,
-    ones_row: bool,
 }
 
-struct Im2ColBwd(Im2Col);
+/// The fused convolution with bias: `(x, weight, bias) -> y`.
+#[derive(Clone, Copy)]
+struct ConvWithBias(ConvOp);
 
-/// Geometry of one im2col: input plane, output plane, and the source index of each
-/// padded position along an axis (`None` = a zero).
-struct Geometry {
-    w: usize,
-    ho: usize,
-    wo: usize,
-    /// For kernel row i and output row oh: the source row, per (i, oh).
-    rows: Vec<Option<usize>>,
-    /// For kernel column j and output column ow: the source column, per (j, ow).
-    cols: Vec<Option<usize>>,
+/// `(weight, dy) -> dx` for an input of dims `x_dims`.
+struct ConvInputGrad {
+    op: ConvOp,
+    x_dims: [usize; 4],
 }
 
-fn reflect(i: isize, n: usize) -> usize {
-    let n = n as isize;
-    (if i < 0 {
-        -i
-    } else if i >= n {
-        2 * (n - 1) - i
-    } else {
-        i
-    }) as usize
+/// `(x, dy) -> [Cout, C k k (+1)]`: the weight gradient, flattened, and the bias gradient
+/// as its last column when `bias`.
+struct ConvWeightGrad {
+    op: ConvOp,
+    cout: usize,
+    bias: bool,
 }
 
-impl Im2Col {
-    fn geometry(&self, h: usize, w: usize) -> Geometry {
-        let (k, s, p) = (self.k, self.spec.stride, self.spec.padding as isize);
-        let (ho, wo) = (self.spec.out_len(h, k), self.spec.out_len(w, k));
-        let map = |n: usize, out: usize| -> Vec<Option<usize>> {
-            let mut v = Vec::with_capacity(k * out);
-            for i in 0..k {
-                for o in 0..out {
-                    let src = (o * s + i) as isize - p;
-                    v.push(if src >= 0 && (src as usize) < n {
-                        Some(src as usize)
-                    } else if self.spec.mode == ConvPadding::Reflect {
-                        Some(reflect(src, n))
-                    } else {
-                        None
-                    });
-                }
-            }
-            v
-        };
-        Geometry { w, ho, wo, rows: map(h, ho), cols: map(w, wo) }
-    }
-
-    fn dims(&self, l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize, usize)> {
-        match l.dims() {
-            &[b, c, h, w] => Ok((b, c, h, w)),
-            d => bail!("{op}: expected [B,C,H,W], got {d:?}"),
-        }
-    }
-
-    fn rows_per_item(&self, c: usize) -> usize {
-        c * self.k * self.k + usize::from(self.ones_row)
+fn dims4(l: &Layout, what: &str, op: &str) -> candle_core::Result<[usize; 4]> {
+    match l.dims() {
+        &[a, b, c, d] => Ok([a, b, c, d]),
+        d => bail!("{op}: expected {what} of rank 4, got {d:?}"),
     }
 }
 
-impl CustomOp1 for Im2Col {
-    fn name(&self) -> &'static str {
-        "im2col"
+impl ConvOp {
+    fn shape(&self, x: [usize; 4], cout: usize) -> ConvShape {
+        let [b, c, h, w] = x;
+        ConvShape { b, c, h, w, cout, k: self.k, spec: self.spec }
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (b, c, h, w) = self.dims(layout, self.name())?;
-        let g = self.geometry(h, w);
-        let (k, n) = (self.k, g.ho * g.wo);
-        let rows = self.rows_per_item(c);
-        with_real!(storage, self.name(), |T| {
-            let x = slice::<T>(storage, layout, self.name())?;
-            let mut out = zeroed::<T>(b * rows * n);
-            out.par_chunks_mut(rows * n).enumerate().for_each(|(bi, item)| {
-                let (patches, ones) = item.split_at_mut(c * k * k * n);
-                ones.fill(T::one());
-                patches.par_chunks_mut(k * k * n).enumerate().for_each(|(ci, block)| {
-                    let plane = &x[(bi * c + ci) * h * w..][..h * w];
-                    gather_channel(plane, &g, k, self.spec.stride, block);
-                });
-            });
-            Ok((T::to_cpu_storage_owned(out), Shape::from((b, rows, n))))
+    fn out_shape(&self, s: &ConvShape) -> Shape {
+        Shape::from((s.b, s.cout, self.spec.out_len(s.h, s.k), self.spec.out_len(s.w, s.k)))
+    }
+
+    fn fwd(
+        &self,
+        name: &str,
+        (s_x, l_x): (&CpuStorage, &Layout),
+        (s_w, l_w): (&CpuStorage, &Layout),
+        bias: Option<(&CpuStorage, &Layout)>,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let wd = dims4(l_w, "weight", name)?;
+        let s = self.shape(dims4(l_x, "x", name)?, wd[0]);
+        with_real!(s_x, name, |T| {
+            let x = slice::<T>(s_x, l_x, name)?;
+            let w = slice::<T>(s_w, l_w, name)?;
+            let b = bias.map(|(sb, lb)| slice::<T>(sb, lb, name)).transpose()?;
+            let y = conv_kernels::forward(x, w, b, &s)?;
+            Ok((T::to_cpu_storage_owned(y), self.out_shape(&s)))
         })
     }
 
-    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        if !arg.track_op() {
-            return Ok(None);
-        }
-        Ok(Some(arg.apply_op2_no_bwd(&grad.contiguous()?, &Im2ColBwd(*self))?))
+    /// The gradients of input (if it is tracked) and weight; the bias gradient with the
+    /// weight's when `bias`.
+    fn grads(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        grad: &Tensor,
+        bias: bool,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let (cout, cin, k, _) = weight.dims4()?;
+        let dx = if x.track_op() {
+            let (b, c, h, w) = x.dims4()?;
+            Some(weight.apply_op2_no_bwd(&grad, &ConvInputGrad { op: *self, x_dims: [b, c, h, w] })?)
+        } else {
+            None
+        };
+        let (dw, db) = if weight.track_op() || bias {
+            let g = x.apply_op2_no_bwd(&grad, &ConvWeightGrad { op: *self, cout, bias })?;
+            let kf = cin * k * k;
+            let dw = g.narrow(1, 0, kf)?.contiguous()?.reshape(weight.shape())?;
+            let db = if bias { Some(g.narrow(1, kf, 1)?.flatten_all()?) } else { None };
+            (Some(dw), db)
+        } else {
+            (None, None)
+        };
+        Ok((dx, dw, db))
     }
 }
 
-/// The run of output columns whose sources are consecutive in-bounds columns, as
-/// `(first output column, length, first source column)`: it is copied as one slice.
-fn contiguous_run(cols: &[Option<usize>]) -> Option<(usize, usize, usize)> {
-    let f = cols.iter().position(Option::is_some)?;
-    let c0 = cols[f]?;
-    let len = cols[f..].iter().enumerate().take_while(|(t, c)| **c == Some(c0 + t)).count();
-    Some((f, len, c0))
-}
-
-/// The `k k` rows of one channel: row (i, j), column (oh, ow) = x[rows(i, oh), cols(j, ow)].
-fn gather_channel<T: Real>(plane: &[T], g: &Geometry, k: usize, stride: usize, block: &mut [T]) {
-    let n = g.ho * g.wo;
-    let read = |src: &[T], d: &mut [T], cols: &[Option<usize>]| {
-        for (dv, cv) in d.iter_mut().zip(cols) {
-            *dv = cv.map_or(T::zero(), |c| src[c]);
-        }
-    };
-    for i in 0..k {
-        for j in 0..k {
-            let dst = &mut block[(i * k + j) * n..][..n];
-            let cols = &g.cols[j * g.wo..][..g.wo];
-            let run = if stride == 1 { contiguous_run(cols) } else { None };
-            for oh in 0..g.ho {
-                let d = &mut dst[oh * g.wo..][..g.wo];
-                let Some(r) = g.rows[i * g.ho + oh] else {
-                    d.fill(T::zero());
-                    continue;
-                };
-                let src = &plane[r * g.w..][..g.w];
-                match run {
-                    Some((f, len, c0)) => {
-                        read(src, &mut d[..f], &cols[..f]);
-                        d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
-                        read(src, &mut d[f + len..], &cols[f + len..]);
-                    }
-                    None => read(src, d, cols),
-                }
-            }
-        }
-    }
-}
-
-impl candle_core::CustomOp2 for Im2ColBwd {
+impl CustomOp2 for ConvOp {
     fn name(&self) -> &'static str {
-        "im2col-bwd"
+        "conv2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s_x: &CpuStorage,
+        l_x: &Layout,
+        s_w: &CpuStorage,
+        l_w: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        self.fwd("conv2d", (s_x, l_x), (s_w, l_w), None)
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let (dx, dw, _) = self.grads(x, weight, grad, false)?;
+        Ok((dx, dw))
+    }
+}
+
+impl CustomOp3 for ConvWithBias {
+    fn name(&self) -> &'static str {
+        "conv2d-bias"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s_x: &CpuStorage,
+        l_x: &Layout,
+        s_w: &CpuStorage,
+        l_w: &Layout,
+        s_b: &CpuStorage,
+        l_b: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        self.0.fwd("conv2d-bias", (s_x, l_x), (s_w, l_w), Some((s_b, l_b)))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        _bias: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        self.0.grads(x, weight, grad, true)
+    }
+}
+
+impl CustomOp2 for ConvInputGrad {
+    fn name(&self) -> &'static str {
+        "conv2d-input-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s_w: &CpuStorage,
+        l_w: &Layout,
+        s_g: &CpuStorage,
+        l_g: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let s = self.op.shape(self.x_dims, dims4(l_w, "weight", self.name())?[0]);
+        if l_g.shape() != &self.op.out_shape(&s) {
+            bail!("{}: gradient shape {:?} does not match the output's", self.name(), l_g.dims())
+        }
+        with_real!(s_w, self.name(), |T| {
+            let w = slice::<T>(s_w, l_w, self.name())?;
+            let dy = slice::<T>(s_g, l_g, self.name())?;
+            let dx = conv_kernels::input_grad(w, dy, &s)?;
+            Ok((T::to_cpu_storage_owned(dx), Shape::from(self.x_dims.to_vec())))
+        })
+    }
+}
+
+impl CustomOp2 for ConvWeightGrad {
+    fn name(&self) -> &'static str {
+        "conv2d-weight-grad"
     }
 
     fn cpu_fwd(
@@ -317,38 +340,15 @@ impl candle_core::CustomOp2 for Im2ColBwd {
         s_g: &CpuStorage,
         l_g: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let op = &self.0;
-        let (b, c, h, w) = op.dims(l_x, self.name())?;
-        let g = op.geometry(h, w);
-        let (k, n) = (op.k, g.ho * g.wo);
-        let rows = op.rows_per_item(c);
-        if l_g.dims() != [b, rows, n] {
-            bail!("{}: gradient shape {:?} does not match", self.name(), l_g.dims())
+        let s = self.op.shape(dims4(l_x, "x", self.name())?, self.cout);
+        if l_g.shape() != &self.op.out_shape(&s) {
+            bail!("{}: gradient shape {:?} does not match the output's", self.name(), l_g.dims())
         }
         with_real!(s_x, self.name(), |T| {
-            let grad = slice::<T>(s_g, l_g, self.name())?;
-            let mut out = zeroed::<T>(b * c * h * w);
-            // One task per input plane: its k k gradient rows scatter only into it.
-            out.par_chunks_mut(h * w).enumerate().for_each(|(p, gx)| {
-                let (bi, ci) = (p / c, p % c);
-                let block = &grad[(bi * rows + ci * k * k) * n..][..k * k * n];
-                for i in 0..k {
-                    for j in 0..k {
-                        let src = &block[(i * k + j) * n..][..n];
-                        let cols = &g.cols[j * g.wo..][..g.wo];
-                        for oh in 0..g.ho {
-                            let Some(r) = g.rows[i * g.ho + oh] else { continue };
-                            let dst = &mut gx[r * w..][..w];
-                            for (gv, cv) in src[oh * g.wo..][..g.wo].iter().zip(cols) {
-                                if let Some(cc) = cv {
-                                    dst[*cc] += *gv;
-                                }
-                            }
-                        }
-                    }
-                }
-            });
-            Ok((T::to_cpu_storage_owned(out), l_x.shape().clone()))
+            let x = slice::<T>(s_x, l_x, self.name())?;
+            let dy = slice::<T>(s_g, l_g, self.name())?;
+            let g = conv_kernels::weight_grad(x, dy, &s, self.bias)?;
+            Ok((T::to_cpu_storage_owned(g), Shape::from((s.cout, s.kf() + usize::from(self.bias)))))
         })
     }
 }

@@ -96,3 +96,40 @@ impl<'a, T: Real> View4<'a, T> {
         }
     }
 }
+
+/// A buffer that parallel tasks fill in disjoint pieces which are not contiguous chunks
+/// (e.g. the rows of one output tile in every channel plane), handed out as segments.
+pub(crate) struct SharedMut<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _borrow: std::marker::PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: a `SharedMut` only hands out segments through the `unsafe` `segment`, whose
+// callers guarantee that no two live segments overlap; `T: Send` makes moving the
+// elements' access to another thread sound.
+#[allow(unsafe_code)]
+unsafe impl<T: Send> Send for SharedMut<'_, T> {}
+#[allow(unsafe_code)]
+unsafe impl<T: Send> Sync for SharedMut<'_, T> {}
+
+impl<'a, T> SharedMut<'a, T> {
+    /// Shares `data` (mutably borrowed for the sharing's lifetime).
+    pub(crate) fn new(data: &'a mut [T]) -> Self {
+        SharedMut { ptr: data.as_mut_ptr(), len: data.len(), _borrow: std::marker::PhantomData }
+    }
+
+    /// `len` elements from `start` (bounds-checked: out of range is an error, not UB).
+    ///
+    /// # Safety
+    /// No other segment overlapping this one may be alive at the same time.
+    #[allow(unsafe_code, clippy::mut_from_ref)]
+    pub(crate) unsafe fn segment(&self, start: usize, len: usize) -> Result<&mut [T]> {
+        if start.checked_add(len).is_none_or(|end| end > self.len) {
+            bail!("segment {start}+{len} outside a buffer of {}", self.len)
+        }
+        // SAFETY: in bounds (checked above) of the buffer borrowed for 'a; exclusivity
+        // is the caller's guarantee.
+        Ok(unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), len) })
+    }
+}

@@ -2,9 +2,11 @@
 
 pub mod check;
 mod conv;
+mod conv_kernels;
 mod cpu;
 mod error;
 mod filter;
+mod matmul;
 mod pad;
 mod plane;
 mod pool;
@@ -15,6 +17,8 @@ pub mod sample;
 pub mod ssim;
 
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, fast_conv_enabled, set_fast_conv};
+#[doc(hidden)]
+pub use conv_kernels::set_conv_tiling;
 pub use error::{OpsError, Result};
 pub use filter::{gaussian_blur_plane, gaussian_kernel};
 pub use pad::{reflection_pad2d, reflection_pad2d_composed};
