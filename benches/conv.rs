@@ -1,7 +1,7 @@
 //! Convolution and the ResNet-18 encoder on CPU, as the CPU-speed goals name them: a 3x3
 //! conv 64->64 forward and forward + backward at [4,64,48,160], the encoder forward (eval
 //! batch norm) at [1,3,192,640] and forward + backward (train batch norm) at [4,3,96,320].
-//! Mirrors `benches/pytorch/torch_bench.py` (`conv3x3_*`, `enc_*`); `ALLDAY_FAST_CONV=0`
+//! Mirrors `benches/pytorch/torch_bench.py` (`conv3x3_*`, `enc_*`); `ALLDAY_FAST_KERNELS=0`
 //! runs the composed (candle) convolution instead.
 
 use allday::nets::{Params, ResnetDepth, ResnetEncoder};

@@ -2,9 +2,8 @@
 
 use crate::error::Result;
 use crate::params::{Builder, InitKind};
-use allday_ops::{ConvSpec, conv2d};
-use candle_core::{ModuleT, Tensor};
-use candle_nn::BatchNorm;
+use allday_ops::{ConvSpec, NormStats, batch_norm2d, conv2d};
+use candle_core::{Tensor, Var};
 
 /// `nn.Conv2d` with its init rule, run by `allday_ops::conv2d` (the fast CPU path unless
 /// switched off).
@@ -73,35 +72,65 @@ impl Conv {
 }
 
 /// `nn.BatchNorm2d(c)`: eps 1e-5, momentum 0.1; running statistics updated in training
-/// mode with the unbiased batch variance, as PyTorch.
+/// mode with the unbiased batch variance, as PyTorch. Runs `allday_ops::batch_norm2d`
+/// (fused on CPU, with the following ReLU where there is one).
 #[derive(Clone, Debug)]
 pub struct Norm {
-    bn: BatchNorm,
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: Var,
+    running_var: Var,
 }
+
+/// PyTorch's default batch-norm epsilon and momentum.
+const BN_EPS: f64 = 1e-5;
+const BN_MOMENTUM: f64 = 0.1;
 
 impl Norm {
     /// Batch norm over `c` channels under `b` (`weight`, `bias`, `running_mean`, `running_var`).
     pub fn new(b: &Builder, c: usize) -> Result<Self> {
         let weight = b.get(&[c], "weight", InitKind::Const(1.0))?;
         let bias = b.get(&[c], "bias", InitKind::Const(0.0))?;
-        let mean = b.get(&[c], "running_mean", InitKind::Const(0.0))?;
-        let var = b.get(&[c], "running_var", InitKind::Const(1.0))?;
-        Ok(Norm { bn: BatchNorm::new(c, mean, var, weight, bias, 1e-5)? })
+        // The builder's tensors are variables: these handles share their storage.
+        let running_mean = Var::from_tensor(&b.get(&[c], "running_mean", InitKind::Const(0.0))?)?;
+        let running_var = Var::from_tensor(&b.get(&[c], "running_var", InitKind::Const(1.0))?)?;
+        Ok(Norm { weight, bias, running_mean, running_var })
     }
 
     /// Batch statistics (and a running-statistics update) when `train`, else running ones.
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        Ok(self.bn.forward_t(x, train)?)
+        self.run(x, train, false)
+    }
+
+    /// [`Norm::forward`] then ReLU, fused.
+    pub fn forward_relu(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.run(x, train, true)
+    }
+
+    fn run(&self, x: &Tensor, train: bool, relu: bool) -> Result<Tensor> {
+        let stats = if train {
+            NormStats::Batch
+        } else {
+            NormStats::Running { mean: self.running_mean.as_tensor(), var: self.running_var.as_tensor() }
+        };
+        let out = batch_norm2d(x, &self.weight, &self.bias, stats, BN_EPS, relu)?;
+        if let Some((mean, var)) = out.batch_stats {
+            for (running, batch) in [(&self.running_mean, mean), (&self.running_var, var)] {
+                let blended = ((running.as_tensor() * (1.0 - BN_MOMENTUM))? + (batch * BN_MOMENTUM)?)?;
+                running.set(&blended)?;
+            }
+        }
+        Ok(out.y)
     }
 
     /// The running mean.
     pub fn running_mean(&self) -> &Tensor {
-        self.bn.running_mean()
+        self.running_mean.as_tensor()
     }
 
     /// The running variance.
     pub fn running_var(&self) -> &Tensor {
-        self.bn.running_var()
+        self.running_var.as_tensor()
     }
 }
 

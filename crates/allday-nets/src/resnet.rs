@@ -91,10 +91,8 @@ impl Block {
         let mut y = x.clone();
         let last = self.convs.len() - 1;
         for (i, (conv, bn)) in self.convs.iter().enumerate() {
-            y = bn.forward(&conv.forward(&y)?, train)?;
-            if i != last {
-                y = y.relu()?;
-            }
+            let z = conv.forward(&y)?;
+            y = if i != last { bn.forward_relu(&z, train)? } else { bn.forward(&z, train)? };
         }
         let skip = match &self.downsample {
             Some((conv, bn)) => bn.forward(&conv.forward(x)?, train)?,
@@ -202,7 +200,7 @@ impl ResnetEncoder {
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Vec<Tensor>> {
         self.check_input(x, "x")?;
         let x = x.affine(1.0 / INPUT_STD, -INPUT_MEAN / INPUT_STD)?;
-        let f0 = self.bn1.forward(&self.conv1.forward(&x)?, train)?.relu()?;
+        let f0 = self.bn1.forward_relu(&self.conv1.forward(&x)?, train)?;
         let mut y = max_pool2d(&f0, MaxPool2d::RESNET_STEM)?;
         let mut feats = vec![f0];
         for layer in &self.layers {

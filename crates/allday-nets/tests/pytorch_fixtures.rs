@@ -1,6 +1,7 @@
 //! The networks against PyTorch Monodepth2 with parameters filled by the fixtures' rule:
 //! encoder features, disparities (eval and train mode), bn1's running statistics and the
-//! pose outputs within 1e-4; parameter names, shapes and counts; checkpoint round trips.
+//! pose outputs within 1e-4, each on the fused CPU kernels and on the composed references;
+//! parameter names, shapes and counts; checkpoint round trips.
 
 use allday_nets::{DepthNet, NetsError, Params, PoseNet, ResnetDepth};
 use allday_testkit::{assert_close, crate_fixture};
@@ -66,6 +67,12 @@ fn manifest_count(key: &str) -> usize {
     text[at..].split([',', '\n', '}']).next().unwrap().trim().parse().unwrap()
 }
 
+/// Runs `check` on the fused CPU kernels and again on the composed references.
+fn both_paths(check: impl Fn(&str)) {
+    check("fused");
+    allday_ops::with_fast_kernels(false, || check("composed"));
+}
+
 fn filled_depth_net() -> DepthNet {
     let net = DepthNet::new(ResnetDepth::R18, &DEV, 0).unwrap();
     fill(net.params());
@@ -91,16 +98,18 @@ fn depth_net_names_shapes_and_counts_are_monodepth2s() {
 
 #[test]
 fn depth_net_matches_pytorch_in_eval_mode() {
-    let net = filled_depth_net();
-    let x = fx("depth_input");
-    let feats = net.encoder().forward(&x, false).unwrap();
-    for (i, f) in feats.iter().enumerate() {
-        assert_close(f, &fx(&format!("eval_feature_{i}")), TOL, &format!("feature {i}")).unwrap();
-    }
-    let disps = net.forward(&x, false).unwrap();
-    for (s, d) in disps.iter().enumerate() {
-        assert_close(d, &fx(&format!("eval_disp_{s}")), TOL, &format!("eval disp {s}")).unwrap();
-    }
+    both_paths(|path| {
+        let net = filled_depth_net();
+        let x = fx("depth_input");
+        let feats = net.encoder().forward(&x, false).unwrap();
+        for (i, f) in feats.iter().enumerate() {
+            assert_close(f, &fx(&format!("eval_feature_{i}")), TOL, &format!("{path}: feature {i}")).unwrap();
+        }
+        let disps = net.forward(&x, false).unwrap();
+        for (s, d) in disps.iter().enumerate() {
+            assert_close(d, &fx(&format!("eval_disp_{s}")), TOL, &format!("{path}: eval disp {s}")).unwrap();
+        }
+    });
 }
 
 /// Train mode (batch statistics), scales 0-2 and bn1's running statistics. The fixtures
@@ -113,58 +122,71 @@ fn depth_net_matches_pytorch_in_eval_mode() {
 /// batch-norm semantics are checked on well-conditioned data in `train_mode_batch_norm`.
 #[test]
 fn depth_net_matches_pytorch_in_train_mode() {
-    let net = filled_depth_net();
-    let x = fx("depth_input");
-    let disps = net.forward(&x, true).unwrap();
-    for (s, d) in disps.iter().enumerate().take(3) {
-        assert_close(d, &fx(&format!("train_disp_{s}")), TOL, &format!("train disp {s}")).unwrap();
-    }
-    let bn1 = net.encoder().bn1();
-    assert_close(bn1.running_mean(), &fx("train_bn1_running_mean"), TOL, "bn1 running mean").unwrap();
-    assert_close(bn1.running_var(), &fx("train_bn1_running_var"), TOL, "bn1 running var").unwrap();
+    both_paths(|path| {
+        let net = filled_depth_net();
+        let x = fx("depth_input");
+        let disps = net.forward(&x, true).unwrap();
+        for (s, d) in disps.iter().enumerate().take(3) {
+            assert_close(d, &fx(&format!("train_disp_{s}")), TOL, &format!("{path}: train disp {s}")).unwrap();
+        }
+        let bn1 = net.encoder().bn1();
+        assert_close(bn1.running_mean(), &fx("train_bn1_running_mean"), TOL, &format!("{path}: bn1 running mean"))
+            .unwrap();
+        assert_close(bn1.running_var(), &fx("train_bn1_running_var"), TOL, &format!("{path}: bn1 running var"))
+            .unwrap();
+    });
 }
 
 /// Batch norm in training mode normalises with the biased batch variance and updates
 /// the running statistics with momentum 0.1 and the unbiased variance (PyTorch's rule).
 #[test]
 fn train_mode_batch_norm() {
-    use allday_nets::layers::Norm;
-    let (params, b) = Params::new(&DEV, DType::F64);
-    let norm = Norm::new(&b.pp("bn"), 2).unwrap();
-    params.initialise(0).unwrap();
-    params.set("bn.weight", &Tensor::new(&[2.0f64, 0.5], &DEV).unwrap()).unwrap();
-    params.set("bn.bias", &Tensor::new(&[0.1f64, -0.3], &DEV).unwrap()).unwrap();
-    // [B=2, C=2, 1, 3]: channel 0 holds 1..6, channel 1 holds 2, 4, .., 12.
-    let x = Tensor::new(&[[[[1f64, 2., 3.]], [[2., 4., 6.]]], [[[4., 5., 6.]], [[8., 10., 12.]]]], &DEV).unwrap();
-    let y = norm.forward(&x, true).unwrap();
-    let (m0, v0): (f64, f64) = (3.5, 17.5 / 6.0); // mean and biased variance of 1..6
-    let expect0: Vec<f64> =
-        [1., 2., 3., 4., 5., 6.].iter().map(|v| 2.0 * (v - m0) / (v0 + 1e-5).sqrt() + 0.1).collect();
-    let got0: Vec<f64> = y.narrow(1, 0, 1).unwrap().flatten_all().unwrap().to_vec1().unwrap();
-    for (g, e) in got0.iter().zip(&expect0) {
-        assert!((g - e).abs() < 1e-9, "{got0:?} vs {expect0:?}");
-    }
-    let rm: Vec<f64> = norm.running_mean().to_vec1().unwrap();
-    let rv: Vec<f64> = norm.running_var().to_vec1().unwrap();
-    assert!((rm[0] - 0.1 * m0).abs() < 1e-12 && (rm[1] - 0.1 * 7.0).abs() < 1e-12, "{rm:?}");
-    // Unbiased: 17.5 / 5 for channel 0, 70 / 5 for channel 1.
-    assert!((rv[0] - (0.9 + 0.1 * 3.5)).abs() < 1e-12 && (rv[1] - (0.9 + 0.1 * 14.0)).abs() < 1e-12, "{rv:?}");
+    both_paths(|path| {
+        use allday_nets::layers::Norm;
+        let (params, b) = Params::new(&DEV, DType::F64);
+        let norm = Norm::new(&b.pp("bn"), 2).unwrap();
+        params.initialise(0).unwrap();
+        params.set("bn.weight", &Tensor::new(&[2.0f64, 0.5], &DEV).unwrap()).unwrap();
+        params.set("bn.bias", &Tensor::new(&[0.1f64, -0.3], &DEV).unwrap()).unwrap();
+        // [B=2, C=2, 1, 3]: channel 0 holds 1..6, channel 1 holds 2, 4, .., 12.
+        let x = Tensor::new(&[[[[1f64, 2., 3.]], [[2., 4., 6.]]], [[[4., 5., 6.]], [[8., 10., 12.]]]], &DEV).unwrap();
+        let y = norm.forward(&x, true).unwrap();
+        let (m0, v0): (f64, f64) = (3.5, 17.5 / 6.0); // mean and biased variance of 1..6
+        let expect0: Vec<f64> =
+            [1., 2., 3., 4., 5., 6.].iter().map(|v| 2.0 * (v - m0) / (v0 + 1e-5).sqrt() + 0.1).collect();
+        let got0: Vec<f64> = y.narrow(1, 0, 1).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        for (g, e) in got0.iter().zip(&expect0) {
+            assert!((g - e).abs() < 1e-9, "{path}: {got0:?} vs {expect0:?}");
+        }
+        let rm: Vec<f64> = norm.running_mean().to_vec1().unwrap();
+        let rv: Vec<f64> = norm.running_var().to_vec1().unwrap();
+        assert!((rm[0] - 0.1 * m0).abs() < 1e-12 && (rm[1] - 0.1 * 7.0).abs() < 1e-12, "{rm:?}");
+        // Unbiased: 17.5 / 5 for channel 0, 70 / 5 for channel 1.
+        assert!((rv[0] - (0.9 + 0.1 * 3.5)).abs() < 1e-12 && (rv[1] - (0.9 + 0.1 * 14.0)).abs() < 1e-12, "{rv:?}");
+    });
 }
 
 #[test]
 fn pose_net_matches_pytorch() {
-    let net = PoseNet::new(ResnetDepth::R18, &DEV, 0).unwrap();
-    fill(net.params());
-    let (a, b) = (fx("depth_input"), fx("pose_input_b"));
-    let (aa, t) = net.forward_pair(&Tensor::cat(&[&a, &b], 1).unwrap(), false).unwrap();
-    assert_close(&aa, &fx("eval_axisangle"), TOL, "axisangle").unwrap();
-    assert_close(&t, &fx("eval_translation"), TOL, "translation").unwrap();
-    let (aa0, t0) = net.forward(&a, &b, false).unwrap();
-    assert_eq!(aa0.dims(), &[2, 1, 3]);
-    assert_close(&aa0, &fx("eval_axisangle").narrow(1, 0, 1).unwrap().reshape((2, 1, 3)).unwrap(), TOL, "slot 0")
+    both_paths(|path| {
+        let net = PoseNet::new(ResnetDepth::R18, &DEV, 0).unwrap();
+        fill(net.params());
+        let (a, b) = (fx("depth_input"), fx("pose_input_b"));
+        let (aa, t) = net.forward_pair(&Tensor::cat(&[&a, &b], 1).unwrap(), false).unwrap();
+        assert_close(&aa, &fx("eval_axisangle"), TOL, &format!("{path}: axisangle")).unwrap();
+        assert_close(&t, &fx("eval_translation"), TOL, &format!("{path}: translation")).unwrap();
+        let (aa0, t0) = net.forward(&a, &b, false).unwrap();
+        assert_eq!(aa0.dims(), &[2, 1, 3]);
+        assert_close(&aa0, &fx("eval_axisangle").narrow(1, 0, 1).unwrap().reshape((2, 1, 3)).unwrap(), TOL, "slot 0")
+            .unwrap();
+        assert_close(
+            &t0,
+            &fx("eval_translation").narrow(1, 0, 1).unwrap().reshape((2, 1, 3)).unwrap(),
+            TOL,
+            "slot 0 t",
+        )
         .unwrap();
-    assert_close(&t0, &fx("eval_translation").narrow(1, 0, 1).unwrap().reshape((2, 1, 3)).unwrap(), TOL, "slot 0 t")
-        .unwrap();
+    });
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {

@@ -11,15 +11,14 @@
 //! is folded into the gather: no padded copy is made.
 //!
 //! [`conv2d_composed`] is the reference: candle's own `conv2d` (after the composed
-//! reflection padding where asked). [`set_fast_conv`] switches the fast path off; other
-//! devices always take the composed path.
+//! reflection padding where asked). [`crate::set_fast_kernels`] switches the fast path off;
+//! other devices always take the composed path.
 
 use crate::check;
 use crate::conv_kernels::{self, ConvShape};
 use crate::cpu::{slice, with_real};
 use crate::error::{OpsError, Result};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType, bail};
-use std::sync::atomic::{AtomicU8, Ordering};
 
 /// How a convolution pads its input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -55,27 +54,6 @@ impl ConvSpec {
 
     fn out_len(&self, n: usize, k: usize) -> usize {
         (n + 2 * self.padding - k) / self.stride + 1
-    }
-}
-
-/// 0 = not read yet, 1 = on, 2 = off.
-static FAST_CONV: AtomicU8 = AtomicU8::new(0);
-
-/// Turns the fast CPU convolution on or off for the whole process (it is on unless the
-/// environment sets `ALLDAY_FAST_CONV=0`); off, [`conv2d`] runs candle's own `conv2d`.
-pub fn set_fast_conv(on: bool) {
-    FAST_CONV.store(if on { 1 } else { 2 }, Ordering::Relaxed);
-}
-
-/// Whether [`conv2d`] uses the fast CPU path.
-pub fn fast_conv_enabled() -> bool {
-    match FAST_CONV.load(Ordering::Relaxed) {
-        0 => {
-            let on = std::env::var("ALLDAY_FAST_CONV").map_or(true, |v| v != "0");
-            set_fast_conv(on);
-            on
-        }
-        v => v == 1,
     }
 }
 
@@ -131,7 +109,7 @@ fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) 
 /// ```
 pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) -> Result<Tensor> {
     validate(x, weight, bias, spec)?;
-    if !(x.device().is_cpu() && fast_conv_enabled()) {
+    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
         return conv2d_composed(x, weight, bias, spec);
     }
     let op = ConvOp { k: weight.dim(2)?, spec };

@@ -341,46 +341,69 @@ fn disjoint_parities(tiles: &[Tile], g: &Geometry, k: usize) -> bool {
     })
 }
 
+/// Output channels from which the weight gradient is accumulated transposed (`dWᵀ =
+/// patches · dyᵀ`, no transposed copy of the patches); below it, the patches are
+/// transposed and `dW = dy · patchesᵀ` is faster (measured with `gemm` 0.19 on tiles:
+/// 157-174 vs 115-143 GFLOP/s at 64-256 channels, 89 vs 171 at 16).
+const TRANSPOSED_WGRAD_MIN_COUT: usize = 32;
+
 /// `[dW | db] = Σ_tiles dy_tile · patches_tileᵀ` (and the bias gradient `Σ dy`):
 /// `x` `[B,C,H,W]`, `dy` `[B,Cout,Ho,Wo]` -> `[Cout, C k k (+1)]`.
 pub(crate) fn weight_grad<T: Real>(x: &[T], dy: &[T], s: &ConvShape, with_bias: bool) -> Result<Vec<T>> {
     let g = Geometry::new(s);
     let plan = Plan::new(s, &g, 1);
     let (kf, p) = (s.kf(), g.ho * g.wo);
+    let transposed = s.cout >= TRANSPOSED_WGRAD_MIN_COUT;
     let chunks = if plan.parallel { threads().min(plan.tiles.len()) } else { 1 };
     let per_chunk = plan.tiles.len().div_ceil(chunks);
+    // Per chunk of tiles: dW (`[Cout, kf]`, or `[kf, Cout]` when `transposed`) and db.
     let partial = |tiles: &[Tile]| -> Result<(Vec<T>, Vec<T>)> {
         let (mut dw, mut db) = (zeroed::<T>(s.cout * kf), zeroed::<T>(s.cout));
         let (mut patches, mut patches_t) = (Vec::new(), Vec::new());
         for t in tiles {
             let pt = t.pixels(g.wo);
             patches.resize(kf * pt, T::zero());
-            patches_t.resize(kf * pt, T::zero());
             gather_tile(&x[t.item * s.c * s.h * s.w..][..s.c * s.h * s.w], s, &g, *t, &mut patches);
-            transpose(&patches, kf, pt, &mut patches_t);
             let dyt = Mat::rows(&dy[t.item * s.cout * p + t.r0 * g.wo..], s.cout, pt, p);
-            gemm(&mut dw, kf, dyt, Mat::rows(&patches_t, pt, kf, kf), true, plan.gemm_threads())?;
+            if transposed {
+                gemm(&mut dw, s.cout, Mat::rows(&patches, kf, pt, pt), dyt.t(), true, plan.gemm_threads())?;
+            } else {
+                patches_t.resize(kf * pt, T::zero());
+                transpose(&patches, kf, pt, &mut patches_t);
+                gemm(&mut dw, kf, dyt, Mat::rows(&patches_t, pt, kf, kf), true, plan.gemm_threads())?;
+            }
             if with_bias {
                 for (co, acc) in db.iter_mut().enumerate() {
-                    *acc = *acc + dy[(t.item * s.cout + co) * p + t.r0 * g.wo..][..pt].iter().copied().sum::<T>();
+                    *acc += dy[(t.item * s.cout + co) * p + t.r0 * g.wo..][..pt].iter().copied().sum::<T>();
                 }
             }
         }
         Ok((dw, db))
     };
-    let parts: Vec<(Vec<T>, Vec<T>)> = plan.tiles.par_chunks(per_chunk.max(1)).map(partial).collect::<Result<_>>()?;
-    let cols = kf + usize::from(with_bias);
-    let mut out = zeroed::<T>(s.cout * cols);
-    for (dw, db) in &parts {
-        for co in 0..s.cout {
-            let row = &mut out[co * cols..][..cols];
-            for (o, v) in row[..kf].iter_mut().zip(&dw[co * kf..][..kf]) {
-                *o = *o + *v;
+    let mut parts = plan.tiles.par_chunks(per_chunk.max(1)).map(partial).collect::<Result<Vec<_>>>()?.into_iter();
+    let Some((mut dw, mut db)) = parts.next() else { return Ok(zeroed(s.cout * (kf + usize::from(with_bias)))) };
+    for (dw_part, db_part) in parts {
+        dw.par_chunks_mut(4096).zip(dw_part.par_chunks(4096)).for_each(|(a, b)| {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += *y;
             }
-            if with_bias {
-                row[kf] = row[kf] + db[co];
-            }
+        });
+        for (x, y) in db.iter_mut().zip(&db_part) {
+            *x += *y;
         }
+    }
+    if transposed {
+        let mut t = zeroed::<T>(s.cout * kf);
+        transpose(&dw, kf, s.cout, &mut t);
+        dw = t;
+    }
+    if !with_bias {
+        return Ok(dw);
+    }
+    let mut out = Vec::with_capacity(s.cout * (kf + 1));
+    for (row, b) in dw.chunks(kf).zip(&db) {
+        out.extend_from_slice(row);
+        out.push(*b);
     }
     Ok(out)
 }

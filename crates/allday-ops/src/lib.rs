@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+mod batch_norm;
 pub mod check;
 mod conv;
 mod conv_kernels;
@@ -15,8 +16,10 @@ mod resize;
 mod rng;
 pub mod sample;
 pub mod ssim;
+mod switch;
 
-pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, fast_conv_enabled, set_fast_conv};
+pub use batch_norm::{BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_composed};
+pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed};
 #[doc(hidden)]
 pub use conv_kernels::set_conv_tiling;
 pub use error::{OpsError, Result};
@@ -30,3 +33,4 @@ pub use resize::{
 };
 pub use rng::{RngState, SeededRng};
 pub use sample::Padding;
+pub use switch::{fast_kernels_enabled, set_fast_kernels, with_fast_kernels};

@@ -8,6 +8,7 @@ pub trait Real:
     + num_traits::Float
     + num_traits::AsPrimitive<usize>
     + num_traits::AsPrimitive<u32>
+    + num_traits::AsPrimitive<f64>
     + std::iter::Sum
     + Send
     + Sync

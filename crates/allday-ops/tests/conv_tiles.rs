@@ -20,6 +20,8 @@ fn one_row_tiles_equal_the_composed_convolution() {
         (3, 5, 3, 19, 11, 1, 2, ConvPadding::Zeros),
         (2, 4, 4, 21, 13, 3, 2, ConvPadding::Zeros),
         (1, 2, 3, 9, 30, 3, 1, ConvPadding::Reflect),
+        (2, 3, 33, 11, 13, 3, 1, ConvPadding::Reflect),
+        (1, 2, 40, 13, 9, 3, 2, ConvPadding::Zeros),
     ];
     for (i, &(b, cin, cout, h, w, k, stride, mode)) in cases.iter().enumerate() {
         let mut rng = SeededRng::new(40 + i as u64);

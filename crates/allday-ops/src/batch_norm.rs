@@ -1,0 +1,404 @@
+//! 2-D batch normalisation (+ an optional ReLU) as one fused op with its backward.
+//!
+//! candle-nn's train-mode `BatchNorm` is about ten full-size tensor ops (transpose, copy,
+//! mean, subtract, square, mean, divide, multiply, add, transpose back), each a pass over
+//! memory and most single-threaded, and it keeps several full-size intermediates alive
+//! for the backward. Here one pass computes the per-channel statistics, a second writes
+//! `max(0, gamma (x - mean) / sqrt(var + eps) + beta)`; the backward is one pass per
+//! channel for the two reductions and one to write `dx`, from the saved input and output
+//! only. Channels run in parallel.
+//!
+//! The running statistics are the caller's (their momentum is a network's choice):
+//! [`batch_norm2d`] returns the batch mean and the unbiased batch variance, as PyTorch
+//! uses them to update `running_mean` / `running_var`. [`batch_norm2d_composed`] is the
+//! reference from candle's own ops (and what other devices run).
+
+use crate::check;
+use crate::cpu::{SharedMut, slice, with_real, zeroed};
+use crate::error::{OpsError, Result};
+use crate::real::Real;
+use candle_core::{CpuStorage, CustomOp3, DType, Layout, Shape, Tensor, WithDType, bail};
+use num_traits::Zero;
+use rayon::prelude::*;
+use std::sync::{Arc, OnceLock};
+
+/// Which statistics normalise the input.
+#[derive(Clone, Copy, Debug)]
+pub enum NormStats<'a> {
+    /// The batch's own (training): mean and biased variance over (B, H, W).
+    Batch,
+    /// Given ones, `[C]` each (evaluation: the running statistics).
+    Running {
+        /// Per-channel mean.
+        mean: &'a Tensor,
+        /// Per-channel variance.
+        var: &'a Tensor,
+    },
+}
+
+/// The output of [`batch_norm2d`].
+#[derive(Clone, Debug)]
+pub struct BatchNormOutput {
+    /// The normalised (and rectified, if asked) input, `[B,C,H,W]`.
+    pub y: Tensor,
+    /// With [`NormStats::Batch`]: the batch mean and the unbiased batch variance, `[C]`
+    /// each (not tracked), for the running-statistics update.
+    pub batch_stats: Option<(Tensor, Tensor)>,
+}
+
+fn validate(x: &Tensor, weight: &Tensor, bias: &Tensor, stats: NormStats<'_>, eps: f64) -> Result<usize> {
+    let d = check::tensor(x, "x", 4, "[B,C,H,W]")?;
+    let c = d[1];
+    for (t, name) in [(weight, "weight"), (bias, "bias")] {
+        if t.dims() != [c] {
+            return Err(OpsError::Shape { arg: name, expected: format!("[{c}]"), got: t.dims().to_vec() });
+        }
+        check::same_dtype(x, t, name)?;
+    }
+    if let NormStats::Running { mean, var } = stats {
+        for (t, name) in [(mean, "mean"), (var, "var")] {
+            if t.dims() != [c] {
+                return Err(OpsError::Shape { arg: name, expected: format!("[{c}]"), got: t.dims().to_vec() });
+            }
+        }
+    } else if d[0] * d[2] * d[3] < 2 {
+        return Err(OpsError::invalid(
+            "x",
+            format!("batch statistics need more than one value per channel, got {d:?}"),
+        ));
+    }
+    if !(eps.is_finite() && eps > 0.0) {
+        return Err(OpsError::invalid("eps", format!("must be positive and finite, got {eps}")));
+    }
+    Ok(c)
+}
+
+/// Batch norm of `x` `[B,C,H,W]` with affine `weight` / `bias` `[C]`, then ReLU when
+/// `relu`, as PyTorch's `BatchNorm2d` (+ `ReLU`) in train mode (`NormStats::Batch`) or
+/// eval mode (`NormStats::Running`). Fused on CPU; composed elsewhere or when the fast
+/// kernels are switched off ([`crate::set_fast_kernels`]).
+///
+/// ```
+/// use allday_ops::{batch_norm2d, NormStats};
+/// use candle_core::{Device, Tensor};
+/// let x = Tensor::new(&[1f32, 3.0, 5.0, 7.0], &Device::Cpu)?.reshape((1, 1, 2, 2))?;
+/// let (g, b) = (Tensor::new(&[1f32], &Device::Cpu)?, Tensor::new(&[0f32], &Device::Cpu)?);
+/// let out = batch_norm2d(&x, &g, &b, NormStats::Batch, 1e-5, true)?;
+/// let y = out.y.flatten_all()?.to_vec1::<f32>()?;
+/// assert_eq!(y[0], 0.0); // below the mean: rectified
+/// let (mean, var) = out.batch_stats.unwrap();
+/// assert_eq!(mean.to_vec1::<f32>()?, [4.0]);
+/// assert!((var.to_vec1::<f32>()?[0] - 20.0 / 3.0).abs() < 1e-5); // unbiased
+/// # Ok::<(), allday_ops::OpsError>(())
+/// ```
+pub fn batch_norm2d(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    stats: NormStats<'_>,
+    eps: f64,
+    relu: bool,
+) -> Result<BatchNormOutput> {
+    validate(x, weight, bias, stats, eps)?;
+    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+        return batch_norm2d_composed(x, weight, bias, stats, eps, relu);
+    }
+    let given = match stats {
+        NormStats::Batch => None,
+        NormStats::Running { mean, var } => Some((host_vec(mean)?, host_vec(var)?)),
+    };
+    let computed = Arc::new(OnceLock::new());
+    let batch = given.is_none();
+    let op = BatchNormOp { eps, relu, given, stats: computed.clone() };
+    let (x, weight, bias) = (x.contiguous()?, weight.contiguous()?, bias.contiguous()?);
+    let y = x.apply_op3(&weight, &bias, op)?;
+    let batch_stats = match (batch, computed.get()) {
+        (true, Some(s)) => {
+            let n = (x.elem_count() / s.mean.len()) as f64;
+            let var: Vec<f64> = s.inv_std.iter().map(|is| (1.0 / (is * is) - eps) * n / (n - 1.0)).collect();
+            let to = |v: &[f64]| Tensor::new(v, x.device())?.to_dtype(x.dtype());
+            Some((to(&s.mean)?, to(&var)?))
+        }
+        (true, None) => return Err(OpsError::invalid("x", "batch statistics were not computed")),
+        _ => None,
+    };
+    Ok(BatchNormOutput { y, batch_stats })
+}
+
+/// `v` in f64 (the statistics and reductions accumulate in f64).
+#[inline]
+fn wide<T: Real>(v: T) -> f64 {
+    num_traits::AsPrimitive::<f64>::as_(v)
+}
+
+/// Σ f(v) over `v`, in eight independent f64 lanes (so that it vectorises; a single
+/// running float sum cannot be reordered by the compiler).
+#[inline]
+fn lane_sum<T: Real>(v: &[T], f: impl Fn(T) -> f64) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = v.chunks_exact(8);
+    let tail: f64 = chunks.remainder().iter().map(|&a| f(a)).sum();
+    for c in chunks {
+        for l in 0..8 {
+            acc[l] += f(c[l]);
+        }
+    }
+    acc.iter().sum::<f64>() + tail
+}
+
+/// [`lane_sum`] over two slices of equal length.
+#[inline]
+fn lane_sum2<T: Real>(a: &[T], b: &[T], f: impl Fn(T, T) -> f64) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let n = a.len().min(b.len()) / 8 * 8;
+    for (ca, cb) in a[..n].chunks_exact(8).zip(b[..n].chunks_exact(8)) {
+        for l in 0..8 {
+            acc[l] += f(ca[l], cb[l]);
+        }
+    }
+    let tail: f64 = a[n..].iter().zip(&b[n..]).map(|(&x, &y)| f(x, y)).sum();
+    acc.iter().sum::<f64>() + tail
+}
+
+/// [`lane_sum`] over three slices of equal length.
+#[inline]
+fn lane_sum3<T: Real>(a: &[T], b: &[T], c: &[T], f: impl Fn(T, T, T) -> f64) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let n = a.len().min(b.len()).min(c.len()) / 8 * 8;
+    for ((ca, cb), cc) in a[..n].chunks_exact(8).zip(b[..n].chunks_exact(8)).zip(c[..n].chunks_exact(8)) {
+        for l in 0..8 {
+            acc[l] += f(ca[l], cb[l], cc[l]);
+        }
+    }
+    let tail: f64 = a[n..].iter().zip(&b[n..]).zip(&c[n..]).map(|((&x, &y), &z)| f(x, y, z)).sum();
+    acc.iter().sum::<f64>() + tail
+}
+
+fn host_vec(t: &Tensor) -> Result<Vec<f64>> {
+    Ok(t.to_dtype(DType::F64)?.to_vec1::<f64>()?)
+}
+
+/// Reference batch norm from candle's own ops (any device): the same contract as
+/// [`batch_norm2d`].
+pub fn batch_norm2d_composed(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    stats: NormStats<'_>,
+    eps: f64,
+    relu: bool,
+) -> Result<BatchNormOutput> {
+    let c = validate(x, weight, bias, stats, eps)?;
+    let per_channel = |t: &Tensor| t.reshape((1, c, 1, 1));
+    let (mean, var, batch_stats) = match stats {
+        NormStats::Batch => {
+            let mean = x.mean_keepdim((0, 2, 3))?;
+            let centred = x.broadcast_sub(&mean)?;
+            let var = centred.sqr()?.mean_keepdim((0, 2, 3))?;
+            let n = (x.elem_count() / c) as f64;
+            let unbiased = (var.detach().flatten_all()? * (n / (n - 1.0)))?;
+            (mean.clone(), var, Some((mean.detach().flatten_all()?, unbiased)))
+        }
+        NormStats::Running { mean, var } => (per_channel(mean)?, per_channel(var)?, None),
+    };
+    let xhat = x.broadcast_sub(&mean)?.broadcast_div(&(var + eps)?.sqrt()?)?;
+    let y = xhat.broadcast_mul(&per_channel(weight)?)?.broadcast_add(&per_channel(bias)?)?;
+    Ok(BatchNormOutput { y: if relu { y.relu()? } else { y }, batch_stats })
+}
+
+/// Per-channel mean and 1 / sqrt(var + eps), in f64.
+struct Stats {
+    mean: Vec<f64>,
+    inv_std: Vec<f64>,
+}
+
+/// `(x, weight, bias) -> y`; the statistics it normalised with are kept for the backward.
+struct BatchNormOp {
+    eps: f64,
+    relu: bool,
+    /// Given (mean, var), or None for batch statistics.
+    given: Option<(Vec<f64>, Vec<f64>)>,
+    /// Set by the forward pass (shared with the caller, who reads the batch statistics).
+    stats: Arc<OnceLock<Stats>>,
+}
+
+/// `(x, y, dy) -> [dx (B C H W), dweight (C), dbias (C)]`, flattened into one tensor.
+struct BatchNormBwd {
+    relu: bool,
+    batch: bool,
+    weight: Vec<f64>,
+    mean: Vec<f64>,
+    inv_std: Vec<f64>,
+}
+
+fn dims4(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)> {
+    match l.dims() {
+        &[b, c, h, w] => Ok((b, c, h * w)),
+        d => bail!("{op}: expected [B,C,H,W], got {d:?}"),
+    }
+}
+
+/// The `b` planes of channel `ci` in a `[B, C, HW]` buffer.
+fn planes<T: Copy>(data: &[T], b: usize, c: usize, hw: usize, ci: usize) -> impl Iterator<Item = &[T]> {
+    (0..b).map(move |bi| &data[(bi * c + ci) * hw..][..hw])
+}
+
+impl CustomOp3 for BatchNormOp {
+    fn name(&self) -> &'static str {
+        "batch-norm2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s_x: &CpuStorage,
+        l_x: &Layout,
+        s_w: &CpuStorage,
+        l_w: &Layout,
+        s_b: &CpuStorage,
+        l_b: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (b, c, hw) = dims4(l_x, self.name())?;
+        with_real!(s_x, self.name(), |T| {
+            let x = slice::<T>(s_x, l_x, self.name())?;
+            let gamma = slice::<T>(s_w, l_w, self.name())?;
+            let beta = slice::<T>(s_b, l_b, self.name())?;
+            let stats = match &self.given {
+                Some((mean, var)) => {
+                    Stats { mean: mean.clone(), inv_std: var.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect() }
+                }
+                None => {
+                    let n = (b * hw) as f64;
+                    let (mean, inv_std) = (0..c)
+                        .into_par_iter()
+                        .map(|ci| {
+                            let sum: f64 = planes(x, b, c, hw, ci).map(|p| lane_sum(p, wide)).sum();
+                            let mean = sum / n;
+                            let ss: f64 = planes(x, b, c, hw, ci)
+                                .map(|p| {
+                                    lane_sum(p, |v| {
+                                        let d = wide(v) - mean;
+                                        d * d
+                                    })
+                                })
+                                .sum();
+                            (mean, 1.0 / (ss / n + self.eps).sqrt())
+                        })
+                        .unzip();
+                    Stats { mean, inv_std }
+                }
+            };
+            let mut y = zeroed::<T>(x.len());
+            let shared = SharedMut::new(&mut y);
+            (0..b * c).into_par_iter().try_for_each(|p| -> candle_core::Result<()> {
+                let ci = p % c;
+                let scale = wide(gamma[ci]) * stats.inv_std[ci];
+                let (scale, shift) = (T::from_f64(scale), T::from_f64(wide(beta[ci]) - stats.mean[ci] * scale));
+                // SAFETY: one task per (item, channel) plane; planes are disjoint.
+                #[allow(unsafe_code)]
+                let out = unsafe { shared.segment(p * hw, hw)? };
+                let zero = T::zero();
+                for (o, &v) in out.iter_mut().zip(&x[p * hw..][..hw]) {
+                    let t = v * scale + shift;
+                    *o = if self.relu && t < zero { zero } else { t };
+                }
+                Ok(())
+            })?;
+            // The first forward of this op value sets the statistics; an op is applied once.
+            let _ = self.stats.set(stats);
+            Ok((T::to_cpu_storage_owned(y), l_x.shape().clone()))
+        })
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        _bias: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let Some(stats) = self.stats.get() else { bail!("{}: backward before forward", self.name()) };
+        let c = weight.dim(0)?;
+        let bwd = BatchNormBwd {
+            relu: self.relu,
+            batch: self.given.is_none(),
+            weight: weight.to_dtype(DType::F64)?.to_vec1::<f64>()?,
+            mean: stats.mean.clone(),
+            inv_std: stats.inv_std.clone(),
+        };
+        let all = x.apply_op3_no_bwd(res, &grad.contiguous()?, &bwd)?;
+        let n = x.elem_count();
+        let dx = all.narrow(0, 0, n)?.reshape(x.shape())?;
+        Ok((Some(dx), Some(all.narrow(0, n, c)?), Some(all.narrow(0, n + c, c)?)))
+    }
+}
+
+impl CustomOp3 for BatchNormBwd {
+    fn name(&self) -> &'static str {
+        "batch-norm2d-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s_x: &CpuStorage,
+        l_x: &Layout,
+        s_y: &CpuStorage,
+        l_y: &Layout,
+        s_g: &CpuStorage,
+        l_g: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (b, c, hw) = dims4(l_x, self.name())?;
+        if l_g.dims() != l_x.dims() || l_y.dims() != l_x.dims() {
+            bail!("{}: gradient shape {:?} does not match {:?}", self.name(), l_g.dims(), l_x.dims())
+        }
+        with_real!(s_x, self.name(), |T| {
+            let x = slice::<T>(s_x, l_x, self.name())?;
+            let y = slice::<T>(s_y, l_y, self.name())?;
+            let dy = slice::<T>(s_g, l_g, self.name())?;
+            let n = x.len();
+            let zero = T::zero();
+            // Upstream gradient through the ReLU: zero where the output was clamped.
+            let pass = |yv: T, gv: T| if self.relu && yv <= zero { zero } else { gv };
+            // Per channel: Σ dy' and Σ dy' (x - mean) (then x̂ = (x - mean) inv_std).
+            let sums: Vec<(f64, f64)> = (0..c)
+                .into_par_iter()
+                .map(|ci| {
+                    let m = T::from_f64(self.mean[ci]);
+                    let (mut sd, mut sdx) = (0.0, 0.0);
+                    for bi in 0..b {
+                        let o = (bi * c + ci) * hw;
+                        let (xs, ys, gs) = (&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw]);
+                        sd += lane_sum2(ys, gs, |yv, gv| wide(pass(yv, gv)));
+                        sdx += lane_sum3(xs, ys, gs, |xv, yv, gv| wide(pass(yv, gv) * (xv - m)));
+                    }
+                    (sd, sdx * self.inv_std[ci])
+                })
+                .collect();
+            let mut out = zeroed::<T>(n + 2 * c);
+            let (dx, rest) = out.split_at_mut(n);
+            let count = (b * hw) as f64;
+            dx.par_chunks_mut(hw).enumerate().for_each(|(p, dxp)| {
+                let ci = p % c;
+                let (m, is, (sd, sdx)) = (self.mean[ci], self.inv_std[ci], sums[ci]);
+                let k = self.weight[ci] * is;
+                // dx = k (dy' - Σdy'/N - x̂ Σdy'x̂/N) = a dy' + b x + c0 (train), k dy' (eval).
+                let (a, bx, c0) = if self.batch {
+                    let bx = -k * is * sdx / count;
+                    (k, bx, -k * sd / count - bx * m)
+                } else {
+                    (k, 0.0, 0.0)
+                };
+                let (a, bx, c0) = (T::from_f64(a), T::from_f64(bx), T::from_f64(c0));
+                let o = p * hw;
+                for (((d, &xv), &yv), &gv) in dxp.iter_mut().zip(&x[o..o + hw]).zip(&y[o..o + hw]).zip(&dy[o..o + hw]) {
+                    *d = a * pass(yv, gv) + bx * xv + c0;
+                }
+            });
+            for (ci, &(sd, sdx)) in sums.iter().enumerate() {
+                rest[ci] = T::from_f64(sdx);
+                rest[c + ci] = T::from_f64(sd);
+            }
+            Ok((T::to_cpu_storage_owned(out), Shape::from(n + 2 * c)))
+        })
+    }
+}
