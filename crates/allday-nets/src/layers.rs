@@ -166,7 +166,7 @@ impl ConvBlock {
 
     /// Conv, then ELU(1).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.conv.forward(x)?.elu(1.0)?)
+        Ok(allday_ops::elu(&self.conv.forward(x)?, 1.0)?)
     }
 }
 

@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+mod activation;
 mod batch_norm;
 pub mod check;
 mod conv;
@@ -18,6 +19,7 @@ pub mod sample;
 pub mod ssim;
 mod switch;
 
+pub use activation::{elu, elu_composed};
 pub use batch_norm::{BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_composed};
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed};
 #[doc(hidden)]
