@@ -1,0 +1,59 @@
+//! Peak resident memory of training steps: builds one `Trainer` for a preset at a given
+//! size, runs a few steps on random frames and prints the process's RSS before the first
+//! step and its high-water mark after the last (Linux `/proc/self/status`), in MB.
+//! PyTorch's counterpart: `benches/pytorch/step_memory.py`.
+//!
+//! ```sh
+//! cargo run --release --example step_memory -- baseline 320 192 4 5
+//! ```
+
+use allday::config::Config;
+use allday::method::Batch;
+use allday::ops::SeededRng;
+use allday::train::Trainer;
+use candle_core::{DType, Device, Tensor};
+
+fn status_mb(key: &str) -> Result<f64, Box<dyn std::error::Error>> {
+    let status = std::fs::read_to_string("/proc/self/status")?;
+    let line = status.lines().find(|l| l.starts_with(key)).ok_or(format!("no {key} in /proc/self/status"))?;
+    let kb: f64 = line.split_whitespace().nth(1).ok_or("malformed status line")?.parse()?;
+    Ok(kb / 1024.0)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    allday::allocator::retain_freed_memory();
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let arg = |i: usize, default: &str| args.get(i).cloned().unwrap_or_else(|| default.to_string());
+    let preset = arg(0, "baseline");
+    let (w, h, b, steps): (usize, usize, usize, usize) =
+        (arg(1, "320").parse()?, arg(2, "192").parse()?, arg(3, "4").parse()?, arg(4, "5").parse()?);
+    let mut config = Config::preset(&preset)?;
+    (config.data.width, config.data.height, config.data.batch_size) = (w, h, b);
+    let dev = Device::Cpu;
+    let mut rng = SeededRng::new(1);
+    let frames: Vec<Tensor> =
+        (0..3).map(|_| rng.uniform((b, 3, h, w), 0.0, 1.0, DType::F32, &dev)).collect::<Result<_, _>>()?;
+    let camera = allday::synth::camera::robotcar_intrinsics(w, h)?;
+    let (k, inv_k) = (camera.to_tensor(b, &dev)?, camera.inverse_to_tensor(b, &dev)?);
+    let sources = [frames[0].clone(), frames[2].clone()];
+    let batch = Batch {
+        target_input: &frames[1],
+        source_inputs: &sources,
+        target_loss: &frames[1],
+        source_loss: &sources,
+        k: &k,
+        inv_k: &inv_k,
+    };
+    let mut trainer = Trainer::new(&config, &dev)?;
+    let before = status_mb("VmRSS:")?;
+    let start = std::time::Instant::now();
+    for _ in 0..steps {
+        trainer.step(&batch)?;
+    }
+    let ms = start.elapsed().as_secs_f64() * 1e3 / steps as f64;
+    let peak = status_mb("VmHWM:")?;
+    println!(
+        "{{\"preset\": \"{preset}\", \"shape\": \"B={b} {w}x{h}\", \"steps\": {steps}, \"rss_before_mb\": {before:.0}, \"peak_rss_mb\": {peak:.0}, \"step_ms\": {ms:.0}}}"
+    );
+    Ok(())
+}
