@@ -4,12 +4,14 @@
 //! images given, as after the denoising cache). PyTorch's Monodepth2 step at the same
 //! sizes: `benches/pytorch/torch_bench.py --only train_step_b4_320x192,...`.
 
+#[path = "common/random_batch.rs"]
+mod random_batch;
+
 use allday::config::Config;
-use allday::method::Batch;
-use allday::ops::SeededRng;
 use allday::train::Trainer;
-use candle_core::{DType, Device, Tensor};
+use candle_core::Device;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use random_batch::RandomBatch;
 use std::hint::black_box;
 
 /// (label, preset, width, height, batch).
@@ -31,20 +33,8 @@ fn steps(c: &mut Criterion) {
             (config.data.width, config.data.height, config.data.batch_size) = (w, h, b);
         }
         let (w, h, b) = (config.data.width, config.data.height, config.data.batch_size);
-        let mut rng = SeededRng::new(1);
-        let frames: Vec<Tensor> =
-            (0..3).map(|_| rng.uniform((b, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap()).collect();
-        let camera = allday::synth::camera::robotcar_intrinsics(w, h).unwrap();
-        let (k, inv_k) = (camera.to_tensor(b, &dev).unwrap(), camera.inverse_to_tensor(b, &dev).unwrap());
-        let sources = [frames[0].clone(), frames[2].clone()];
-        let batch = Batch {
-            target_input: &frames[1],
-            source_inputs: &sources,
-            target_loss: &frames[1],
-            source_loss: &sources,
-            k: &k,
-            inv_k: &inv_k,
-        };
+        let inputs = RandomBatch::new(b, h, w, &dev).unwrap();
+        let batch = inputs.batch();
         let mut trainer = Trainer::new(&config, &dev).unwrap();
         group.bench_function(BenchmarkId::from_parameter(format!("{label}_b{b}_{w}x{h}")), |bench| {
             bench.iter(|| black_box(trainer.step(&batch).unwrap()))

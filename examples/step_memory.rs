@@ -7,11 +7,13 @@
 //! cargo run --release --example step_memory -- baseline 320 192 4 5
 //! ```
 
+#[path = "../benches/common/random_batch.rs"]
+mod random_batch;
+
 use allday::config::Config;
-use allday::method::Batch;
-use allday::ops::SeededRng;
 use allday::train::Trainer;
-use candle_core::{DType, Device, Tensor};
+use candle_core::Device;
+use random_batch::RandomBatch;
 
 fn status_mb(key: &str) -> Result<f64, Box<dyn std::error::Error>> {
     let status = std::fs::read_to_string("/proc/self/status")?;
@@ -30,20 +32,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut config = Config::preset(&preset)?;
     (config.data.width, config.data.height, config.data.batch_size) = (w, h, b);
     let dev = Device::Cpu;
-    let mut rng = SeededRng::new(1);
-    let frames: Vec<Tensor> =
-        (0..3).map(|_| rng.uniform((b, 3, h, w), 0.0, 1.0, DType::F32, &dev)).collect::<Result<_, _>>()?;
-    let camera = allday::synth::camera::robotcar_intrinsics(w, h)?;
-    let (k, inv_k) = (camera.to_tensor(b, &dev)?, camera.inverse_to_tensor(b, &dev)?);
-    let sources = [frames[0].clone(), frames[2].clone()];
-    let batch = Batch {
-        target_input: &frames[1],
-        source_inputs: &sources,
-        target_loss: &frames[1],
-        source_loss: &sources,
-        k: &k,
-        inv_k: &inv_k,
-    };
+    let inputs = RandomBatch::new(b, h, w, &dev)?;
+    let batch = inputs.batch();
     let mut trainer = Trainer::new(&config, &dev)?;
     let before = status_mb("VmRSS:")?;
     let start = std::time::Instant::now();

@@ -1,7 +1,7 @@
 //! `allday ablate`: the paper's Table 2 on the synthetic benchmark — trained on the night
-//! street, evaluated on its night test split at tau = 30 m — for the baseline, + NIT,
-//! + NIT + denoising and the full model at stride 1, and the baseline, + NIT and the full
-//! model at stride 2, every run with the same step budget and seed, plus the full model
+//! street, evaluated on its night test split at tau = 30 m — for the baseline, the
+//! baseline with NIT, with NIT and denoising, and the full model at stride 1, and the
+//! baseline, the baseline with NIT and the full model at stride 2, every run with the same step budget and seed, plus the full model
 //! again with a second seed for the seed-to-seed spread. Runs are resumable and finished
 //! ones are skipped, so an interrupted study continues where it stopped.
 

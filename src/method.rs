@@ -63,16 +63,15 @@ pub fn training_loss(
     let disps = depth_net.forward(batch.target_input, train)?;
     // A diverged network (or a NaN in the input) gives non-finite disparities, which the
     // geometry would reject as bad input; here they make a non-finite loss instead, so
-    // that the trainer skips and counts the step.
-    for disp in &disps {
-        if !disp.sum_all()?.to_dtype(candle_core::DType::F64)?.to_scalar::<f64>()?.is_finite() {
-            return Ok(Losses {
-                total: Tensor::new(f32::NAN, disp.device())?.to_dtype(disp.dtype())?,
-                photometric: f64::NAN,
-                smoothness: f64::NAN,
-                sparsity: f64::NAN,
-            });
-        }
+    // that the trainer skips and counts the step (one host read for all scales).
+    let probe = disps.iter().map(|d| d.sum_all()).collect::<std::result::Result<Vec<_>, _>>()?;
+    if !Tensor::stack(&probe, 0)?.sum_all()?.to_dtype(candle_core::DType::F64)?.to_scalar::<f64>()?.is_finite() {
+        return Ok(Losses {
+            total: Tensor::new(f32::NAN, batch.target_input.device())?.to_dtype(batch.target_input.dtype())?,
+            photometric: f64::NAN,
+            smoothness: f64::NAN,
+            sparsity: f64::NAN,
+        });
     }
     let motions = batch
         .source_inputs

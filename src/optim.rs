@@ -188,7 +188,7 @@ mod tests {
         let theirs_params = candle_nn::ParamsAdamW { lr: 0.05, beta1: 0.9, beta2: 0.99, eps: 1e-8, weight_decay: 0.0 };
         let mut theirs = candle_nn::AdamW::new(vec![b.clone()], theirs_params).unwrap();
         for _ in 0..5 {
-            let loss = |v: &Var| (v.as_tensor().sqr().unwrap().sum_all().unwrap() + v.as_tensor().sum_all().unwrap());
+            let loss = |v: &Var| v.as_tensor().sqr().unwrap().sum_all().unwrap() + v.as_tensor().sum_all().unwrap();
             ours.step(&loss(&a).unwrap().backward().unwrap()).unwrap();
             theirs.step(&loss(&b).unwrap().backward().unwrap()).unwrap();
         }

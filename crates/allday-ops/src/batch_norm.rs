@@ -14,7 +14,7 @@
 //! reference from candle's own ops (and what other devices run).
 
 use crate::check;
-use crate::cpu::{SharedMut, slice, with_real, zeroed};
+use crate::cpu::{SharedMut, dims4, slice, with_real, zeroed};
 use crate::error::{OpsError, Result};
 use crate::real::Real;
 use candle_core::{CpuStorage, CustomOp3, DType, Layout, Shape, Tensor, WithDType, bail};
@@ -49,23 +49,22 @@ pub struct BatchNormOutput {
 fn validate(x: &Tensor, weight: &Tensor, bias: &Tensor, stats: NormStats<'_>, eps: f64) -> Result<usize> {
     let d = check::tensor(x, "x", 4, "[B,C,H,W]")?;
     let c = d[1];
-    for (t, name) in [(weight, "weight"), (bias, "bias")] {
+    let mut per_channel = vec![(weight, "weight"), (bias, "bias")];
+    match stats {
+        NormStats::Running { mean, var } => per_channel.extend([(mean, "mean"), (var, "var")]),
+        NormStats::Batch if d[0] * d[2] * d[3] < 2 => {
+            return Err(OpsError::invalid(
+                "x",
+                format!("batch statistics need more than one value per channel, got {d:?}"),
+            ));
+        }
+        NormStats::Batch => {}
+    }
+    for (t, name) in per_channel {
         if t.dims() != [c] {
             return Err(OpsError::Shape { arg: name, expected: format!("[{c}]"), got: t.dims().to_vec() });
         }
         check::same_dtype(x, t, name)?;
-    }
-    if let NormStats::Running { mean, var } = stats {
-        for (t, name) in [(mean, "mean"), (var, "var")] {
-            if t.dims() != [c] {
-                return Err(OpsError::Shape { arg: name, expected: format!("[{c}]"), got: t.dims().to_vec() });
-            }
-        }
-    } else if d[0] * d[2] * d[3] < 2 {
-        return Err(OpsError::invalid(
-            "x",
-            format!("batch statistics need more than one value per channel, got {d:?}"),
-        ));
     }
     if !(eps.is_finite() && eps > 0.0) {
         return Err(OpsError::invalid("eps", format!("must be positive and finite, got {eps}")));
@@ -131,47 +130,18 @@ fn wide<T: Real>(v: T) -> f64 {
     num_traits::AsPrimitive::<f64>::as_(v)
 }
 
-/// Σ f(v) over `v`, in eight independent f64 lanes (so that it vectorises; a single
-/// running float sum cannot be reordered by the compiler).
+/// `Σ_{i<n} f(i)` in eight independent f64 lanes, so that it vectorises (a single running
+/// float sum cannot be reordered by the compiler). Callers index slices of length `n`.
 #[inline]
-fn lane_sum<T: Real>(v: &[T], f: impl Fn(T) -> f64) -> f64 {
+fn lane_sum(n: usize, f: impl Fn(usize) -> f64) -> f64 {
     let mut acc = [0.0f64; 8];
-    let chunks = v.chunks_exact(8);
-    let tail: f64 = chunks.remainder().iter().map(|&a| f(a)).sum();
-    for c in chunks {
-        for l in 0..8 {
-            acc[l] += f(c[l]);
+    let full = n / 8 * 8;
+    for i in (0..full).step_by(8) {
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += f(i + l);
         }
     }
-    acc.iter().sum::<f64>() + tail
-}
-
-/// [`lane_sum`] over two slices of equal length.
-#[inline]
-fn lane_sum2<T: Real>(a: &[T], b: &[T], f: impl Fn(T, T) -> f64) -> f64 {
-    let mut acc = [0.0f64; 8];
-    let n = a.len().min(b.len()) / 8 * 8;
-    for (ca, cb) in a[..n].chunks_exact(8).zip(b[..n].chunks_exact(8)) {
-        for l in 0..8 {
-            acc[l] += f(ca[l], cb[l]);
-        }
-    }
-    let tail: f64 = a[n..].iter().zip(&b[n..]).map(|(&x, &y)| f(x, y)).sum();
-    acc.iter().sum::<f64>() + tail
-}
-
-/// [`lane_sum`] over three slices of equal length.
-#[inline]
-fn lane_sum3<T: Real>(a: &[T], b: &[T], c: &[T], f: impl Fn(T, T, T) -> f64) -> f64 {
-    let mut acc = [0.0f64; 8];
-    let n = a.len().min(b.len()).min(c.len()) / 8 * 8;
-    for ((ca, cb), cc) in a[..n].chunks_exact(8).zip(b[..n].chunks_exact(8)).zip(c[..n].chunks_exact(8)) {
-        for l in 0..8 {
-            acc[l] += f(ca[l], cb[l], cc[l]);
-        }
-    }
-    let tail: f64 = a[n..].iter().zip(&b[n..]).zip(&c[n..]).map(|((&x, &y), &z)| f(x, y, z)).sum();
-    acc.iter().sum::<f64>() + tail
+    acc.iter().sum::<f64>() + (full..n).map(f).sum::<f64>()
 }
 
 fn host_vec(t: &Tensor) -> Result<Vec<f64>> {
@@ -231,11 +201,10 @@ struct BatchNormBwd {
     inv_std: Vec<f64>,
 }
 
-fn dims4(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)> {
-    match l.dims() {
-        &[b, c, h, w] => Ok((b, c, h * w)),
-        d => bail!("{op}: expected [B,C,H,W], got {d:?}"),
-    }
+/// `(B, C, H W)` of a `[B,C,H,W]` layout.
+fn planes_of(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)> {
+    let [b, c, h, w] = dims4(l, "x", op)?;
+    Ok((b, c, h * w))
 }
 
 /// The `b` planes of channel `ci` in a `[B, C, HW]` buffer.
@@ -257,7 +226,7 @@ impl CustomOp3 for BatchNormOp {
         s_b: &CpuStorage,
         l_b: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (b, c, hw) = dims4(l_x, self.name())?;
+        let (b, c, hw) = planes_of(l_x, self.name())?;
         with_real!(s_x, self.name(), |T| {
             let x = slice::<T>(s_x, l_x, self.name())?;
             let gamma = slice::<T>(s_w, l_w, self.name())?;
@@ -271,12 +240,12 @@ impl CustomOp3 for BatchNormOp {
                     let (mean, inv_std) = (0..c)
                         .into_par_iter()
                         .map(|ci| {
-                            let sum: f64 = planes(x, b, c, hw, ci).map(|p| lane_sum(p, wide)).sum();
+                            let sum: f64 = planes(x, b, c, hw, ci).map(|p| lane_sum(p.len(), |i| wide(p[i]))).sum();
                             let mean = sum / n;
                             let ss: f64 = planes(x, b, c, hw, ci)
                                 .map(|p| {
-                                    lane_sum(p, |v| {
-                                        let d = wide(v) - mean;
+                                    lane_sum(p.len(), |i| {
+                                        let d = wide(p[i]) - mean;
                                         d * d
                                     })
                                 })
@@ -347,7 +316,7 @@ impl CustomOp3 for BatchNormBwd {
         s_g: &CpuStorage,
         l_g: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (b, c, hw) = dims4(l_x, self.name())?;
+        let (b, c, hw) = planes_of(l_x, self.name())?;
         if l_g.dims() != l_x.dims() || l_y.dims() != l_x.dims() {
             bail!("{}: gradient shape {:?} does not match {:?}", self.name(), l_g.dims(), l_x.dims())
         }
@@ -368,8 +337,8 @@ impl CustomOp3 for BatchNormBwd {
                     for bi in 0..b {
                         let o = (bi * c + ci) * hw;
                         let (xs, ys, gs) = (&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw]);
-                        sd += lane_sum2(ys, gs, |yv, gv| wide(pass(yv, gv)));
-                        sdx += lane_sum3(xs, ys, gs, |xv, yv, gv| wide(pass(yv, gv) * (xv - m)));
+                        sd += lane_sum(hw, |i| wide(pass(ys[i], gs[i])));
+                        sdx += lane_sum(hw, |i| wide(pass(ys[i], gs[i]) * (xs[i] - m)));
                     }
                     (sd, sdx * self.inv_std[ci])
                 })

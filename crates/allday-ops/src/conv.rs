@@ -16,7 +16,7 @@
 
 use crate::check;
 use crate::conv_kernels::{self, ConvShape};
-use crate::cpu::{slice, with_real};
+use crate::cpu::{dims4, slice, with_real};
 use crate::error::{OpsError, Result};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType, bail};
 
@@ -57,7 +57,7 @@ impl ConvSpec {
     }
 }
 
-fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) -> Result<(usize, usize)> {
+fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) -> Result<()> {
     let d = check::tensor(x, "x", 4, "[B,Cin,H,W]")?;
     let wd = check::tensor(weight, "weight", 4, "[Cout,Cin,k,k]")?;
     if wd[1] != d[1] || wd[2] != wd[3] {
@@ -90,7 +90,7 @@ fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) 
             format!("reflection padding {} must be smaller than H and W of {d:?}", spec.padding),
         ));
     }
-    Ok((spec.out_len(d[2], k), spec.out_len(d[3], k)))
+    Ok(())
 }
 
 /// Convolution of `x` `[B,Cin,H,W]` with `weight` `[Cout,Cin,k,k]` and optional `bias`
@@ -158,13 +158,6 @@ struct ConvWeightGrad {
     op: ConvOp,
     cout: usize,
     bias: bool,
-}
-
-fn dims4(l: &Layout, what: &str, op: &str) -> candle_core::Result<[usize; 4]> {
-    match l.dims() {
-        &[a, b, c, d] => Ok([a, b, c, d]),
-        d => bail!("{op}: expected {what} of rank 4, got {d:?}"),
-    }
 }
 
 impl ConvOp {

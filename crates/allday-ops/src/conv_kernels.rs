@@ -15,6 +15,7 @@
 use crate::conv::{ConvPadding, ConvSpec};
 use crate::cpu::{SharedMut, threads, zeroed};
 use crate::matmul::{Mat, Threads, gemm};
+use crate::pad::reflect_signed;
 use crate::real::Real;
 use candle_core::Result;
 use rayon::prelude::*;
@@ -78,17 +79,6 @@ struct Geometry {
     runs: Vec<Option<(usize, usize, usize)>>,
 }
 
-fn reflect(i: isize, n: usize) -> usize {
-    let n = n as isize;
-    (if i < 0 {
-        -i
-    } else if i >= n {
-        2 * (n - 1) - i
-    } else {
-        i
-    }) as usize
-}
-
 impl Geometry {
     fn new(s: &ConvShape) -> Self {
         let (k, stride, p) = (s.k, s.spec.stride, s.spec.padding as isize);
@@ -101,7 +91,7 @@ impl Geometry {
                     v.push(if src >= 0 && (src as usize) < n {
                         Some(src as usize)
                     } else if s.spec.mode == ConvPadding::Reflect {
-                        Some(reflect(src, n))
+                        Some(reflect_signed(src, n))
                     } else {
                         None
                     });

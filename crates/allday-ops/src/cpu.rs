@@ -15,6 +15,14 @@ pub(crate) fn slice<'a, T: Real>(storage: &'a CpuStorage, layout: &Layout, op: &
     }
 }
 
+/// The dims of a rank-4 `layout` (`what` names the operand in the error of op `op`).
+pub(crate) fn dims4(layout: &Layout, what: &str, op: &str) -> Result<[usize; 4]> {
+    match layout.dims() {
+        &[a, b, c, d] => Ok([a, b, c, d]),
+        d => bail!("{op}: expected {what} of rank 4, got {d:?}"),
+    }
+}
+
 /// Runs `$body` with `$T` bound to the element type of `$storage` (f32 or f64).
 macro_rules! with_real {
     ($storage:expr, $op:expr, |$T:ident| $body:expr) => {

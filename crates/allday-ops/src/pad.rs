@@ -8,7 +8,12 @@ use candle_core::{Device, Tensor};
 
 /// Source index of padded index `i` along an axis of length `n` padded by `pad`.
 fn reflect(i: usize, n: usize, pad: usize) -> usize {
-    let i = i as isize - pad as isize;
+    reflect_signed(i as isize - pad as isize, n)
+}
+
+/// The in-bounds index that position `i` (possibly negative or past the end, by less
+/// than `n`) of an axis of length `n` reflects to, the edge not repeated.
+pub(crate) fn reflect_signed(i: isize, n: usize) -> usize {
     let n = n as isize;
     let r = if i < 0 {
         -i

@@ -1,0 +1,42 @@
+//! Random training inputs of a given size — three frames, RobotCar-like intrinsics — shared
+//! by the training-step bench and the step-memory example (included with `#[path]`).
+
+use allday::method::Batch;
+use allday::ops::SeededRng;
+use candle_core::{DType, Device, Tensor};
+
+/// The tensors a [`Batch`] borrows: frames t-1, t, t+1 and the intrinsics.
+pub struct RandomBatch {
+    target: Tensor,
+    sources: [Tensor; 2],
+    k: Tensor,
+    inv_k: Tensor,
+}
+
+impl RandomBatch {
+    /// Uniform [0, 1) frames `[b,3,h,w]` from seed 1.
+    pub fn new(b: usize, h: usize, w: usize, dev: &Device) -> Result<Self, Box<dyn std::error::Error>> {
+        let mut rng = SeededRng::new(1);
+        let mut frame = || rng.uniform((b, 3, h, w), 0.0, 1.0, DType::F32, dev);
+        let (earlier, target, later) = (frame()?, frame()?, frame()?);
+        let camera = allday::synth::camera::robotcar_intrinsics(w, h)?;
+        Ok(RandomBatch {
+            target,
+            sources: [earlier, later],
+            k: camera.to_tensor(b, dev)?,
+            inv_k: camera.inverse_to_tensor(b, dev)?,
+        })
+    }
+
+    /// The batch, the same frames feeding the networks and the loss.
+    pub fn batch(&self) -> Batch<'_> {
+        Batch {
+            target_input: &self.target,
+            source_inputs: &self.sources,
+            target_loss: &self.target,
+            source_loss: &self.sources,
+            k: &self.k,
+            inv_k: &self.inv_k,
+        }
+    }
+}
