@@ -1,0 +1,95 @@
+//! How far chained visual odometry drifts from GPS: the VO track aligned to the GPS track in
+//! 2-D (rotation + translation, least squares), then the residuals.
+
+use crate::error::{RobotcarError, Result};
+use crate::poses::{GpsFix, PoseSamples, VisualOdometry};
+use crate::transform::matrix_from_xyzrpy;
+use nalgebra::{Matrix4, Vector2};
+
+/// The drift of one chained track.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackDrift {
+    /// First and last VO time of the track, µs.
+    pub span: (i64, i64),
+    /// Length travelled by VO, m.
+    pub length_m: f64,
+    /// VO samples compared (those within the GPS fixes' time range).
+    pub samples: usize,
+    /// RMS horizontal distance to GPS after alignment, m.
+    pub rmse_m: f64,
+    /// Largest distance after alignment, m.
+    pub max_m: f64,
+    /// Distance at the track's end after alignment, m.
+    pub end_m: f64,
+}
+
+/// VO drift against GPS for a whole traversal.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DriftReport {
+    /// The whole file chained as the SDK does (rows chained across gaps).
+    pub sdk_chain: TrackDrift,
+    /// Each gap-free segment, aligned on its own (segments shorter than 50 m are left out).
+    pub segments: Vec<TrackDrift>,
+}
+
+fn gps_at(gps: &[GpsFix], t: i64) -> Option<Vector2<f64>> {
+    let i = gps.partition_point(|g| g.timestamp <= t);
+    if i == 0 || i == gps.len() {
+        return None;
+    }
+    let (a, b) = (&gps[i - 1], &gps[i]);
+    let f = (t - a.timestamp) as f64 / (b.timestamp - a.timestamp) as f64;
+    Some(Vector2::new(a.northing + f * (b.northing - a.northing), a.easting + f * (b.easting - a.easting)))
+}
+
+/// Aligns `track` (VO x, y) to `gps` positions in 2-D and measures the residuals.
+fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<TrackDrift> {
+    let mut pairs = Vec::new();
+    let mut length = 0.0;
+    for (k, (t, p)) in samples.timestamps.iter().zip(&samples.poses).enumerate() {
+        if k > 0 {
+            let q = &samples.poses[k - 1];
+            length += Vector2::new(p[(0, 3)] - q[(0, 3)], p[(1, 3)] - q[(1, 3)]).norm();
+        }
+        if let Some(g) = gps_at(gps, *t) {
+            pairs.push((Vector2::new(p[(0, 3)], p[(1, 3)]), g));
+        }
+    }
+    if pairs.len() < 3 {
+        return None;
+    }
+    let n = pairs.len() as f64;
+    let (pc, gc) = pairs.iter().fold((Vector2::zeros(), Vector2::zeros()), |(a, b), (p, g)| (a + p, b + g));
+    let (pc, gc) = (pc / n, gc / n);
+    let (mut s_cos, mut s_sin) = (0.0, 0.0);
+    for (p, g) in &pairs {
+        let (p, g) = (p - pc, g - gc);
+        s_cos += p.x * g.x + p.y * g.y;
+        s_sin += p.x * g.y - p.y * g.x;
+    }
+    let theta = s_sin.atan2(s_cos);
+    let rot = nalgebra::Rotation2::new(theta);
+    let residuals: Vec<f64> = pairs.iter().map(|(p, g)| (rot * (p - pc) + gc - g).norm()).collect();
+    Some(TrackDrift {
+        span: (samples.timestamps[0], *samples.timestamps.last().expect("non-empty")),
+        length_m: length,
+        samples: pairs.len(),
+        rmse_m: (residuals.iter().map(|r| r * r).sum::<f64>() / n).sqrt(),
+        max_m: residuals.iter().copied().fold(0.0, f64::max),
+        end_m: *residuals.last().expect("non-empty"),
+    })
+}
+
+/// Chains `vo` (whole file as the SDK, and per gap-free segment) and compares it with `gps`.
+pub fn vo_drift(vo: &VisualOdometry, gps: &[GpsFix]) -> Result<DriftReport> {
+    let mut chain = PoseSamples { timestamps: vec![vo.rows[0].destination], poses: vec![Matrix4::identity()] };
+    for row in &vo.rows {
+        let next = chain.poses.last().expect("starts with a pose") * matrix_from_xyzrpy(&row.motion);
+        chain.timestamps.push(row.source);
+        chain.poses.push(next);
+    }
+    let sdk_chain = track_drift(&chain, gps)
+        .ok_or_else(|| RobotcarError::invalid("gps", "fewer than 3 VO samples fall within the GPS fixes' time range"))?;
+    let segments = vo.trajectory().segments.iter().filter_map(|s| track_drift(s, gps)).filter(|d| d.length_m >= 50.0).collect();
+    Ok(DriftReport { sdk_chain, segments })
+}

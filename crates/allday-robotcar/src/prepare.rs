@@ -1,0 +1,211 @@
+//! Preparation of training images: demosaic, undistort, crop the bonnet, resize, write PNGs
+//! and an index. Parallel over frames, resumable (finished images are kept) and idempotent
+//! (a second run with the same settings writes nothing new).
+
+use crate::calibration::{Camera, CameraModel};
+use crate::demosaic::{Demosaic, demosaic};
+use crate::error::{RobotcarError, Result};
+use crate::image::{resize_area, write_png};
+use crate::text::TimestampEntry;
+use crate::traversal::Traversal;
+use crate::undistort::Lut;
+use allday_geometry::Intrinsics;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Settings of a preparation run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PrepareConfig {
+    /// The camera whose frames are prepared.
+    pub camera: Camera,
+    /// Output width (default 640; 320 for CPU training).
+    pub width: usize,
+    /// Output height (default 384; 192 for CPU training).
+    pub height: usize,
+    /// Fraction of rows removed at the bottom (the bonnet): 0.2 keeps 768 of 960 rows.
+    pub crop_bottom: f64,
+    /// Demosaicing method.
+    pub demosaic: Demosaic,
+}
+
+impl Default for PrepareConfig {
+    fn default() -> Self {
+        PrepareConfig { camera: Camera::StereoLeft, width: 640, height: 384, crop_bottom: 0.2, demosaic: Demosaic::EdgeAware }
+    }
+}
+
+impl PrepareConfig {
+    /// Rows kept of an image `height` rows tall.
+    pub fn kept_rows(&self, height: usize) -> usize {
+        ((height as f64) * (1.0 - self.crop_bottom)).round() as usize
+    }
+
+    fn check(&self) -> Result<()> {
+        if self.width == 0 || self.height == 0 {
+            return Err(RobotcarError::invalid("width/height", format!("must be positive, got {}x{}", self.width, self.height)));
+        }
+        if !(0.0..0.95).contains(&self.crop_bottom) {
+            return Err(RobotcarError::invalid("crop_bottom", format!("must be in [0, 0.95), got {}", self.crop_bottom)));
+        }
+        Ok(())
+    }
+
+    /// The settings file's text: what makes two runs' outputs the same.
+    fn describe(&self, model: &CameraModel, full: &Intrinsics, net: &Intrinsics) -> String {
+        format!(
+            "# allday-robotcar prepare settings; a run with other settings needs another output folder\n\
+             camera = \"{}\"\nmodel = \"{}\"\nwidth = {}\nheight = {}\ncrop_bottom = {}\ndemosaic = \"{:?}\"\n\
+             # intrinsics of the written images (pixels, centres at integers)\n\
+             fx = {:.9}\nfy = {:.9}\ncx = {:.9}\ncy = {:.9}\n\
+             # intrinsics of the undistorted, cropped full-resolution image ({}x{})\n\
+             full_fx = {:.9}\nfull_fy = {:.9}\nfull_cx = {:.9}\nfull_cy = {:.9}\n",
+            self.camera.directory(),
+            model.name,
+            self.width,
+            self.height,
+            self.crop_bottom,
+            self.demosaic,
+            net.fx,
+            net.fy,
+            net.cx,
+            net.cy,
+            full.width,
+            full.height,
+            full.fx,
+            full.fy,
+            full.cx,
+            full.cy,
+        )
+    }
+}
+
+/// The intrinsics after preparation: (full resolution cropped, output resolution).
+pub fn prepared_intrinsics(model: &CameraModel, lut: &Lut, config: &PrepareConfig) -> Result<(Intrinsics, Intrinsics)> {
+    let full = model.intrinsics(lut.width, lut.height)?.cropped(0, 0, lut.width, config.kept_rows(lut.height))?;
+    let net = full.resized(config.width, config.height)?;
+    Ok((full, net))
+}
+
+/// Progress of a run, passed to the caller's callback.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Progress {
+    /// Frames handled so far (written, kept or missing).
+    pub done: usize,
+    /// Frames to handle.
+    pub total: usize,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PrepareReport {
+    /// Images written by this run.
+    pub written: usize,
+    /// Images already present from an earlier run, kept.
+    pub kept: usize,
+    /// Frames whose raw image is absent (chunk not downloaded).
+    pub missing: Vec<i64>,
+    /// Intrinsics of the written images.
+    pub intrinsics: Intrinsics,
+    /// Intrinsics of the undistorted, cropped full-resolution image.
+    pub full_intrinsics: Intrinsics,
+    /// `index.csv`.
+    pub index: PathBuf,
+}
+
+/// Prepares one image: raw mosaic -> RGB, undistorted, cropped, resized, 8-bit.
+pub fn prepare_image(raw: &crate::image::BayerImage, lut: &Lut, config: &PrepareConfig) -> Result<Vec<u8>> {
+    let rgb = demosaic(raw, config.camera.bayer_pattern(), config.demosaic)?;
+    let undistorted = lut.undistort_rows(&rgb, config.kept_rows(lut.height))?;
+    Ok(resize_area(&undistorted, config.width, config.height)?.to_u8_saturating())
+}
+
+/// Where a prepared frame goes.
+pub fn prepared_path(out: &Path, camera: Camera, timestamp: i64) -> PathBuf {
+    out.join(camera.directory()).join(format!("{timestamp}.png"))
+}
+
+/// Prepares `frames` (all of the camera's frames when `None`) of `traversal` into `out`.
+pub fn prepare(
+    traversal: &Traversal,
+    lut: &Lut,
+    model: &CameraModel,
+    config: &PrepareConfig,
+    frames: Option<&[TimestampEntry]>,
+    out: &Path,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PrepareReport> {
+    config.check()?;
+    let (full, net) = prepared_intrinsics(model, lut, config)?;
+    std::fs::create_dir_all(out.join(config.camera.directory())).map_err(|e| RobotcarError::io(out, e))?;
+    let settings_path = out.join("prepare.toml");
+    let settings = config.describe(model, &full, &net);
+    match std::fs::read_to_string(&settings_path) {
+        Ok(existing) if existing != settings => {
+            return Err(RobotcarError::parse(
+                &settings_path,
+                0,
+                "this folder was prepared with other settings; use another output folder or delete it",
+            ));
+        }
+        Ok(_) => {}
+        Err(_) => std::fs::write(&settings_path, &settings).map_err(|e| RobotcarError::io(&settings_path, e))?,
+    }
+    let all;
+    let frames = match frames {
+        Some(f) => f,
+        None => {
+            all = traversal.camera_timestamps(config.camera)?;
+            &all
+        }
+    };
+    let done = AtomicUsize::new(0);
+    let total = frames.len();
+    // Per frame: Some(true) written, Some(false) kept, None missing.
+    let outcome: Vec<Option<bool>> = frames
+        .par_iter()
+        .map(|entry| -> Result<Option<bool>> {
+            let target = prepared_path(out, config.camera, entry.timestamp);
+            let result = if target.exists() {
+                Some(false)
+            } else {
+                match traversal.read_image(config.camera, entry.timestamp)? {
+                    None => None,
+                    Some(raw) => {
+                        let pixels = prepare_image(&raw, lut, config).map_err(|e| match e {
+                            RobotcarError::Invalid { reason, .. } => {
+                                RobotcarError::parse(traversal.image_path(config.camera, entry.timestamp), 0, reason)
+                            }
+                            other => other,
+                        })?;
+                        // Write then rename, so an interrupted run never leaves a partial PNG.
+                        let partial = target.with_extension("png.partial");
+                        write_png(&partial, &pixels, config.width, config.height, image::ColorType::Rgb8)?;
+                        std::fs::rename(&partial, &target).map_err(|e| RobotcarError::io(&target, e))?;
+                        Some(true)
+                    }
+                }
+            };
+            progress(Progress { done: done.fetch_add(1, Ordering::Relaxed) + 1, total });
+            Ok(result)
+        })
+        .collect::<Result<_>>()?;
+    let mut index = String::from("timestamp,chunk,image\n");
+    let mut missing = Vec::new();
+    for (entry, o) in frames.iter().zip(&outcome) {
+        match o {
+            Some(_) => index += &format!("{},{},{}/{}.png\n", entry.timestamp, entry.chunk, config.camera.directory(), entry.timestamp),
+            None => missing.push(entry.timestamp),
+        }
+    }
+    let index_path = out.join("index.csv");
+    std::fs::write(&index_path, index).map_err(|e| RobotcarError::io(&index_path, e))?;
+    Ok(PrepareReport {
+        written: outcome.iter().filter(|o| **o == Some(true)).count(),
+        kept: outcome.iter().filter(|o| **o == Some(false)).count(),
+        missing,
+        intrinsics: net,
+        full_intrinsics: full,
+        index: index_path,
+    })
+}
