@@ -24,6 +24,9 @@ pub enum AlldayError {
     /// From the flow crate.
     #[error(transparent)]
     Flow(#[from] allday_flow::FlowError),
+    /// From the RobotCar reader.
+    #[error(transparent)]
+    Robotcar(allday_robotcar::RobotcarError),
     /// From an op.
     #[error(transparent)]
     Ops(#[from] allday_ops::OpsError),

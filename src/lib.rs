@@ -19,6 +19,7 @@
 //! | [`nets`] | `allday-nets` | ResNet encoders, depth / pose decoders, MotionNet with flow and lighting heads |
 //! | [`denoise`] | `allday-denoise` | Neighbor2Neighbor denoising of the loss images (training and frozen inference) |
 //! | [`synth`] | `allday-synth` | the synthetic all-day benchmark with exact depth, pose, flow and lighting change |
+//! | [`robotcar_data`] | `allday-robotcar` | Oxford RobotCar read in place: demosaic, undistortion, poses, splits, LiDAR ground truth |
 //!
 //! ```
 //! use allday::{geometry, photometric};
@@ -49,6 +50,7 @@ pub mod optim;
 pub mod plot;
 pub mod predict;
 pub mod quickstart;
+pub mod robotcar;
 pub mod run;
 pub mod session;
 pub mod study;
@@ -64,4 +66,5 @@ pub use allday_lighting as lighting;
 pub use allday_nets as nets;
 pub use allday_ops as ops;
 pub use allday_photometric as photometric;
+pub use allday_robotcar as robotcar_data;
 pub use allday_synth as synth;

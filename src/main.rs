@@ -1,5 +1,6 @@
-//! The `allday` command line: `quickstart`, `train`, `eval`, `predict`, `ablate`, `synth`
-//! and `denoise train | apply` (README.md has the reference).
+//! The `allday` command line: `quickstart`, `train`, `eval`, `predict`, `ablate`, `synth`,
+//! `denoise train | apply` and `robotcar prepare | ground-truth | splits | vo-report`
+//! (README.md has the reference).
 
 use allday::config::Config;
 use allday::denoise::{Denoiser, Noise, TrainConfig, Trainer, Unet, denoise_folder, image::load_folder};
@@ -147,6 +148,112 @@ enum Command {
         #[command(subcommand)]
         command: DenoiseCommand,
     },
+    /// Oxford RobotCar: prepare images, write LiDAR ground truth, rebuild splits, report VO
+    /// (docs/robotcar.md is the guide).
+    Robotcar {
+        #[command(subcommand)]
+        command: RobotcarCommand,
+    },
+}
+
+/// How prepared images are made (shared by `prepare` and `ground-truth`, whose intrinsics follow them).
+#[derive(clap::Args, Clone)]
+struct PrepareArgs {
+    /// Camera directory: stereo/left, stereo/centre, stereo/right, mono_left, mono_right, mono_rear.
+    #[arg(long, default_value = "stereo/left")]
+    camera: String,
+    /// Output width (640; 320 for CPU training).
+    #[arg(long, default_value_t = 640)]
+    width: usize,
+    /// Output height (384; 192 for CPU training).
+    #[arg(long, default_value_t = 384)]
+    height: usize,
+    /// Fraction of rows removed at the bottom (the bonnet).
+    #[arg(long, default_value_t = 0.2)]
+    crop_bottom: f64,
+}
+
+impl PrepareArgs {
+    fn config(&self, demosaic: allday::robotcar_data::Demosaic) -> Result<allday::robotcar_data::PrepareConfig, Box<dyn std::error::Error>> {
+        Ok(allday::robotcar_data::PrepareConfig {
+            camera: allday::robotcar_data::Camera::from_name(&self.camera)?,
+            width: self.width,
+            height: self.height,
+            crop_bottom: self.crop_bottom,
+            demosaic,
+        })
+    }
+}
+
+#[derive(Subcommand)]
+enum RobotcarCommand {
+    /// Demosaic, undistort, crop and resize a traversal's images (resumable, idempotent).
+    Prepare {
+        /// The traversal folder (all chunks extracted into it).
+        #[arg(long)]
+        traversal: PathBuf,
+        /// The SDK's `<model>_distortion_lut.bin` for the camera (checked by length and SHA-256).
+        #[arg(long)]
+        lut: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        image: PrepareArgs,
+        /// Demosaicing: edge-aware (default) or bilinear (the SDK's).
+        #[arg(long, default_value = "edge-aware")]
+        demosaic: String,
+        /// Frames: all, paper-test, or a file of timestamps.
+        #[arg(long, default_value = "all")]
+        frames: String,
+    },
+    /// LiDAR depth ground truth (`lms_front`) for frames of a traversal.
+    GroundTruth {
+        /// The traversal folder.
+        #[arg(long)]
+        traversal: PathBuf,
+        /// Output folder (depth/, depth_full/, overlay/).
+        #[arg(long)]
+        out: PathBuf,
+        /// A prepared folder (from `prepare`), for overlays.
+        #[arg(long)]
+        prepared: Option<PathBuf>,
+        #[command(flatten)]
+        image: PrepareArgs,
+        /// Frames: paper-test (default), all, or a file of timestamps.
+        #[arg(long, default_value = "paper-test")]
+        frames: String,
+        /// Pose source: vo, ins or rtk.
+        #[arg(long, default_value = "vo")]
+        poses: String,
+        /// corrected (default) or sdk (zero-order hold, scan/pose off-by-one, the SDK's bounds).
+        #[arg(long, default_value = "corrected")]
+        mode: String,
+        /// Seconds of scans before the image.
+        #[arg(long, default_value_t = 10.0)]
+        before: f64,
+        /// Seconds of scans after the image.
+        #[arg(long, default_value_t = 10.0)]
+        after: f64,
+    },
+    /// Rebuild the paper's splits from a traversal's metadata and compare with the paper's.
+    Splits {
+        /// The traversal folder (stereo.timestamps, vo/vo.csv, gps/gps.csv; gps/ins.csv if present).
+        #[arg(long)]
+        traversal: PathBuf,
+        /// Where to write the rebuilt split files.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Triplet stride.
+        #[arg(long, default_value_t = 1)]
+        stride: usize,
+    },
+    /// VO gaps and drift against GPS.
+    VoReport {
+        /// The traversal folder.
+        #[arg(long)]
+        traversal: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -264,9 +371,101 @@ fn checkpoint_config(checkpoint: &Path) -> Result<Config, Box<dyn std::error::Er
     Ok(Config::from_toml(&state.config, Some(&checkpoint.join("state.json")))?)
 }
 
+fn frame_selection(frames: &str) -> allday::robotcar::FrameSelection {
+    use allday::robotcar::FrameSelection;
+    match frames {
+        "all" => FrameSelection::All,
+        "paper-test" => FrameSelection::PaperTest,
+        file => FrameSelection::File(PathBuf::from(file)),
+    }
+}
+
+fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> {
+    use allday::robotcar_data::{CameraModel, Demosaic, GroundTruthConfig, Lut, PixelRule, PoseFile, PoseMode, Traversal};
+    match command {
+        RobotcarCommand::Prepare { traversal, lut, out, image, demosaic, frames } => {
+            let demosaic = match demosaic.as_str() {
+                "edge-aware" => Demosaic::EdgeAware,
+                "bilinear" => Demosaic::Bilinear,
+                other => return Err(format!("--demosaic: unknown method `{other}`, expected edge-aware or bilinear").into()),
+            };
+            let config = image.config(demosaic)?;
+            let traversal = Traversal::open(&traversal)?;
+            let model = CameraModel::for_camera(config.camera);
+            let (w, h) = config.camera.image_size();
+            let (lut, check) = Lut::read(&lut, &model.name, w, h)?;
+            eprintln!("distortion table: {check:?}");
+            let wanted = allday::robotcar::select_frames(&traversal, config.camera, &frame_selection(&frames))?;
+            let all = traversal.camera_timestamps(config.camera)?;
+            let entries: Vec<_> = all.into_iter().filter(|e| wanted.binary_search(&e.timestamp).is_ok()).collect();
+            let progress = bar(entries.len() as u64, "preparing");
+            let report = allday::robotcar_data::prepare(&traversal, &lut, &model, &config, Some(&entries), &out, &|p| {
+                progress.set_position(p.done as u64)
+            })?;
+            progress.finish_and_clear();
+            let k = report.intrinsics;
+            eprintln!(
+                "{} written, {} kept, {} missing (chunk not downloaded); fx {:.3} fy {:.3} cx {:.3} cy {:.3}; index {}",
+                report.written,
+                report.kept,
+                report.missing.len(),
+                k.fx,
+                k.fy,
+                k.cx,
+                k.cy,
+                report.index.display()
+            );
+        }
+        RobotcarCommand::GroundTruth { traversal, out, prepared, image, frames, poses, mode, before, after } => {
+            let config = image.config(Demosaic::EdgeAware)?;
+            let traversal = Traversal::open(&traversal)?;
+            let (mode, pixels) = match mode.as_str() {
+                "corrected" => (PoseMode::Corrected, PixelRule::Corrected),
+                "sdk" => (PoseMode::SdkCompat, PixelRule::SdkCompat),
+                other => return Err(format!("--mode: unknown `{other}`, expected corrected or sdk").into()),
+            };
+            if !(before.is_finite() && after.is_finite() && before >= 0.0 && after >= 0.0) {
+                return Err("--before / --after: must be non-negative seconds".into());
+            }
+            let recipe = GroundTruthConfig { before_us: (before * 1e6) as i64, after_us: (after * 1e6) as i64, mode, pixels };
+            let frames = allday::robotcar::select_frames(&traversal, config.camera, &frame_selection(&frames))?;
+            let progress = bar(frames.len() as u64, "ground truth");
+            let summary = allday::robotcar::write_ground_truth(
+                &traversal,
+                config.camera,
+                &frames,
+                PoseFile::from_name(&poses)?,
+                recipe,
+                &config,
+                prepared.as_deref(),
+                &out,
+                |done, _| progress.set_position(done as u64),
+            )?;
+            progress.finish_and_clear();
+            eprintln!(
+                "{} frames, {:.0} pixels with LiDAR on average, {} empty, {} scans left out at VO gaps; {}",
+                summary.frames,
+                summary.mean_valid_pixels,
+                summary.empty_frames,
+                summary.unposed_scans,
+                out.display()
+            );
+        }
+        RobotcarCommand::Splits { traversal, out, stride } => {
+            let report = allday::robotcar::rebuild(&Traversal::open(&traversal)?, stride, out.as_deref())?;
+            println!("{}", report.markdown);
+        }
+        RobotcarCommand::VoReport { traversal } => {
+            println!("{}", allday::robotcar::vo_report(&Traversal::open(&traversal)?)?);
+        }
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let device = candle_core::Device::Cpu;
     match cli.command {
+        Command::Robotcar { command } => robotcar(command)?,
         Command::Quickstart { minutes, dir, frames } => {
             let options = allday::quickstart::QuickstartOptions { dir, minutes, frames, ..Default::default() };
             let mut train_bar = TrainBar::new();

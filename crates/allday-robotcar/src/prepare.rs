@@ -80,9 +80,10 @@ impl PrepareConfig {
     }
 }
 
-/// The intrinsics after preparation: (full resolution cropped, output resolution).
-pub fn prepared_intrinsics(model: &CameraModel, lut: &Lut, config: &PrepareConfig) -> Result<(Intrinsics, Intrinsics)> {
-    let full = model.intrinsics(lut.width, lut.height)?.cropped(0, 0, lut.width, config.kept_rows(lut.height))?;
+/// The intrinsics after preparation of `width x height` raw images: (full resolution
+/// cropped, output resolution).
+pub fn prepared_intrinsics(model: &CameraModel, width: usize, height: usize, config: &PrepareConfig) -> Result<(Intrinsics, Intrinsics)> {
+    let full = model.intrinsics(width, height)?.cropped(0, 0, width, config.kept_rows(height))?;
     let net = full.resized(config.width, config.height)?;
     Ok((full, net))
 }
@@ -136,7 +137,7 @@ pub fn prepare(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PrepareReport> {
     config.check()?;
-    let (full, net) = prepared_intrinsics(model, lut, config)?;
+    let (full, net) = prepared_intrinsics(model, lut.width, lut.height, config)?;
     std::fs::create_dir_all(out.join(config.camera.directory())).map_err(|e| RobotcarError::io(out, e))?;
     let settings_path = out.join("prepare.toml");
     let settings = config.describe(model, &full, &net);

@@ -4,7 +4,9 @@
 //! `data/splits/LICENSE-AllDay-DeMoN`).
 
 use crate::error::{RobotcarError, Result};
+use crate::poses::{GpsFix, InsLog, VisualOdometry};
 use crate::text::{TimestampEntry, parse_timestamp, parse_timestamps};
+use crate::transform::matrix_from_xyzrpy;
 use allday_geometry::{keyframes_by_distance, travelled_distance, triplets};
 use nalgebra::Point3;
 use std::path::Path;
@@ -129,6 +131,74 @@ impl GeographicRule {
     }
 }
 
+/// Per-frame positions for rebuilding splits: `travel` for travelled distance (smooth),
+/// `utm` (northing, easting) for the geographic rule.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FramePositions {
+    /// Position per frame for travelled distance, m.
+    pub travel: Vec<Point3<f64>>,
+    /// (northing, easting) per frame, m.
+    pub utm: Vec<(f64, f64)>,
+}
+
+impl FramePositions {
+    /// The authors' choice: each frame takes the nearest INS sample's northing, easting, down.
+    pub fn from_ins_nearest(frames: &[i64], ins: &InsLog) -> FramePositions {
+        let s = &ins.samples;
+        let nearest = |t: i64| {
+            let i = s.partition_point(|x| x.timestamp < t);
+            let candidates = [i.saturating_sub(1), i.min(s.len() - 1)];
+            let k = candidates.into_iter().min_by_key(|&k| (s[k].timestamp - t).abs()).expect("two candidates");
+            &s[k]
+        };
+        let picked: Vec<_> = frames.iter().map(|&t| nearest(t)).collect();
+        FramePositions {
+            travel: picked.iter().map(|x| Point3::new(x.northing, x.easting, x.down)).collect(),
+            utm: picked.iter().map(|x| (x.northing, x.easting)).collect(),
+        }
+    }
+
+    /// Without `ins.csv`: travelled distance from VO chained over the whole file (as the SDK
+    /// chains it; a frame takes the latest VO sample at or before it) and UTM positions from
+    /// `gps.csv` interpolated linearly at the frame time (clamped at the ends).
+    pub fn from_vo_and_gps(frames: &[i64], vo: &VisualOdometry, gps: &[GpsFix]) -> Result<FramePositions> {
+        if gps.is_empty() {
+            return Err(RobotcarError::invalid("gps", "no GPS fixes"));
+        }
+        let mut times = vec![vo.rows[0].destination];
+        let mut chain = vec![nalgebra::Matrix4::identity()];
+        for row in &vo.rows {
+            let next = chain.last().expect("non-empty") * matrix_from_xyzrpy(&row.motion);
+            times.push(row.source);
+            chain.push(next);
+        }
+        let travel = frames
+            .iter()
+            .map(|&t| {
+                let k = times.partition_point(|&s| s <= t).saturating_sub(1);
+                let m = &chain[k];
+                Point3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)])
+            })
+            .collect();
+        let utm = frames
+            .iter()
+            .map(|&t| {
+                let i = gps.partition_point(|g| g.timestamp <= t);
+                if i == 0 {
+                    (gps[0].northing, gps[0].easting)
+                } else if i == gps.len() {
+                    (gps[i - 1].northing, gps[i - 1].easting)
+                } else {
+                    let (a, b) = (&gps[i - 1], &gps[i]);
+                    let f = (t - a.timestamp) as f64 / (b.timestamp - a.timestamp) as f64;
+                    (a.northing + f * (b.northing - a.northing), a.easting + f * (b.easting - a.easting))
+                }
+            })
+            .collect();
+        Ok(FramePositions { travel, utm })
+    }
+}
+
 /// Splits rebuilt from per-frame positions.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RebuiltSplits {
@@ -142,19 +212,17 @@ pub struct RebuiltSplits {
     pub test_frames: Vec<i64>,
 }
 
-/// Rebuilds the splits of one traversal. `travel[i]` is frame `i`'s position for travelled
-/// distance (smooth: INS or chained VO), `utm[i]` its (northing, easting) for the geographic
-/// rule. Keyframes are `min_keyframe_m` apart (0.5), triplets at `stride`, and test centres
+/// Rebuilds the splits of one traversal from its frames' positions. Keyframes are `min_keyframe_m` apart (0.5), triplets at `stride`, and test centres
 /// are thinned to `test_spacing_m` (2) of travel.
 pub fn rebuild_splits(
     timestamps: &[i64],
-    travel: &[Point3<f64>],
-    utm: &[(f64, f64)],
+    positions: &FramePositions,
     rule: &GeographicRule,
     stride: usize,
     min_keyframe_m: f64,
     test_spacing_m: f64,
 ) -> Result<RebuiltSplits> {
+    let (travel, utm) = (&positions.travel, &positions.utm);
     if travel.len() != timestamps.len() || utm.len() != timestamps.len() {
         return Err(RobotcarError::invalid(
             "positions",
