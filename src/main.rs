@@ -253,6 +253,9 @@ enum RobotcarCommand {
         /// The traversal folder.
         #[arg(long)]
         traversal: PathBuf,
+        /// Also draw the aligned VO and GPS tracks into <PLOT>.svg and <PLOT>.png.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
 }
 
@@ -455,8 +458,8 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
             let report = allday::robotcar::rebuild(&Traversal::open(&traversal)?, stride, out.as_deref())?;
             println!("{}", report.markdown);
         }
-        RobotcarCommand::VoReport { traversal } => {
-            println!("{}", allday::robotcar::vo_report(&Traversal::open(&traversal)?)?);
+        RobotcarCommand::VoReport { traversal, plot } => {
+            println!("{}", allday::robotcar::vo_report(&Traversal::open(&traversal)?, plot.as_deref())?);
         }
     }
     Ok(())

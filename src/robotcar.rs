@@ -168,8 +168,9 @@ pub fn rebuild(traversal: &Traversal, stride: usize, out: Option<&Path>) -> Resu
     })
 }
 
-/// The VO gaps of a traversal and its drift against GPS, as Markdown.
-pub fn vo_report(traversal: &Traversal) -> Result<String> {
+/// The VO gaps of a traversal and its drift against GPS, as Markdown; with `plot`, also
+/// `<plot>.svg` / `.png`: the SDK-chained VO aligned to the GPS track, seen from above.
+pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
     let vo = traversal.vo()?;
     let gaps = vo.gaps();
     let frames = traversal.camera_timestamps(Camera::StereoLeft)?;
@@ -202,6 +203,14 @@ pub fn vo_report(traversal: &Traversal) -> Result<String> {
     }
     if let Some(d) = gaps.first() {
         writeln!(md, "\nFirst gap: line {}, {} µs missing.", d.line, d.missing_us()).expect("String");
+    }
+    if let Some(stem) = plot {
+        allday_eval::plot::plot_trajectories(
+            stem,
+            &format!("{}: VO (SDK chain, aligned) vs GPS", traversal.name()),
+            &[("GPS", &drift.gps_track), ("VO", &drift.sdk_chain_track)],
+        )
+        .map_err(|e| AlldayError::Invalid { arg: "plot", reason: e.to_string() })?;
     }
     Ok(md)
 }

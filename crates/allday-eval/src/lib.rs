@@ -2,10 +2,13 @@
 
 mod error;
 mod metrics;
+pub mod plot;
 mod protocol;
 mod report;
+pub mod trajectory;
 
 pub use error::{EvalError, Result};
 pub use metrics::{DepthErrors, depth_errors, try_depth_errors};
 pub use protocol::{DepthMap, EvalConfig, ImageEvaluation, evaluate_image, median};
 pub use report::{COLUMNS, markdown_table};
+pub use trajectory::{AteSummary, SNIPPET_FRAMES, ate};

@@ -28,6 +28,11 @@ pub struct TrackDrift {
 pub struct DriftReport {
     /// The whole file chained as the SDK does (rows chained across gaps).
     pub sdk_chain: TrackDrift,
+    /// That chain's positions after the alignment, as (easting, northing) relative to the
+    /// first GPS fix compared (for plotting).
+    pub sdk_chain_track: Vec<(f64, f64)>,
+    /// The GPS positions it was compared with, in the same frame.
+    pub gps_track: Vec<(f64, f64)>,
     /// Each gap-free segment, aligned on its own (segments shorter than 50 m are left out).
     pub segments: Vec<TrackDrift>,
 }
@@ -42,8 +47,9 @@ fn gps_at(gps: &[GpsFix], t: i64) -> Option<Vector2<f64>> {
     Some(Vector2::new(a.northing + f * (b.northing - a.northing), a.easting + f * (b.easting - a.easting)))
 }
 
-/// Aligns `track` (VO x, y) to `gps` positions in 2-D and measures the residuals.
-fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<TrackDrift> {
+/// Aligns `track` (VO x, y) to `gps` positions in 2-D and measures the residuals; also
+/// returns the aligned VO and the GPS positions, as (easting, northing) minus the first fix.
+fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<(TrackDrift, Vec<(f64, f64)>, Vec<(f64, f64)>)> {
     let mut pairs = Vec::new();
     let mut length = 0.0;
     for (k, (t, p)) in samples.timestamps.iter().zip(&samples.poses).enumerate() {
@@ -69,15 +75,19 @@ fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<TrackDrift> {
     }
     let theta = s_sin.atan2(s_cos);
     let rot = nalgebra::Rotation2::new(theta);
-    let residuals: Vec<f64> = pairs.iter().map(|(p, g)| (rot * (p - pc) + gc - g).norm()).collect();
-    Some(TrackDrift {
+    let aligned: Vec<Vector2<f64>> = pairs.iter().map(|(p, _)| rot * (p - pc) + gc).collect();
+    let residuals: Vec<f64> = aligned.iter().zip(&pairs).map(|(a, (_, g))| (a - g).norm()).collect();
+    let origin = pairs[0].1;
+    let en = |v: &Vector2<f64>| (v.y - origin.y, v.x - origin.x);
+    let drift = TrackDrift {
         span: (samples.timestamps[0], *samples.timestamps.last().expect("non-empty")),
         length_m: length,
         samples: pairs.len(),
         rmse_m: (residuals.iter().map(|r| r * r).sum::<f64>() / n).sqrt(),
         max_m: residuals.iter().copied().fold(0.0, f64::max),
         end_m: *residuals.last().expect("non-empty"),
-    })
+    };
+    Some((drift, aligned.iter().map(en).collect(), pairs.iter().map(|(_, g)| en(g)).collect()))
 }
 
 /// Chains `vo` (whole file as the SDK, and per gap-free segment) and compares it with `gps`.
@@ -88,8 +98,9 @@ pub fn vo_drift(vo: &VisualOdometry, gps: &[GpsFix]) -> Result<DriftReport> {
         chain.timestamps.push(row.source);
         chain.poses.push(next);
     }
-    let sdk_chain = track_drift(&chain, gps)
+    let (sdk_chain, sdk_chain_track, gps_track) = track_drift(&chain, gps)
         .ok_or_else(|| RobotcarError::invalid("gps", "fewer than 3 VO samples fall within the GPS fixes' time range"))?;
-    let segments = vo.trajectory().segments.iter().filter_map(|s| track_drift(s, gps)).filter(|d| d.length_m >= 50.0).collect();
-    Ok(DriftReport { sdk_chain, segments })
+    let segments =
+        vo.trajectory().segments.iter().filter_map(|s| track_drift(s, gps)).map(|t| t.0).filter(|d| d.length_m >= 50.0).collect();
+    Ok(DriftReport { sdk_chain, sdk_chain_track, gps_track, segments })
 }
