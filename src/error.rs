@@ -26,7 +26,10 @@ pub enum AlldayError {
     Flow(#[from] allday_flow::FlowError),
     /// From the RobotCar reader.
     #[error(transparent)]
-    Robotcar(allday_robotcar::RobotcarError),
+    Robotcar(#[from] allday_robotcar::RobotcarError),
+    /// From the synthetic benchmark.
+    #[error(transparent)]
+    Synth(#[from] allday_synth::SynthError),
     /// From an op.
     #[error(transparent)]
     Ops(#[from] allday_ops::OpsError),

@@ -235,6 +235,64 @@ fn accumulate_heads(
     Ok(())
 }
 
+/// Adds one image's errors under each protocol (images with no valid pixel are left out).
+fn score_image(errors: &mut [Vec<DepthErrors>], truth: &[f32], pred: &[f32], w: usize, h: usize) -> Result<()> {
+    let gt = DepthMap::new(truth, w, h, "truth")?;
+    for (p, (_, protocol)) in protocols().iter().enumerate() {
+        match evaluate_image(gt, DepthMap::new(pred, w, h, "pred")?, protocol) {
+            Ok(e) => errors[p].push(e.errors),
+            Err(allday_eval::EvalError::NoValidPixels { .. }) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok(())
+}
+
+fn condition_result(samples: usize, errors: Vec<Vec<DepthErrors>>, heads: Option<HeadMetrics>) -> ConditionResult {
+    let depth = protocols()
+        .iter()
+        .zip(errors)
+        .filter_map(|((name, _), e)| DepthErrors::mean(&e).map(|m| (name.to_string(), m.into())))
+        .collect();
+    ConditionResult { samples, depth, heads }
+}
+
+/// Evaluates `predictor` on the samples of any dataset with depth truth (prepared RobotCar
+/// with its LiDAR ground truth), reported under `condition`; samples without truth are skipped.
+pub fn evaluate_dataset(
+    predictor: Predictor<'_>,
+    config: &Config,
+    data: &dyn Dataset,
+    condition: &str,
+    device: &Device,
+) -> Result<Evaluation> {
+    let mut errors = vec![Vec::new(); protocols().len()];
+    let mut samples = 0;
+    let indices: Vec<usize> = (0..data.len()).collect();
+    let stream = allday_ops::SeededRng::new(0);
+    for chunk in indices.chunks(config.data.batch_size.max(1)) {
+        let batch = load_batch(data, chunk, &stream, false, false, device)?;
+        let (_, _, h, w) = batch.inputs[0].dims4()?;
+        let depth = match predictor {
+            Predictor::Networks { depth, .. } => Some(predict_depth(depth, &batch.inputs[0], config)?),
+            Predictor::ConstantDepth => None,
+        };
+        for (row, &index) in chunk.iter().enumerate() {
+            let Some(truth) = data.depth_truth(index)? else { continue };
+            samples += 1;
+            let pred = match &depth {
+                Some(d) => plane(d, row)?,
+                None => vec![1.0; w * h],
+            };
+            score_image(&mut errors, &truth, &pred, w, h)?;
+        }
+    }
+    if samples == 0 {
+        return Err(AlldayError::Invalid { arg: "data", reason: "no sample has depth ground truth".into() });
+    }
+    Ok(BTreeMap::from([(condition.to_string(), condition_result(samples, errors, None))]))
+}
+
 /// Evaluates `predictor` on every sample of `data` (a synthetic split), per condition.
 pub fn evaluate_synth(
     predictor: Predictor<'_>,
@@ -264,14 +322,7 @@ pub fn evaluate_synth(
                 Some(d) => plane(d, row)?,
                 None => vec![1.0; w * h],
             };
-            let gt = DepthMap::new(&truths[row].depth, w, h, "truth")?;
-            for (p, (_, protocol)) in protocols.iter().enumerate() {
-                match evaluate_image(gt, DepthMap::new(&pred, w, h, "pred")?, protocol) {
-                    Ok(e) => entry.0[p].push(e.errors),
-                    Err(allday_eval::EvalError::NoValidPixels { .. }) => {}
-                    Err(e) => return Err(e.into()),
-                }
-            }
+            score_image(&mut entry.0, &truths[row].depth, &pred, w, h)?;
         }
         if let (Predictor::Networks { motion, .. }, Some(d), Some(next)) = (predictor, &depth, next) {
             let conditions = chunk
@@ -288,13 +339,8 @@ pub fn evaluate_synth(
     Ok(by_condition
         .into_iter()
         .map(|(condition, (errors, samples))| {
-            let depth = protocols
-                .iter()
-                .zip(errors)
-                .filter_map(|((name, _), e)| DepthErrors::mean(&e).map(|m| (name.to_string(), m.into())))
-                .collect();
             let h = networks.then(|| heads.remove(&condition).unwrap_or_default().finish());
-            (condition, ConditionResult { samples, depth, heads: h })
+            (condition, condition_result(samples, errors, h))
         })
         .collect())
 }

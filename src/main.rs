@@ -436,6 +436,8 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
             let summary = allday::robotcar::write_ground_truth(
                 &traversal,
                 config.camera,
+                &CameraModel::for_camera(config.camera),
+                config.camera.image_size(),
                 &frames,
                 PoseFile::from_name(&poses)?,
                 recipe,
@@ -540,12 +542,25 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 "val" => allday::data::SynthSplit::Val,
                 other => return Err(format!("`--split`: expected test or val, got {other:?}").into()),
             };
-            use allday::evaluate::{Predictor, evaluate_synth, markdown};
-            let model = allday::study::evaluate_checkpoint(&c, Some(&checkpoint), &c.data.path, which, &device)?;
+            use allday::evaluate::{Predictor, evaluate_dataset, evaluate_synth, markdown};
             let offsets = allday::session::offsets(&c);
-            let dataset =
-                allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
-            let constant = evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?;
+            let (model, constant) = if c.data.source == allday::config::DataSource::Robotcar {
+                // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth.
+                let split = if which == allday::data::SynthSplit::Test { allday::session::Split::Test } else { allday::session::Split::Val };
+                let dataset = allday::data::RobotcarDataset::open(&c.data.path, split, 1, &offsets, c.data.width, c.data.height)?;
+                let trainer = allday::train::Trainer::new(&c, &device)?;
+                allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
+                let networks = Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion };
+                (
+                    evaluate_dataset(networks, &c, &dataset, "robotcar", &device)?,
+                    evaluate_dataset(Predictor::ConstantDepth, &c, &dataset, "robotcar", &device)?,
+                )
+            } else {
+                let model = allday::study::evaluate_checkpoint(&c, Some(&checkpoint), &c.data.path, which, &device)?;
+                let dataset =
+                    allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
+                (model, evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?)
+            };
             let md = format!(
                 "# Evaluation of {}\n\nSplit `{split}` of {}.\n\n{}",
                 checkpoint.display(),

@@ -13,12 +13,6 @@ use allday_robotcar::{PoseFile, RobotcarError, Traversal};
 use std::fmt::Write as _;
 use std::path::Path;
 
-impl From<RobotcarError> for AlldayError {
-    fn from(e: RobotcarError) -> Self {
-        AlldayError::Robotcar(e)
-    }
-}
-
 /// Which frames to process.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum FrameSelection {
@@ -67,12 +61,15 @@ pub struct GroundTruthSummary {
     pub unposed_scans: usize,
 }
 
-/// Writes LiDAR ground truth for `frames` into `out` (see `GroundTruthWriter`); `prepared`
-/// is a prepared folder whose images get overlays.
+/// Writes LiDAR ground truth for `frames` into `out` (see `GroundTruthWriter`) for `camera`
+/// with `model` (`CameraModel::for_camera` for the dataset) and raw images of `raw_size`;
+/// `prepared` is a prepared folder whose images get overlays.
 #[allow(clippy::too_many_arguments)]
 pub fn write_ground_truth(
     traversal: &Traversal,
     camera: Camera,
+    model: &CameraModel,
+    raw_size: (usize, usize),
     frames: &[i64],
     poses: PoseFile,
     recipe: GroundTruthConfig,
@@ -81,10 +78,10 @@ pub fn write_ground_truth(
     out: &Path,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<GroundTruthSummary> {
-    let model = CameraModel::for_camera(camera);
-    let (w, h) = camera.image_size();
-    let (full, network) = prepared_intrinsics(&model, w, h, prepare)?;
-    let accumulator = LidarAccumulator::new(camera, traversal.lidar_timestamps("lms_front")?, traversal.pose_source(poses)?, recipe)?;
+    let (full, network) = prepared_intrinsics(model, raw_size.0, raw_size.1, prepare)?;
+    let e_cam = allday_robotcar::extrinsics(camera.extrinsics_name())?;
+    let accumulator =
+        LidarAccumulator::with_model(model, &e_cam, traversal.lidar_timestamps("lms_front")?, traversal.pose_source(poses)?, recipe)?;
     let writer = GroundTruthWriter { out: out.to_path_buf(), images: prepared.map(|p| p.join(camera.directory())) };
     let mut summary = GroundTruthSummary::default();
     let mut valid = 0usize;
@@ -213,4 +210,39 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
         .map_err(|e| AlldayError::Invalid { arg: "plot", reason: e.to_string() })?;
     }
     Ok(md)
+}
+
+/// A synthetic drive from `allday-synth` as a recording in the RobotCar layout (stereo/left
+/// GBRG mosaics, VO, GPS, `lms_front`), for trying the whole pipeline without the dataset;
+/// with the camera model to prepare it with (synthetic intrinsics, stereo/left's axes; its
+/// images are already undistorted, so the identity table applies).
+pub fn synthetic_layout(seq: &allday_synth::Sequence) -> Result<(allday_robotcar::write::RecordingLayout, CameraModel)> {
+    use allday_robotcar::write::{RecordedFrame, RecordingLayout};
+    let rec = seq.record()?;
+    let frames = rec
+        .frames
+        .iter()
+        .map(|f| RecordedFrame {
+            timestamp: f.timestamp_us as i64,
+            world_from_vehicle: f.world_from_camera * rec.camera_from_vehicle,
+            rgb: f.image.data.iter().flat_map(|p| p.map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8)).collect(),
+        })
+        .collect();
+    let scans = rec
+        .lidar
+        .iter()
+        .map(|s| (s.timestamp_us as i64, allday_robotcar::LmsScan { points: s.points.clone(), reflectance: s.reflectance.clone() }))
+        .collect();
+    let k = rec.intrinsics;
+    let model = CameraModel { name: "synthetic".into(), fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, ..CameraModel::for_camera(Camera::StereoLeft) };
+    let layout = RecordingLayout {
+        camera: Camera::StereoLeft,
+        width: k.width,
+        height: k.height,
+        frames,
+        gps: rec.gps.iter().map(|g| (g.timestamp_us as i64, g.position)).collect(),
+        scans,
+        utm_origin: [5735000.0, 620000.0, 60.0],
+    };
+    Ok((layout, model))
 }

@@ -4,7 +4,7 @@
 use crate::config::{Config, DataSource};
 use crate::data::{Dataset, FolderDataset, SynthDataset, SynthSplit};
 use crate::denoised::{DenoisedLossImages, cache_denoised, denoiser_for};
-use crate::error::{AlldayError, Result};
+use crate::error::Result;
 use crate::run::{Event, RunData, Summary, train};
 use candle_core::Device;
 use std::sync::atomic::AtomicBool;
@@ -44,12 +44,10 @@ pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
             let stride = if split == Split::Train { d.stride } else { 1 };
             Ok(Box::new(FolderDataset::open(&d.path, split, stride, &offsets, d.width, d.height)?))
         }
-        DataSource::Robotcar => Err(AlldayError::Invalid {
-            arg: "data.source",
-            reason: "prepared RobotCar data needs the allday-robotcar crate, which is not built yet; \
-                     prepare the frames into the folder format (docs/data-formats.md) meanwhile"
-                .into(),
-        }),
+        DataSource::Robotcar => {
+            let stride = if split == Split::Train { d.stride } else { 1 };
+            Ok(Box::new(crate::data::RobotcarDataset::open(&d.path, split, stride, &offsets, d.width, d.height)?))
+        }
     }
 }
 

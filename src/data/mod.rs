@@ -5,11 +5,13 @@
 mod augment;
 mod folder;
 mod loader;
+mod robotcar;
 mod synth;
 
 pub use augment::{Augmentation, ColorJitter};
 pub use folder::{FolderDataset, read_intrinsics_file};
 pub use loader::{TensorBatch, load_batch, stack_frames};
+pub use robotcar::RobotcarDataset;
 pub use synth::{SynthDataset, SynthSplit, SynthTruth};
 
 use allday_geometry::Intrinsics;

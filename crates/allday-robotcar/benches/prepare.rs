@@ -1,1 +1,147 @@
-fn main() {}
+//! Preparation throughput (decode + demosaic + undistort + crop + resize of full 1280x960
+//! Bayer PNGs) and LiDAR ground-truth frames per second, on a synthetic recording in the
+//! RobotCar layout. `benches/python/robotcar_prepare.py` (repository root) runs the same
+//! steps with numpy, scipy and colour-demosaicing on the same folder.
+//!
+//! The recording is made on first use in `$ALLDAY_ROBOTCAR_BENCH_DIR` (default
+//! `target/robotcar-bench`): a 20 s drive from `allday-synth` rendered at 320x240 and
+//! upsampled to 1280x960, a barrel-distortion LUT, VO, GPS and 1000 `lms_front` scans.
+
+use allday_robotcar::calibration::{Camera, CameraModel};
+use allday_robotcar::ground_truth::ground_truth;
+use allday_robotcar::image::BayerImage;
+use allday_robotcar::lidar::{GroundTruthConfig, LidarAccumulator, LmsScan, PoseSource};
+use allday_robotcar::prepare::{PrepareConfig, prepare_image, prepared_intrinsics};
+use allday_robotcar::write::{RecordedFrame, RecordingLayout};
+use allday_robotcar::{Lut, Traversal};
+use allday_synth::{Sequence, SynthConfig};
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Matrix4;
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+const W: usize = 1280;
+const H: usize = 960;
+
+fn bench_dir() -> PathBuf {
+    std::env::var_os("ALLDAY_ROBOTCAR_BENCH_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/robotcar-bench"))
+}
+
+/// The synthetic camera at 1280x960 as a RobotCar model.
+fn model(seq: &Sequence) -> CameraModel {
+    let k = seq.intrinsics();
+    CameraModel { name: "synthetic".into(), fx: 4.0 * k.fx, fy: 4.0 * k.fy, cx: 4.0 * (k.cx + 0.5) - 0.5, cy: 4.0 * (k.cy + 0.5) - 0.5, ..CameraModel::for_camera(Camera::StereoLeft) }
+}
+
+fn sequence() -> Sequence {
+    let mut c = SynthConfig { width: 320, height: 240, frames: 320, seed: 5, ..Default::default() };
+    c.motion_blur.enabled = false;
+    Sequence::new(&c).unwrap()
+}
+
+/// Barrel distortion about the centre: the LUT gives, per undistorted pixel, where to sample the raw image.
+fn lut_bytes() -> Vec<u8> {
+    let (cx, cy, r2max) = (639.5, 479.5, 639.5f64.powi(2) + 479.5f64.powi(2));
+    let mut u = Vec::with_capacity(W * H);
+    let mut v = Vec::with_capacity(W * H);
+    for y in 0..H {
+        for x in 0..W {
+            let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+            let s = 1.0 - 0.08 * (dx * dx + dy * dy) / r2max;
+            u.push(cx + dx * s);
+            v.push(cy + dy * s);
+        }
+    }
+    u.iter().chain(&v).flat_map(|f| f.to_le_bytes()).collect()
+}
+
+fn make_recording(dir: &Path) {
+    let seq = sequence();
+    let rec = seq.record().unwrap();
+    let frames = rec
+        .frames
+        .iter()
+        .map(|f| {
+            let mut rgb = vec![0u8; 3 * W * H];
+            for y in 0..H {
+                for x in 0..W {
+                    let p = f.image.at(x / 4, y / 4);
+                    for c in 0..3 {
+                        rgb[3 * (y * W + x) + c] = (p[c] * 255.0).round().clamp(0.0, 255.0) as u8;
+                    }
+                }
+            }
+            RecordedFrame { timestamp: f.timestamp_us as i64, world_from_vehicle: f.world_from_camera * rec.camera_from_vehicle, rgb }
+        })
+        .collect();
+    let layout = RecordingLayout {
+        camera: Camera::StereoLeft,
+        width: W,
+        height: H,
+        frames,
+        gps: rec.gps.iter().map(|g| (g.timestamp_us as i64, g.position)).collect(),
+        scans: rec.lidar.iter().map(|s| (s.timestamp_us as i64, LmsScan { points: s.points.clone(), reflectance: s.reflectance.clone() })).collect(),
+        utm_origin: [5735000.0, 620000.0, 60.0],
+    };
+    layout.write(&dir.join("traversal")).unwrap();
+    std::fs::write(dir.join("synthetic_distortion_lut.bin"), lut_bytes()).unwrap();
+    let m = model(&seq);
+    std::fs::write(dir.join("model.txt"), format!("{} {} {} {}\n", m.fx, m.fy, m.cx, m.cy)).unwrap();
+}
+
+fn setup() -> (Traversal, Lut, CameraModel, PathBuf) {
+    let dir = bench_dir();
+    if !dir.join("model.txt").exists() {
+        std::fs::create_dir_all(&dir).unwrap();
+        make_recording(&dir);
+    }
+    let (lut, _) = Lut::read(&dir.join("synthetic_distortion_lut.bin"), "synthetic", W, H).unwrap();
+    let k: Vec<f64> = std::fs::read_to_string(dir.join("model.txt")).unwrap().split_whitespace().map(|v| v.parse().unwrap()).collect();
+    let model = CameraModel { name: "synthetic".into(), fx: k[0], fy: k[1], cx: k[2], cy: k[3], ..CameraModel::for_camera(Camera::StereoLeft) };
+    (Traversal::open(&dir.join("traversal")).unwrap(), lut, model, dir)
+}
+
+fn bench(c: &mut Criterion) {
+    let (traversal, lut, model, dir) = setup();
+    eprintln!("bench recording: {}", dir.display());
+    let frames = traversal.camera_timestamps(Camera::StereoLeft).unwrap();
+    let mut group = c.benchmark_group("robotcar");
+    group.sample_size(20).measurement_time(Duration::from_secs(8));
+    for (w, h) in [(640usize, 384usize), (320, 192)] {
+        let config = PrepareConfig { width: w, height: h, ..Default::default() };
+        let mut i = 0;
+        group.bench_function(format!("prepare_1280x960_to_{w}x{h}"), |b| {
+            b.iter(|| {
+                let path = traversal.image_path(Camera::StereoLeft, frames[i % frames.len()].timestamp);
+                i += 1;
+                let raw = BayerImage::read_png(&path).unwrap();
+                black_box(prepare_image(&raw, &lut, &config).unwrap())
+            })
+        });
+    }
+    // LiDAR ground truth: +/-10 s of scans, both resolutions, frames from the middle of the drive.
+    let config = PrepareConfig::default();
+    let (full, net) = prepared_intrinsics(&model, W, H, &config).unwrap();
+    let scans = traversal.lidar_timestamps("lms_front").unwrap();
+    let acc = LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::vo(traversal.vo().unwrap()), GroundTruthConfig::default()).unwrap();
+    let test: Vec<i64> = frames[100..164].iter().map(|e| e.timestamp).collect();
+    group.sample_size(10);
+    group.bench_function("lidar_ground_truth_64_frames", |b| {
+        b.iter(|| {
+            let mut pixels = 0;
+            ground_truth(&traversal, &acc, &test, &net, &full, |gt| {
+                pixels += gt.network.valid_pixels();
+                Ok(())
+            })
+            .unwrap();
+            black_box(pixels)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

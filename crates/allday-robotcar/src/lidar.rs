@@ -145,12 +145,76 @@ pub struct GroundTruthConfig {
     pub mode: PoseMode,
     /// Projection bounds and pixel rounding.
     pub pixels: PixelRule,
+    /// Optional removal of returns seen through gaps in nearer surfaces (off by default:
+    /// the SDK and the paper's lineage keep every nearest return).
+    pub occlusion: Option<OcclusionFilter>,
+}
+
+/// Drops a return when a return within `radius` pixels (full resolution) is nearer by more
+/// than `tolerance` (relative): accumulated scans see surfaces, such as a wall behind a tree,
+/// that the camera does not, and their points show through the gaps between the nearer
+/// surface's points. The radius scales with the image width (`radius * width / 1280`, at
+/// least 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OcclusionFilter {
+    /// Window half-size in pixels of a 1280-pixel-wide image.
+    pub radius: usize,
+    /// Relative depth margin.
+    pub tolerance: f32,
+}
+
+impl Default for OcclusionFilter {
+    fn default() -> Self {
+        OcclusionFilter { radius: 8, tolerance: 0.1 }
+    }
+}
+
+impl OcclusionFilter {
+    /// Applies the filter to a depth map.
+    pub fn apply(&self, depth: &mut SparseDepth) {
+        let (w, h) = (depth.width, depth.height);
+        let r = ((self.radius * w) as f64 / 1280.0).round().max(1.0) as usize;
+        // Separable window minimum (0 = no return is ignored).
+        let near = |a: f32, b: f32| if a <= 0.0 { b } else if b <= 0.0 { a } else { a.min(b) };
+        let mut rows = vec![0.0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut m = 0.0;
+                for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                    m = near(m, depth.data[y * w + xx]);
+                }
+                rows[y * w + x] = m;
+            }
+        }
+        let original = depth.data.clone();
+        for y in 0..h {
+            for x in 0..w {
+                let d = original[y * w + x];
+                if d <= 0.0 {
+                    continue;
+                }
+                let mut m = 0.0;
+                for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                    m = near(m, rows[yy * w + x]);
+                }
+                if d > m * (1.0 + self.tolerance) {
+                    depth.data[y * w + x] = 0.0;
+                }
+            }
+        }
+    }
 }
 
 impl Default for GroundTruthConfig {
     /// The SDK script's +/-10 s window, corrected poses and pixels.
     fn default() -> Self {
-        GroundTruthConfig { before_us: 10_000_000, after_us: 10_000_000, mode: PoseMode::Corrected, pixels: PixelRule::Corrected }
+        GroundTruthConfig {
+            before_us: 10_000_000,
+            after_us: 10_000_000,
+            mode: PoseMode::Corrected,
+            pixels: PixelRule::Corrected,
+            occlusion: None,
+        }
     }
 }
 
@@ -179,44 +243,52 @@ impl SparseDepth {
         self.data.iter().filter(|&&d| d > 0.0).count()
     }
 
+    /// The pixel (column, row) a point lands on, and its depth, under `rule`.
+    pub fn pixel_of(p: &[f64; 3], k: &Intrinsics, rule: PixelRule) -> Option<(usize, usize, f32)> {
+        let (w, h) = (k.width as f64, k.height as f64);
+        let z = p[2];
+        let in_front = match rule {
+            PixelRule::SdkCompat => z >= 0.0,
+            PixelRule::Corrected => z > 0.0,
+        };
+        if !in_front {
+            return None;
+        }
+        let u = k.fx * p[0] / z + k.cx;
+        let v = k.fy * p[1] / z + k.cy;
+        let (c, r) = match rule {
+            PixelRule::SdkCompat => {
+                if !(u >= 0.5 && u <= w && v >= 0.5 && v <= h) {
+                    return None;
+                }
+                // numpy rounds half to even; the `- 1` makes the SDK's 1-based test a 0-based
+                // index. u = 0.5 rounds to 0, index -1, which numpy would wrap to the last
+                // column: such points are dropped here.
+                let (c, r) = (u.round_ties_even() as usize, v.round_ties_even() as usize);
+                if c == 0 || r == 0 {
+                    return None;
+                }
+                (c - 1, r - 1)
+            }
+            PixelRule::Corrected => {
+                if !(u >= -0.5 && u < w - 0.5 && v >= -0.5 && v < h - 0.5) {
+                    return None;
+                }
+                ((u + 0.5).floor() as usize, (v + 0.5).floor() as usize)
+            }
+        };
+        Some((c, r, z as f32))
+    }
+
     /// Rasterises image-frame points with `intrinsics`, keeping the nearest per pixel.
     pub fn rasterise(points: &[[f64; 3]], k: &Intrinsics, rule: PixelRule) -> SparseDepth {
         let (w, h) = (k.width, k.height);
         let mut data = vec![f32::INFINITY; w * h];
         for p in points {
-            let z = p[2];
-            let in_front = match rule {
-                PixelRule::SdkCompat => z >= 0.0,
-                PixelRule::Corrected => z > 0.0,
-            };
-            if !in_front {
-                continue;
+            if let Some((c, r, z)) = SparseDepth::pixel_of(p, k, rule) {
+                let cell = &mut data[r * w + c];
+                *cell = cell.min(z);
             }
-            let u = k.fx * p[0] / z + k.cx;
-            let v = k.fy * p[1] / z + k.cy;
-            let pixel = match rule {
-                PixelRule::SdkCompat => {
-                    if !(u >= 0.5 && u <= w as f64 && v >= 0.5 && v <= h as f64) {
-                        continue;
-                    }
-                    // numpy rounds half to even; the `- 1` makes the SDK's 1-based test a 0-based
-                    // index. u = 0.5 rounds to 0, index -1, which numpy would wrap to the last
-                    // column: such points are dropped here.
-                    let (c, r) = (u.round_ties_even() as usize, v.round_ties_even() as usize);
-                    if c == 0 || r == 0 {
-                        continue;
-                    }
-                    (c - 1, r - 1)
-                }
-                PixelRule::Corrected => {
-                    if !(u >= -0.5 && u < w as f64 - 0.5 && v >= -0.5 && v < h as f64 - 0.5) {
-                        continue;
-                    }
-                    ((u + 0.5).floor() as usize, (v + 0.5).floor() as usize)
-                }
-            };
-            let cell = &mut data[pixel.1 * w + pixel.0];
-            *cell = cell.min(z as f32);
         }
         for d in &mut data {
             if !d.is_finite() {
@@ -224,6 +296,15 @@ impl SparseDepth {
             }
         }
         SparseDepth { width: w, height: h, data }
+    }
+
+    /// Whether `p` lands on a pixel of this map (made with `k` and `rule`) that holds a return
+    /// no nearer than `1 / (1 + tolerance)` of `p`'s depth.
+    pub fn keeps(&self, p: &[f64; 3], k: &Intrinsics, rule: PixelRule, tolerance: f32) -> bool {
+        SparseDepth::pixel_of(p, k, rule).is_some_and(|(c, r, z)| {
+            let d = self.data[r * self.width + c];
+            d > 0.0 && z <= d * (1.0 + tolerance)
+        })
     }
 
     /// Writes the depths as `.npy` (f32 metres, shape [H, W], 0 = none).
@@ -259,28 +340,18 @@ impl SparseDepth {
         Ok(SparseDepth { width: w, height: h, data })
     }
 
-    /// An overlay for checking: the image darkened, each return drawn as a 3x3 dot coloured
-    /// by inverse depth (turbo: near red, far blue). `rgb` is 8-bit RGB of the same size.
+    /// An overlay for checking: the image darkened, each return drawn on its pixel coloured
+    /// by depth on a log scale (turbo: 2 m red ... 60 m blue). `rgb` is 8-bit RGB of the same size.
     pub fn overlay(&self, rgb: &[u8]) -> Result<Vec<u8>> {
         if rgb.len() != 3 * self.width * self.height {
             return Err(RobotcarError::invalid("rgb", format!("{} values for a {}x{} depth map", rgb.len(), self.width, self.height)));
         }
         let mut out: Vec<u8> = rgb.iter().map(|&v| v / 2).collect();
-        let (w, h) = (self.width as isize, self.height as isize);
-        for y in 0..h {
-            for x in 0..w {
-                let d = self.data[(y * w + x) as usize];
-                if d <= 0.0 {
-                    continue;
-                }
-                let c = colorous::TURBO.eval_continuous((2.0 / d as f64).clamp(0.0, 1.0) * 0.9 + 0.05);
-                for (dy, dx) in (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (dy, dx))) {
-                    let (xx, yy) = (x + dx, y + dy);
-                    if xx >= 0 && yy >= 0 && xx < w && yy < h {
-                        let i = 3 * (yy * w + xx) as usize;
-                        out[i..i + 3].copy_from_slice(&[c.r, c.g, c.b]);
-                    }
-                }
+        for (i, &d) in self.data.iter().enumerate() {
+            if d > 0.0 {
+                let t = 1.0 - ((d as f64 / 2.0).ln() / 30f64.ln()).clamp(0.0, 1.0);
+                let c = colorous::TURBO.eval_continuous(0.1 + 0.85 * t);
+                out[3 * i..3 * i + 3].copy_from_slice(&[c.r, c.g, c.b]);
             }
         }
         Ok(out)
@@ -436,6 +507,17 @@ mod tests {
         let acc = LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::vo(vo_test_file()), corrected).unwrap();
         let (points, _) = acc.points(2000, load).unwrap();
         assert!((points[0][0] - 1.87218).abs() < 1e-5 && (points[1][0] - 2.839782).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_occlusion_filter_drops_returns_behind_nearer_ones() {
+        let mut d = SparseDepth { width: 5, height: 1, data: vec![10.0, 0.0, 30.0, 0.0, 10.5] };
+        OcclusionFilter { radius: 256, tolerance: 0.1 }.apply(&mut d);
+        // A radius of 256 at width 5 is 1 pixel: the 30 m return sees only gaps and survives ...
+        assert_eq!(d.data, vec![10.0, 0.0, 30.0, 0.0, 10.5]);
+        OcclusionFilter { radius: 512, tolerance: 0.1 }.apply(&mut d);
+        // ... within 2 pixels of 10 m it does not; 10.5 is within 10 % of 10.
+        assert_eq!(d.data, vec![10.0, 0.0, 0.0, 0.0, 10.5]);
     }
 
     #[test]

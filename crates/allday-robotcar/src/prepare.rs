@@ -52,10 +52,10 @@ impl PrepareConfig {
     }
 
     /// The settings file's text: what makes two runs' outputs the same.
-    fn describe(&self, model: &CameraModel, full: &Intrinsics, net: &Intrinsics) -> String {
+    fn describe(&self, traversal: &str, model: &CameraModel, full: &Intrinsics, net: &Intrinsics) -> String {
         format!(
             "# allday-robotcar prepare settings; a run with other settings needs another output folder\n\
-             camera = \"{}\"\nmodel = \"{}\"\nwidth = {}\nheight = {}\ncrop_bottom = {}\ndemosaic = \"{:?}\"\n\
+             traversal = \"{traversal}\"\ncamera = \"{}\"\nmodel = \"{}\"\nwidth = {}\nheight = {}\ncrop_bottom = {}\ndemosaic = \"{:?}\"\n\
              # intrinsics of the written images (pixels, centres at integers)\n\
              fx = {:.9}\nfy = {:.9}\ncx = {:.9}\ncy = {:.9}\n\
              # intrinsics of the undistorted, cropped full-resolution image ({}x{})\n\
@@ -140,7 +140,7 @@ pub fn prepare(
     let (full, net) = prepared_intrinsics(model, lut.width, lut.height, config)?;
     std::fs::create_dir_all(out.join(config.camera.directory())).map_err(|e| RobotcarError::io(out, e))?;
     let settings_path = out.join("prepare.toml");
-    let settings = config.describe(model, &full, &net);
+    let settings = config.describe(&traversal.name(), model, &full, &net);
     match std::fs::read_to_string(&settings_path) {
         Ok(existing) if existing != settings => {
             return Err(RobotcarError::parse(
