@@ -235,6 +235,9 @@ enum RobotcarCommand {
         /// Seconds of scans after the image.
         #[arg(long, default_value_t = 10.0)]
         after: f64,
+        /// Drop returns seen through gaps in nearer surfaces (8 px window at 1280 wide, 10 %).
+        #[arg(long)]
+        occlusion_filter: bool,
     },
     /// Rebuild the paper's splits from a traversal's metadata and compare with the paper's.
     Splits {
@@ -419,7 +422,7 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
                 report.index.display()
             );
         }
-        RobotcarCommand::GroundTruth { traversal, out, prepared, image, frames, poses, mode, before, after } => {
+        RobotcarCommand::GroundTruth { traversal, out, prepared, image, frames, poses, mode, before, after, occlusion_filter } => {
             let config = image.config(Demosaic::EdgeAware)?;
             let traversal = Traversal::open(&traversal)?;
             let (mode, pixels) = match mode.as_str() {
@@ -430,7 +433,13 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
             if !(before.is_finite() && after.is_finite() && before >= 0.0 && after >= 0.0) {
                 return Err("--before / --after: must be non-negative seconds".into());
             }
-            let recipe = GroundTruthConfig { before_us: (before * 1e6) as i64, after_us: (after * 1e6) as i64, mode, pixels };
+            let recipe = GroundTruthConfig {
+                before_us: (before * 1e6) as i64,
+                after_us: (after * 1e6) as i64,
+                mode,
+                pixels,
+                occlusion: occlusion_filter.then(allday::robotcar_data::lidar::OcclusionFilter::default),
+            };
             let frames = allday::robotcar::select_frames(&traversal, config.camera, &frame_selection(&frames))?;
             let progress = bar(frames.len() as u64, "ground truth");
             let summary = allday::robotcar::write_ground_truth(

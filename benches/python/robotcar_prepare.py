@@ -1,4 +1,4 @@
-"""The yardstick for `cargo bench -p allday-robotcar --bench prepare`: the same preparation
+"""The yardstick for `cargo bench --bench robotcar_prepare`: the same preparation
 and LiDAR ground-truth steps written straightforwardly with numpy, scipy, Pillow and
 colour-demosaicing (the libraries the RobotCar SDK's own Python uses), on the same
 synthetic recording.

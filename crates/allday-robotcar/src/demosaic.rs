@@ -130,21 +130,38 @@ pub fn demosaic_bilinear(raw: &BayerImage, pattern: BayerPattern) -> Result<RgbF
 pub fn demosaic_edge_aware(raw: &BayerImage, pattern: BayerPattern) -> Result<RgbF32> {
     check(raw)?;
     let (w, h) = (raw.width, raw.height);
-    let at = |x: isize, y: isize| raw.data[mirror(y, h) * w + mirror(x, w)] as f32;
-    // Pass 1: full green plane.
-    let mut green = vec![0.0f32; w * h];
-    green.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let yi = y as isize;
-        for (x, g) in row.iter_mut().enumerate() {
-            let xi = x as isize;
-            let c = at(xi, yi);
-            if pattern.colour(x, y) == 1 {
+    // Work on copies padded by 2 mirrored samples, so that the loops need no border cases;
+    // whole-sample mirroring keeps the colour of every padded sample that of its position.
+    const P: usize = 2;
+    let pw = w + 2 * P;
+    let xs: Vec<usize> = (0..pw as isize).map(|x| mirror(x - P as isize, w)).collect();
+    let mut padded = vec![0.0f32; pw * (h + 2 * P)];
+    padded.par_chunks_mut(pw).enumerate().for_each(|(py, row)| {
+        let src = &raw.data[mirror(py as isize - P as isize, h) * w..][..w];
+        for (o, &x) in row.iter_mut().zip(&xs) {
+            *o = src[x] as f32;
+        }
+    });
+    // Colour of (x, y) by parity, and the parity class of green sites with red/blue left-right.
+    let colour = [[pattern.colour(0, 0), pattern.colour(1, 0)], [pattern.colour(0, 1), pattern.colour(1, 1)]];
+    // Pass 1: full green plane (padded the same way).
+    let mut green = vec![0.0f32; pw * (h + 2 * P)];
+    green.par_chunks_mut(pw).enumerate().for_each(|(py, row)| {
+        let y = mirror(py as isize - P as isize, h);
+        let yy = y + P;
+        let r = |dy: isize| &padded[(yy as isize + dy) as usize * pw..][..pw];
+        let (m2, m1, c0, p1, p2) = (r(-2), r(-1), r(0), r(1), r(2));
+        for (px, g) in row.iter_mut().enumerate() {
+            let x = xs[px];
+            let i = x + P;
+            let c = c0[i];
+            if colour[y & 1][x & 1] == 1 {
                 *g = c;
                 continue;
             }
-            let (gl, gr, gu, gd) = (at(xi - 1, yi), at(xi + 1, yi), at(xi, yi - 1), at(xi, yi + 1));
-            let lap_h = 2.0 * c - at(xi - 2, yi) - at(xi + 2, yi);
-            let lap_v = 2.0 * c - at(xi, yi - 2) - at(xi, yi + 2);
+            let (gl, gr, gu, gd) = (c0[i - 1], c0[i + 1], m1[i], p1[i]);
+            let lap_h = 2.0 * c - c0[i - 2] - c0[i + 2];
+            let lap_v = 2.0 * c - m2[i] - p2[i];
             let grad_h = (gl - gr).abs() + lap_h.abs();
             let grad_v = (gu - gd).abs() + lap_v.abs();
             let est_h = 0.5 * (gl + gr) + 0.25 * lap_h;
@@ -158,32 +175,30 @@ pub fn demosaic_edge_aware(raw: &BayerImage, pattern: BayerPattern) -> Result<Rg
             };
         }
     });
-    let g_at = |x: isize, y: isize| green[mirror(y, h) * w + mirror(x, w)];
-    // Pass 2: red and blue as colour differences to green.
+    // Pass 2: red and blue as colour differences to green, from the plane raw - green
+    // (0 at green sites, R - G at red ones, B - G at blue ones).
+    let diff: Vec<f32> = padded.iter().zip(&green).map(|(r, g)| r - g).collect();
     let mut out = RgbF32::zeros(w, h);
     out.data.par_chunks_mut(3 * w).enumerate().for_each(|(y, row)| {
-        let yi = y as isize;
+        let k = (y + P) * pw;
+        let (du, dc, dd) = (&diff[k - pw..k], &diff[k..k + pw], &diff[k + pw..k + 2 * pw]);
+        let (gc, rc) = (&green[k..k + pw], &padded[k..k + pw]);
         for x in 0..w {
-            let xi = x as isize;
-            let own = pattern.colour(x, y);
-            let g = g_at(xi, yi);
-            let diff = |dx: isize, dy: isize| at(xi + dx, yi + dy) - g_at(xi + dx, yi + dy);
-            let mut rgb = [0.0f32; 3];
-            rgb[1] = g;
-            for c in [0usize, 2] {
-                rgb[c] = if own == c {
-                    at(xi, yi)
-                } else if own == 1 {
-                    // Green site: the colour sits either left/right or above/below.
-                    if pattern.colour(mirror(xi + 1, w), y) == c {
-                        g + 0.5 * (diff(-1, 0) + diff(1, 0))
-                    } else {
-                        g + 0.5 * (diff(0, -1) + diff(0, 1))
-                    }
-                } else {
-                    // The other colour's site: the colour sits on the four diagonals.
-                    g + 0.25 * (diff(-1, -1) + diff(1, -1) + diff(-1, 1) + diff(1, 1))
-                };
+            let i = x + P;
+            let g = gc[i];
+            let mut rgb = [g; 3];
+            match colour[y & 1][x & 1] {
+                1 => {
+                    // Green site: one colour sits left/right, the other above/below.
+                    let across = colour[y & 1][(x + 1) & 1];
+                    rgb[across] = g + 0.5 * (dc[i - 1] + dc[i + 1]);
+                    rgb[2 - across] = g + 0.5 * (du[i] + dd[i]);
+                }
+                own => {
+                    // Red or blue site: the other colour sits on the four diagonals.
+                    rgb[own] = rc[i];
+                    rgb[2 - own] = g + 0.25 * (du[i - 1] + du[i + 1] + dd[i - 1] + dd[i + 1]);
+                }
             }
             for c in 0..3 {
                 row[3 * x + c] = rgb[c].clamp(0.0, 255.0);

@@ -1,20 +1,20 @@
 //! Preparation throughput (decode + demosaic + undistort + crop + resize of full 1280x960
 //! Bayer PNGs) and LiDAR ground-truth frames per second, on a synthetic recording in the
-//! RobotCar layout. `benches/python/robotcar_prepare.py` (repository root) runs the same
+//! RobotCar layout. `benches/python/robotcar_prepare.py` runs the same
 //! steps with numpy, scipy and colour-demosaicing on the same folder.
 //!
 //! The recording is made on first use in `$ALLDAY_ROBOTCAR_BENCH_DIR` (default
 //! `target/robotcar-bench`): a 20 s drive from `allday-synth` rendered at 320x240 and
 //! upsampled to 1280x960, a barrel-distortion LUT, VO, GPS and 1000 `lms_front` scans.
 
-use allday_robotcar::calibration::{Camera, CameraModel};
-use allday_robotcar::ground_truth::ground_truth;
-use allday_robotcar::image::BayerImage;
-use allday_robotcar::lidar::{GroundTruthConfig, LidarAccumulator, LmsScan, PoseSource};
-use allday_robotcar::prepare::{PrepareConfig, prepare_image, prepared_intrinsics};
-use allday_robotcar::write::{RecordedFrame, RecordingLayout};
-use allday_robotcar::{Lut, Traversal};
-use allday_synth::{Sequence, SynthConfig};
+use allday::robotcar_data::calibration::{Camera, CameraModel};
+use allday::robotcar_data::ground_truth::ground_truth;
+use allday::robotcar_data::image::BayerImage;
+use allday::robotcar_data::lidar::{GroundTruthConfig, LidarAccumulator, LmsScan, PoseSource};
+use allday::robotcar_data::prepare::{PrepareConfig, prepare, prepare_image, prepared_intrinsics};
+use allday::robotcar_data::write::{RecordedFrame, RecordingLayout};
+use allday::robotcar_data::{Lut, Traversal};
+use allday::synth::{Sequence, SynthConfig};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Matrix4;
 use std::hint::black_box;
@@ -27,7 +27,7 @@ const H: usize = 960;
 fn bench_dir() -> PathBuf {
     std::env::var_os("ALLDAY_ROBOTCAR_BENCH_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/robotcar-bench"))
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/robotcar-bench"))
 }
 
 /// The synthetic camera at 1280x960 as a RobotCar model.
@@ -105,6 +105,8 @@ fn setup() -> (Traversal, Lut, CameraModel, PathBuf) {
 }
 
 fn bench(c: &mut Criterion) {
+    // As the `allday` binary does (src/allocator.rs): freed buffers are reused, not unmapped.
+    allday::allocator::retain_freed_memory();
     let (traversal, lut, model, dir) = setup();
     eprintln!("bench recording: {}", dir.display());
     let frames = traversal.camera_timestamps(Camera::StereoLeft).unwrap();
@@ -122,6 +124,17 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // The tool's throughput: `prepare` over 32 frames, in parallel, PNGs written (a fresh folder each time).
+    let out = dir.join("prepared-bench");
+    let config = PrepareConfig::default();
+    let entries = &frames[..32];
+    group.sample_size(10);
+    group.bench_function("prepare_32_frames_parallel_to_640x384", |b| {
+        b.iter(|| {
+            let _ = std::fs::remove_dir_all(&out);
+            black_box(prepare(&traversal, &lut, &model, &config, Some(entries), &out, &|_| {}).unwrap().written)
+        })
+    });
     // LiDAR ground truth: +/-10 s of scans, both resolutions, frames from the middle of the drive.
     let config = PrepareConfig::default();
     let (full, net) = prepared_intrinsics(&model, W, H, &config).unwrap();
