@@ -7,12 +7,12 @@
 //! `target/robotcar-bench`): a 20 s drive from `allday-synth` rendered at 320x240 and
 //! upsampled to 1280x960, a barrel-distortion LUT, VO, GPS and 1000 `lms_front` scans.
 
+use allday::robotcar::synthetic_layout;
 use allday::robotcar_data::calibration::{Camera, CameraModel};
 use allday::robotcar_data::ground_truth::ground_truth;
 use allday::robotcar_data::image::BayerImage;
-use allday::robotcar_data::lidar::{GroundTruthConfig, LidarAccumulator, LmsScan, PoseSource};
+use allday::robotcar_data::lidar::{GroundTruthConfig, LidarAccumulator, PoseSource};
 use allday::robotcar_data::prepare::{PrepareConfig, prepare, prepare_image, prepared_intrinsics};
-use allday::robotcar_data::write::{RecordedFrame, RecordingLayout};
 use allday::robotcar_data::{Lut, Traversal};
 use allday::synth::{Sequence, SynthConfig};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -28,12 +28,6 @@ fn bench_dir() -> PathBuf {
     std::env::var_os("ALLDAY_ROBOTCAR_BENCH_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/robotcar-bench"))
-}
-
-/// The synthetic camera at 1280x960 as a RobotCar model.
-fn model(seq: &Sequence) -> CameraModel {
-    let k = seq.intrinsics();
-    CameraModel { name: "synthetic".into(), fx: 4.0 * k.fx, fy: 4.0 * k.fy, cx: 4.0 * (k.cx + 0.5) - 0.5, cy: 4.0 * (k.cy + 0.5) - 0.5, ..CameraModel::for_camera(Camera::StereoLeft) }
 }
 
 fn sequence() -> Sequence {
@@ -58,38 +52,25 @@ fn lut_bytes() -> Vec<u8> {
     u.iter().chain(&v).flat_map(|f| f.to_le_bytes()).collect()
 }
 
+/// The synthetic drive upsampled 4x (nearest) to RobotCar's 1280x960, with its camera model.
 fn make_recording(dir: &Path) {
-    let seq = sequence();
-    let rec = seq.record().unwrap();
-    let frames = rec
-        .frames
-        .iter()
-        .map(|f| {
-            let mut rgb = vec![0u8; 3 * W * H];
-            for y in 0..H {
-                for x in 0..W {
-                    let p = f.image.at(x / 4, y / 4);
-                    for c in 0..3 {
-                        rgb[3 * (y * W + x) + c] = (p[c] * 255.0).round().clamp(0.0, 255.0) as u8;
-                    }
-                }
+    let (mut layout, small) = synthetic_layout(&sequence()).unwrap();
+    let w0 = layout.width;
+    for f in &mut layout.frames {
+        let mut rgb = vec![0u8; 3 * W * H];
+        for y in 0..H {
+            for x in 0..W {
+                let i = 3 * ((y / 4) * w0 + x / 4);
+                rgb[3 * (y * W + x)..3 * (y * W + x) + 3].copy_from_slice(&f.rgb[i..i + 3]);
             }
-            RecordedFrame { timestamp: f.timestamp_us as i64, world_from_vehicle: f.world_from_camera * rec.camera_from_vehicle, rgb }
-        })
-        .collect();
-    let layout = RecordingLayout {
-        camera: Camera::StereoLeft,
-        width: W,
-        height: H,
-        frames,
-        gps: rec.gps.iter().map(|g| (g.timestamp_us as i64, g.position)).collect(),
-        scans: rec.lidar.iter().map(|s| (s.timestamp_us as i64, LmsScan { points: s.points.clone(), reflectance: s.reflectance.clone() })).collect(),
-        utm_origin: [5735000.0, 620000.0, 60.0],
-    };
+        }
+        f.rgb = rgb;
+    }
+    (layout.width, layout.height) = (W, H);
     layout.write(&dir.join("traversal")).unwrap();
     std::fs::write(dir.join("synthetic_distortion_lut.bin"), lut_bytes()).unwrap();
-    let m = model(&seq);
-    std::fs::write(dir.join("model.txt"), format!("{} {} {} {}\n", m.fx, m.fy, m.cx, m.cy)).unwrap();
+    let k = [4.0 * small.fx, 4.0 * small.fy, 4.0 * (small.cx + 0.5) - 0.5, 4.0 * (small.cy + 0.5) - 0.5];
+    std::fs::write(dir.join("model.txt"), format!("{} {} {} {}\n", k[0], k[1], k[2], k[3])).unwrap();
 }
 
 fn setup() -> (Traversal, Lut, CameraModel, PathBuf) {
@@ -99,8 +80,19 @@ fn setup() -> (Traversal, Lut, CameraModel, PathBuf) {
         make_recording(&dir);
     }
     let (lut, _) = Lut::read(&dir.join("synthetic_distortion_lut.bin"), "synthetic", W, H).unwrap();
-    let k: Vec<f64> = std::fs::read_to_string(dir.join("model.txt")).unwrap().split_whitespace().map(|v| v.parse().unwrap()).collect();
-    let model = CameraModel { name: "synthetic".into(), fx: k[0], fy: k[1], cx: k[2], cy: k[3], ..CameraModel::for_camera(Camera::StereoLeft) };
+    let k: Vec<f64> = std::fs::read_to_string(dir.join("model.txt"))
+        .unwrap()
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let model = CameraModel {
+        name: "synthetic".into(),
+        fx: k[0],
+        fy: k[1],
+        cx: k[2],
+        cy: k[3],
+        ..CameraModel::for_camera(Camera::StereoLeft)
+    };
     (Traversal::open(&dir.join("traversal")).unwrap(), lut, model, dir)
 }
 
@@ -139,7 +131,14 @@ fn bench(c: &mut Criterion) {
     let config = PrepareConfig::default();
     let (full, net) = prepared_intrinsics(&model, W, H, &config).unwrap();
     let scans = traversal.lidar_timestamps("lms_front").unwrap();
-    let acc = LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::vo(traversal.vo().unwrap()), GroundTruthConfig::default()).unwrap();
+    let acc = LidarAccumulator::with_model(
+        &model,
+        &Matrix4::identity(),
+        scans,
+        PoseSource::vo(traversal.vo().unwrap()),
+        GroundTruthConfig::default(),
+    )
+    .unwrap();
     let test: Vec<i64> = frames[100..164].iter().map(|e| e.timestamp).collect();
     group.sample_size(10);
     group.bench_function("lidar_ground_truth_64_frames", |b| {

@@ -7,9 +7,11 @@
 
 use allday::robotcar::synthetic_layout;
 use allday::robotcar_data::ground_truth::{GroundTruthWriter, ground_truth};
-use allday::robotcar_data::prepare::{PrepareConfig, prepare};
 use allday::robotcar_data::lidar::OcclusionFilter;
-use allday::robotcar_data::{Camera, GroundTruthConfig, LidarAccumulator, Lut, PixelRule, PoseMode, PoseSource, Traversal};
+use allday::robotcar_data::prepare::{PrepareConfig, prepare};
+use allday::robotcar_data::{
+    Camera, GroundTruthConfig, LidarAccumulator, Lut, PixelRule, PoseMode, PoseSource, Traversal,
+};
 use allday::synth::{Sequence, SynthConfig};
 use nalgebra::Matrix4;
 use std::path::Path;
@@ -32,16 +34,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let truth: Vec<_> = seq.frames().take(72).collect();
     let recipes = [
         ("corrected, VO, +/-10 s (default)", GroundTruthConfig::default()),
-        ("corrected, VO, +/-4 s (md4all)", GroundTruthConfig { before_us: 4_000_000, after_us: 4_000_000, ..Default::default() }),
+        (
+            "corrected, VO, +/-4 s (md4all)",
+            GroundTruthConfig { before_us: 4_000_000, after_us: 4_000_000, ..Default::default() },
+        ),
         ("corrected, VO, [t, t + 10 s] (dtd)", GroundTruthConfig { before_us: 0, ..Default::default() }),
         ("SDK: hold + off-by-one, SDK bounds, +/-10 s", GroundTruthConfig::sdk_compat()),
-        ("SDK poses, corrected pixels", GroundTruthConfig { mode: PoseMode::SdkCompat, pixels: PixelRule::Corrected, ..Default::default() }),
-        ("default + occlusion filter (8 px, 10 %)", GroundTruthConfig { occlusion: Some(OcclusionFilter::default()), ..Default::default() }),
+        (
+            "SDK poses, corrected pixels",
+            GroundTruthConfig { mode: PoseMode::SdkCompat, pixels: PixelRule::Corrected, ..Default::default() },
+        ),
+        (
+            "default + occlusion filter (8 px, 10 %)",
+            GroundTruthConfig { occlusion: Some(OcclusionFilter::default()), ..Default::default() },
+        ),
     ];
-    println!("| recipe | pixels with LiDAR (320x192) | median abs rel error | 90th percentile | share > 5 % |\n|---|---|---|---|---|");
+    println!(
+        "| recipe | pixels with LiDAR (320x192) | median abs rel error | 90th percentile | share > 5 % |\n|---|---|---|---|---|"
+    );
     for (k, (name, recipe)) in recipes.iter().enumerate() {
-        let acc = LidarAccumulator::with_model(&model, &Matrix4::identity(), traversal.lidar_timestamps("lms_front")?, PoseSource::vo(traversal.vo()?), *recipe)?;
-        let writer = GroundTruthWriter { out: out.join("prepared/ground_truth"), images: Some(out.join("prepared/stereo/left")) };
+        let acc = LidarAccumulator::with_model(
+            &model,
+            &Matrix4::identity(),
+            traversal.lidar_timestamps("lms_front")?,
+            PoseSource::vo(traversal.vo()?),
+            *recipe,
+        )?;
+        let writer = GroundTruthWriter {
+            out: out.join("prepared/ground_truth"),
+            images: Some(out.join("prepared/stereo/left")),
+        };
         let (mut rel, mut pixels) = (Vec::new(), 0usize);
         let full = report.full_intrinsics;
         ground_truth(&traversal, &acc, &test, &report.intrinsics, &full, |gt| {
@@ -57,12 +79,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let exact = frame.depth.data[i];
                     if d > 0.0 && exact > 0.0 {
                         let r = ((d - exact) / exact).abs();
-                        let c = if r > 0.05 { [255, 0, 0] } else if r > 0.01 { [255, 220, 0] } else { [0, 200, 0] };
+                        let c = if r > 0.05 {
+                            [255, 0, 0]
+                        } else if r > 0.01 {
+                            [255, 220, 0]
+                        } else {
+                            [0, 200, 0]
+                        };
                         map[3 * i..3 * i + 3].copy_from_slice(&c);
                     }
                 }
                 let (w, h) = (full.width as u32, full.height as u32);
-                allday::robotcar_data::image::write_png(&out.join("error_map.png"), &map[..3 * (w * h) as usize], full.width, full.height, image::ColorType::Rgb8)?;
+                allday::robotcar_data::image::write_png(
+                    &out.join("error_map.png"),
+                    &map[..3 * (w * h) as usize],
+                    full.width,
+                    full.height,
+                    image::ColorType::Rgb8,
+                )?;
             }
             for (i, &d) in gt.full.data.iter().enumerate() {
                 let exact = frame.depth.data[i];
@@ -75,7 +109,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rel.sort_by(f32::total_cmp);
         let q = |p: f64| rel[((rel.len() - 1) as f64 * p) as usize];
         let over = rel.iter().filter(|&&r| r > 0.05).count() as f64 / rel.len() as f64;
-        println!("| {name} | {:.0} | {:.2} % | {:.2} % | {:.1} % |", pixels as f64 / test.len() as f64, 100.0 * q(0.5), 100.0 * q(0.9), 100.0 * over);
+        println!(
+            "| {name} | {:.0} | {:.2} % | {:.2} % | {:.1} % |",
+            pixels as f64 / test.len() as f64,
+            100.0 * q(0.5),
+            100.0 * q(0.9),
+            100.0 * over
+        );
     }
     eprintln!("overlays in {}", out.join("prepared/ground_truth/overlay").display());
     Ok(())

@@ -174,7 +174,10 @@ struct PrepareArgs {
 }
 
 impl PrepareArgs {
-    fn config(&self, demosaic: allday::robotcar_data::Demosaic) -> Result<allday::robotcar_data::PrepareConfig, Box<dyn std::error::Error>> {
+    fn config(
+        &self,
+        demosaic: allday::robotcar_data::Demosaic,
+    ) -> Result<allday::robotcar_data::PrepareConfig, Box<dyn std::error::Error>> {
         Ok(allday::robotcar_data::PrepareConfig {
             camera: allday::robotcar_data::Camera::from_name(&self.camera)?,
             width: self.width,
@@ -387,13 +390,17 @@ fn frame_selection(frames: &str) -> allday::robotcar::FrameSelection {
 }
 
 fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> {
-    use allday::robotcar_data::{CameraModel, Demosaic, GroundTruthConfig, Lut, PixelRule, PoseFile, PoseMode, Traversal};
+    use allday::robotcar_data::{
+        CameraModel, Demosaic, GroundTruthConfig, Lut, PixelRule, PoseFile, PoseMode, Traversal,
+    };
     match command {
         RobotcarCommand::Prepare { traversal, lut, out, image, demosaic, frames } => {
             let demosaic = match demosaic.as_str() {
                 "edge-aware" => Demosaic::EdgeAware,
                 "bilinear" => Demosaic::Bilinear,
-                other => return Err(format!("--demosaic: unknown method `{other}`, expected edge-aware or bilinear").into()),
+                other => {
+                    return Err(format!("--demosaic: unknown method `{other}`, expected edge-aware or bilinear").into());
+                }
             };
             let config = image.config(demosaic)?;
             let traversal = Traversal::open(&traversal)?;
@@ -405,9 +412,10 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
             let all = traversal.camera_timestamps(config.camera)?;
             let entries: Vec<_> = all.into_iter().filter(|e| wanted.binary_search(&e.timestamp).is_ok()).collect();
             let progress = bar(entries.len() as u64, "preparing");
-            let report = allday::robotcar_data::prepare(&traversal, &lut, &model, &config, Some(&entries), &out, &|p| {
-                progress.set_position(p.done as u64)
-            })?;
+            let report =
+                allday::robotcar_data::prepare(&traversal, &lut, &model, &config, Some(&entries), &out, &|p| {
+                    progress.set_position(p.done as u64)
+                })?;
             progress.finish_and_clear();
             let k = report.intrinsics;
             eprintln!(
@@ -422,7 +430,18 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
                 report.index.display()
             );
         }
-        RobotcarCommand::GroundTruth { traversal, out, prepared, image, frames, poses, mode, before, after, occlusion_filter } => {
+        RobotcarCommand::GroundTruth {
+            traversal,
+            out,
+            prepared,
+            image,
+            frames,
+            poses,
+            mode,
+            before,
+            after,
+            occlusion_filter,
+        } => {
             let config = image.config(Demosaic::EdgeAware)?;
             let traversal = Traversal::open(&traversal)?;
             let (mode, pixels) = match mode.as_str() {
@@ -555,8 +574,13 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             let offsets = allday::session::offsets(&c);
             let (model, constant) = if c.data.source == allday::config::DataSource::Robotcar {
                 // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth.
-                let split = if which == allday::data::SynthSplit::Test { allday::session::Split::Test } else { allday::session::Split::Val };
-                let dataset = allday::data::RobotcarDataset::open(&c.data.path, split, 1, &offsets, c.data.width, c.data.height)?;
+                let split = if which == allday::data::SynthSplit::Test {
+                    allday::session::Split::Test
+                } else {
+                    allday::session::Split::Val
+                };
+                let dataset =
+                    allday::data::RobotcarDataset::open(&c.data.path, split, 1, &offsets, c.data.width, c.data.height)?;
                 let trainer = allday::train::Trainer::new(&c, &device)?;
                 allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
                 let networks = Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion };

@@ -31,7 +31,8 @@ pub fn select_frames(traversal: &Traversal, camera: Camera, selection: &FrameSel
         FrameSelection::All => all.iter().map(|e| e.timestamp).collect(),
         FrameSelection::PaperTest => paper_test_frames(&traversal.name())?.iter().map(|e| e.timestamp).collect(),
         FrameSelection::File(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| RobotcarError::Io { path: path.clone(), source: e })?;
+            let text =
+                std::fs::read_to_string(path).map_err(|e| RobotcarError::Io { path: path.clone(), source: e })?;
             let mut out = Vec::new();
             for (i, line) in text.lines().enumerate() {
                 let Some(field) = line.split_whitespace().next() else { continue };
@@ -80,8 +81,13 @@ pub fn write_ground_truth(
 ) -> Result<GroundTruthSummary> {
     let (full, network) = prepared_intrinsics(model, raw_size.0, raw_size.1, prepare)?;
     let e_cam = allday_robotcar::extrinsics(camera.extrinsics_name())?;
-    let accumulator =
-        LidarAccumulator::with_model(model, &e_cam, traversal.lidar_timestamps("lms_front")?, traversal.pose_source(poses)?, recipe)?;
+    let accumulator = LidarAccumulator::with_model(
+        model,
+        &e_cam,
+        traversal.lidar_timestamps("lms_front")?,
+        traversal.pose_source(poses)?,
+        recipe,
+    )?;
     let writer = GroundTruthWriter { out: out.to_path_buf(), images: prepared.map(|p| p.join(camera.directory())) };
     let mut summary = GroundTruthSummary::default();
     let mut valid = 0usize;
@@ -120,7 +126,10 @@ pub fn rebuild(traversal: &Traversal, stride: usize, out: Option<&Path>) -> Resu
     let frames: Vec<i64> = traversal.camera_timestamps(Camera::StereoLeft)?.iter().map(|e| e.timestamp).collect();
     let (positions, source) = match traversal.ins()? {
         Some(ins) => (FramePositions::from_ins_nearest(&frames, &ins), "gps/ins.csv (nearest sample)"),
-        None => (FramePositions::from_vo_and_gps(&frames, &traversal.vo()?, &traversal.gps()?)?, "vo/vo.csv (travel) + gps/gps.csv (UTM)"),
+        None => (
+            FramePositions::from_vo_and_gps(&frames, &traversal.vo()?, &traversal.gps()?)?,
+            "vo/vo.csv (travel) + gps/gps.csv (UTM)",
+        ),
     };
     let splits = rebuild_splits(&frames, &positions, &GeographicRule::default(), stride, 0.5, 2.0)?;
     let name = traversal.name();
@@ -139,10 +148,19 @@ pub fn rebuild(traversal: &Traversal, stride: usize, out: Option<&Path>) -> Resu
         let paper: Vec<i64> = paper.iter().map(|e| e.timestamp).collect();
         overlap(&splits.test_frames, &paper, &frames)
     });
-    let mut md = format!("### Splits rebuilt for {name}\n\nPositions: {source}; keyframes 0.5 m apart, stride {stride}, test thinned to 2 m.\n\n");
+    let mut md = format!(
+        "### Splits rebuilt for {name}\n\nPositions: {source}; keyframes 0.5 m apart, stride {stride}, test thinned to 2 m.\n\n"
+    );
     md += "| split | triplets |\n|---|---|\n";
-    writeln!(md, "| train | {} |\n| val | {} |\n| test | {} |\n| test frames (2 m) | {} |", splits.train.len(), splits.val.len(), splits.test.len(), splits.test_frames.len())
-        .expect("String");
+    writeln!(
+        md,
+        "| train | {} |\n| val | {} |\n| test | {} |\n| test frames (2 m) | {} |",
+        splits.train.len(),
+        splits.val.len(),
+        splits.test.len(),
+        splits.test_frames.len()
+    )
+    .expect("String");
     if let Some(o) = overlap {
         writeln!(
             md,
@@ -189,8 +207,16 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
     .expect("String");
     md += "| track | length (m) | RMSE to GPS (m) | max (m) | end (m) | drift (end / length) |\n|---|---|---|---|---|---|\n";
     let mut row = |name: String, d: &allday_robotcar::drift::TrackDrift| {
-        writeln!(md, "| {name} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} % |", d.length_m, d.rmse_m, d.max_m, d.end_m, 100.0 * d.end_m / d.length_m)
-            .expect("String");
+        writeln!(
+            md,
+            "| {name} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} % |",
+            d.length_m,
+            d.rmse_m,
+            d.max_m,
+            d.end_m,
+            100.0 * d.end_m / d.length_m
+        )
+        .expect("String");
     };
     row("whole file, chained as the SDK (gaps bridged)".into(), &drift.sdk_chain);
     let mut segments = drift.segments.clone();
@@ -216,7 +242,9 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
 /// GBRG mosaics, VO, GPS, `lms_front`), for trying the whole pipeline without the dataset;
 /// with the camera model to prepare it with (synthetic intrinsics, stereo/left's axes; its
 /// images are already undistorted, so the identity table applies).
-pub fn synthetic_layout(seq: &allday_synth::Sequence) -> Result<(allday_robotcar::write::RecordingLayout, CameraModel)> {
+pub fn synthetic_layout(
+    seq: &allday_synth::Sequence,
+) -> Result<(allday_robotcar::write::RecordingLayout, CameraModel)> {
     use allday_robotcar::write::{RecordedFrame, RecordingLayout};
     let rec = seq.record()?;
     let frames = rec
@@ -231,10 +259,22 @@ pub fn synthetic_layout(seq: &allday_synth::Sequence) -> Result<(allday_robotcar
     let scans = rec
         .lidar
         .iter()
-        .map(|s| (s.timestamp_us as i64, allday_robotcar::LmsScan { points: s.points.clone(), reflectance: s.reflectance.clone() }))
+        .map(|s| {
+            (
+                s.timestamp_us as i64,
+                allday_robotcar::LmsScan { points: s.points.clone(), reflectance: s.reflectance.clone() },
+            )
+        })
         .collect();
     let k = rec.intrinsics;
-    let model = CameraModel { name: "synthetic".into(), fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, ..CameraModel::for_camera(Camera::StereoLeft) };
+    let model = CameraModel {
+        name: "synthetic".into(),
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        ..CameraModel::for_camera(Camera::StereoLeft)
+    };
     let layout = RecordingLayout {
         camera: Camera::StereoLeft,
         width: k.width,

@@ -24,12 +24,19 @@ fn prepared_robotcar_data_trains_and_evaluates() {
     let traversal = Traversal::open(&drive).unwrap();
 
     let prepared = root.join("prepared");
-    let config = PrepareConfig { camera: Camera::StereoLeft, width: 128, height: 64, crop_bottom: 0.2, demosaic: Demosaic::EdgeAware };
+    let config = PrepareConfig {
+        camera: Camera::StereoLeft,
+        width: 128,
+        height: 64,
+        crop_bottom: 0.2,
+        demosaic: Demosaic::EdgeAware,
+    };
     let lut = Lut::identity(320, 240).unwrap();
     let report = prepare(&traversal, &lut, &model, &config, None, &prepared, &|_| {}).unwrap();
     assert_eq!(report.written, 40);
 
-    let frames: Vec<i64> = traversal.camera_timestamps(Camera::StereoLeft).unwrap().iter().map(|e| e.timestamp).collect();
+    let frames: Vec<i64> =
+        traversal.camera_timestamps(Camera::StereoLeft).unwrap().iter().map(|e| e.timestamp).collect();
     let test = [frames[4], frames[8], frames[12]];
     let gt = write_ground_truth(
         &traversal,
@@ -53,7 +60,9 @@ fn prepared_robotcar_data_trains_and_evaluates() {
     // The trainer's own split lists (the paper's ship only for the paper's traversals).
     let splits = prepared.join("splits");
     std::fs::create_dir_all(&splits).unwrap();
-    let triplets = |r: std::ops::Range<usize>| -> String { r.map(|i| format!("{} {} {}\n", frames[i - 1], frames[i], frames[i + 1])).collect() };
+    let triplets = |r: std::ops::Range<usize>| -> String {
+        r.map(|i| format!("{} {} {}\n", frames[i - 1], frames[i], frames[i + 1])).collect()
+    };
     std::fs::write(splits.join("train.txt"), triplets(20..38)).unwrap();
     std::fs::write(splits.join("val.txt"), triplets(16..19)).unwrap();
     std::fs::write(splits.join("test.txt"), test.iter().map(|t| format!("{t}\n")).collect::<String>()).unwrap();
@@ -75,7 +84,8 @@ fn prepared_robotcar_data_trains_and_evaluates() {
     assert_eq!(test_set.len(), 3);
     let truth = test_set.depth_truth(0).unwrap().unwrap();
     assert_eq!(truth.len(), 128 * 64);
-    let eval = evaluate_dataset(Predictor::ConstantDepth, &c, &test_set, "robotcar", &candle_core::Device::Cpu).unwrap();
+    let eval =
+        evaluate_dataset(Predictor::ConstantDepth, &c, &test_set, "robotcar", &candle_core::Device::Cpu).unwrap();
     let result = &eval["robotcar"];
     assert_eq!(result.samples, 3);
     // A constant depth is far from a street's depth: Abs Rel well above zero.

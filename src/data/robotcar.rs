@@ -40,7 +40,12 @@ fn file_error(path: &Path, line: Option<usize>, e: impl std::fmt::Display) -> Da
 fn read_settings(path: &Path) -> Result<(String, String, Intrinsics), DataError> {
     let text = std::fs::read_to_string(path).map_err(|e| file_error(path, None, e))?;
     let t: toml::Table = text.parse().map_err(|e| file_error(path, None, e))?;
-    let s = |k: &str| t.get(k).and_then(|v| v.as_str()).map(str::to_string).ok_or_else(|| file_error(path, None, format!("no text `{k}`")));
+    let s = |k: &str| {
+        t.get(k)
+            .and_then(|v| v.as_str())
+            .map(str::to_string)
+            .ok_or_else(|| file_error(path, None, format!("no text `{k}`")))
+    };
     let f = |k: &str| {
         t.get(k)
             .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
@@ -59,7 +64,14 @@ fn read_triplets(path: &Path) -> Result<Vec<[i64; 3]>, DataError> {
 impl RobotcarDataset {
     /// Opens `split` of the prepared folder `root`, sources at centre -/+ `stride` (training
     /// only: the shipped training lists exist at strides 1 and 2), resized to `width x height`.
-    pub fn open(root: &Path, split: Split, stride: usize, offsets: &[i32], width: usize, height: usize) -> Result<Self, DataError> {
+    pub fn open(
+        root: &Path,
+        split: Split,
+        stride: usize,
+        offsets: &[i32],
+        width: usize,
+        height: usize,
+    ) -> Result<Self, DataError> {
         super::check_offsets(offsets)?;
         let (traversal, camera, intrinsics) = read_settings(&root.join("prepare.toml"))?;
         let image_dir = root.join(&camera);
@@ -77,7 +89,8 @@ impl RobotcarDataset {
             if own.is_file() {
                 read_triplets(&own)
             } else {
-                paper_train_triplets(&traversal, stride).map_err(|e| file_error(&own, None, format!("no such file, and {e}")))
+                paper_train_triplets(&traversal, stride)
+                    .map_err(|e| file_error(&own, None, format!("no such file, and {e}")))
             }
         };
         let triplets: Vec<[i64; 3]> = match split {
@@ -96,7 +109,11 @@ impl RobotcarDataset {
                     let mut out = Vec::new();
                     for (i, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
                         let field = l.split_whitespace().next().unwrap_or_default();
-                        out.push(field.parse().map_err(|_| file_error(&own, Some(i + 1), format!("`{field}` is not a timestamp")))?);
+                        out.push(
+                            field
+                                .parse()
+                                .map_err(|_| file_error(&own, Some(i + 1), format!("`{field}` is not a timestamp")))?,
+                        );
                     }
                     out
                 } else {
@@ -128,10 +145,22 @@ impl RobotcarDataset {
         if entries.is_empty() {
             return Err(DataError::Invalid {
                 arg: "data.path",
-                reason: format!("{}: no {split:?} sample has all its frames prepared ({skipped} listed)", root.display()),
+                reason: format!(
+                    "{}: no {split:?} sample has all its frames prepared ({skipped} listed)",
+                    root.display()
+                ),
             });
         }
-        Ok(RobotcarDataset { root: root.to_path_buf(), image_dir, frames, entries, offsets: offsets.to_vec(), intrinsics, size: (width, height), skipped })
+        Ok(RobotcarDataset {
+            root: root.to_path_buf(),
+            image_dir,
+            frames,
+            entries,
+            offsets: offsets.to_vec(),
+            intrinsics,
+            size: (width, height),
+            skipped,
+        })
     }
 
     fn image(&self, index: usize) -> PathBuf {
@@ -151,7 +180,14 @@ impl Dataset for RobotcarDataset {
         })?;
         let paths: Vec<PathBuf> = self.offsets.iter().map(|&o| self.image([a, b, c][(o + 1) as usize])).collect();
         let t = self.frames[b] as u64;
-        super::sample_from_files(paths, |p| super::load_frame(p, self.size), &self.intrinsics, self.size, &self.offsets, t)
+        super::sample_from_files(
+            paths,
+            |p| super::load_frame(p, self.size),
+            &self.intrinsics,
+            self.size,
+            &self.offsets,
+            t,
+        )
     }
 
     fn image_files(&self) -> Vec<PathBuf> {
@@ -166,7 +202,11 @@ impl Dataset for RobotcarDataset {
         }
         let (shape, data) = allday_geometry::npy::read_npy(&path).map_err(|e| file_error(&path, None, e))?;
         if shape != [self.size.1, self.size.0] {
-            return Err(file_error(&path, None, format!("depth of shape {shape:?}, the network resolution is [{}, {}]", self.size.1, self.size.0)));
+            return Err(file_error(
+                &path,
+                None,
+                format!("depth of shape {shape:?}, the network resolution is [{}, {}]", self.size.1, self.size.0),
+            ));
         }
         Ok(Some(data))
     }

@@ -11,7 +11,12 @@ pub type Track<'a> = (&'a str, &'a [(f64, f64)]);
 
 /// Draws the chart; without `text` (the bitmap backend has no font renderer here) the
 /// caption, tick labels and legend are left out.
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, tracks: &[Track<'_>], text: bool) -> std::result::Result<(), String>
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    tracks: &[Track<'_>],
+    text: bool,
+) -> std::result::Result<(), String>
 where
     DB::ErrorType: 'static,
 {
@@ -53,7 +58,12 @@ where
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
     }
     if text {
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| e.to_string())?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())?;
     }
     root.present().map_err(|e| e.to_string())
 }
@@ -61,14 +71,17 @@ where
 /// Draws `tracks` into `<stem>.svg` and `<stem>.png` (800 x 800; the PNG without text,
 /// colours in the order of `tracks`: Tableau 10 blue, orange, green, ...).
 pub fn plot_trajectories(stem: &Path, title: &str, tracks: &[Track<'_>]) -> Result<()> {
-    if tracks.iter().all(|(_, p)| p.is_empty()) || tracks.iter().any(|(_, p)| p.iter().any(|(x, y)| !(x.is_finite() && y.is_finite()))) {
+    if tracks.iter().all(|(_, p)| p.is_empty())
+        || tracks.iter().any(|(_, p)| p.iter().any(|(x, y)| !(x.is_finite() && y.is_finite())))
+    {
         return Err(EvalError::invalid("tracks", "need finite points in at least one track"));
     }
     let fail = |path: &Path, e: String| EvalError::invalid("stem", format!("{}: {e}", path.display()));
     let svg = stem.with_extension("svg");
     draw(SVGBackend::new(&svg, (800, 800)).into_drawing_area(), title, tracks, true).map_err(|e| fail(&svg, e))?;
     let mut buffer = vec![0u8; 800 * 800 * 3];
-    draw(BitMapBackend::with_buffer(&mut buffer, (800, 800)).into_drawing_area(), title, tracks, false).map_err(|e| fail(stem, e))?;
+    draw(BitMapBackend::with_buffer(&mut buffer, (800, 800)).into_drawing_area(), title, tracks, false)
+        .map_err(|e| fail(stem, e))?;
     let png = stem.with_extension("png");
     image::save_buffer_with_format(&png, &buffer, 800, 800, image::ColorType::Rgb8, image::ImageFormat::Png)
         .map_err(|e| fail(&png, e.to_string()))

@@ -52,7 +52,10 @@ pub fn accumulate(motions: &[Isometry3<f64>]) -> Vec<Isometry3<f64>> {
 /// The errors of one snippet, from its ground-truth and predicted frame poses (in its first frame).
 pub fn snippet_error(gt: &[Isometry3<f64>], pred: &[Isometry3<f64>]) -> Result<SnippetError> {
     if gt.len() != pred.len() || gt.len() < 2 {
-        return Err(EvalError::invalid("pred", format!("{} predicted poses for {} ground-truth ones (at least 2)", pred.len(), gt.len())));
+        return Err(EvalError::invalid(
+            "pred",
+            format!("{} predicted poses for {} ground-truth ones (at least 2)", pred.len(), gt.len()),
+        ));
     }
     let g: Vec<Vector3<f64>> = gt.iter().map(|p| p.translation.vector).collect();
     let offset = g[0] - pred[0].translation.vector;
@@ -60,7 +63,8 @@ pub fn snippet_error(gt: &[Isometry3<f64>], pred: &[Isometry3<f64>]) -> Result<S
     let (gp, pp): (f64, f64) = g.iter().zip(&p).fold((0.0, 0.0), |(a, b), (g, p)| (a + g.dot(p), b + p.dot(p)));
     let scale = if pp > 0.0 { gp / pp } else { 1.0 };
     let sq: f64 = g.iter().zip(&p).map(|(g, p)| (p * scale - g).norm_squared()).sum();
-    let rotation = gt[1..].iter().zip(&pred[1..]).map(|(g, p)| g.rotation.angle_to(&p.rotation)).sum::<f64>() / (gt.len() - 1) as f64;
+    let rotation = gt[1..].iter().zip(&pred[1..]).map(|(g, p)| g.rotation.angle_to(&p.rotation)).sum::<f64>()
+        / (gt.len() - 1) as f64;
     if !(scale.is_finite() && sq.is_finite() && rotation.is_finite()) {
         return Err(EvalError::invalid("pred", "non-finite pose"));
     }
@@ -76,15 +80,31 @@ fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
 
 /// ATE over every snippet of `frames` consecutive frames (one per start frame, as SfMLearner's
 /// test sequences), from per-frame relative motions `T_{k <- k+1}` of ground truth and prediction.
-pub fn ate(gt_motions: &[Isometry3<f64>], pred_motions: &[Isometry3<f64>], frames: usize) -> Result<(AteSummary, Vec<SnippetError>)> {
+pub fn ate(
+    gt_motions: &[Isometry3<f64>],
+    pred_motions: &[Isometry3<f64>],
+    frames: usize,
+) -> Result<(AteSummary, Vec<SnippetError>)> {
     if gt_motions.len() != pred_motions.len() {
-        return Err(EvalError::invalid("pred_motions", format!("{} motions for {} ground-truth ones", pred_motions.len(), gt_motions.len())));
+        return Err(EvalError::invalid(
+            "pred_motions",
+            format!("{} motions for {} ground-truth ones", pred_motions.len(), gt_motions.len()),
+        ));
     }
     if frames < 2 || gt_motions.len() < frames - 1 {
-        return Err(EvalError::invalid("frames", format!("snippets of {frames} frames need at least {} motions, got {}", frames.max(2) - 1, gt_motions.len())));
+        return Err(EvalError::invalid(
+            "frames",
+            format!(
+                "snippets of {frames} frames need at least {} motions, got {}",
+                frames.max(2) - 1,
+                gt_motions.len()
+            ),
+        ));
     }
     let errors: Vec<SnippetError> = (0..=gt_motions.len() - (frames - 1))
-        .map(|s| snippet_error(&accumulate(&gt_motions[s..s + frames - 1]), &accumulate(&pred_motions[s..s + frames - 1])))
+        .map(|s| {
+            snippet_error(&accumulate(&gt_motions[s..s + frames - 1]), &accumulate(&pred_motions[s..s + frames - 1]))
+        })
         .collect::<Result<_>>()?;
     let (t_mean, t_std) = mean_std(errors.iter().map(|e| e.translation));
     let (r_mean, r_std) = mean_std(errors.iter().map(|e| e.rotation));
@@ -95,7 +115,10 @@ pub fn ate(gt_motions: &[Isometry3<f64>], pred_motions: &[Isometry3<f64>], frame
 /// (positions in its first frame) onto the ground truth, for plotting.
 pub fn trajectory_scale(gt: &[Isometry3<f64>], pred: &[Isometry3<f64>]) -> Result<f64> {
     if gt.len() != pred.len() || gt.is_empty() {
-        return Err(EvalError::invalid("pred", format!("{} predicted poses for {} ground-truth ones", pred.len(), gt.len())));
+        return Err(EvalError::invalid(
+            "pred",
+            format!("{} predicted poses for {} ground-truth ones", pred.len(), gt.len()),
+        ));
     }
     let (gp, pp) = gt.iter().zip(pred).fold((0.0, 0.0), |(a, b), (g, p)| {
         (a + g.translation.vector.dot(&p.translation.vector), b + p.translation.vector.norm_squared())
@@ -115,7 +138,10 @@ mod tests {
     #[test]
     fn a_prediction_right_up_to_scale_has_no_error() {
         let gt: Vec<_> = (0..12).map(|k| step(0.02 * k as f64, 1.0, 0.01)).collect();
-        let pred: Vec<_> = gt.iter().map(|m| Isometry3::from_parts(Translation3::from(m.translation.vector * 0.3), m.rotation)).collect();
+        let pred: Vec<_> = gt
+            .iter()
+            .map(|m| Isometry3::from_parts(Translation3::from(m.translation.vector * 0.3), m.rotation))
+            .collect();
         let (summary, errors) = ate(&gt, &pred, SNIPPET_FRAMES).unwrap();
         assert_eq!(summary.snippets, 12 - 4 + 1);
         assert!(summary.t_mean < 1e-12 && summary.r_mean < 1e-12);

@@ -4,7 +4,7 @@
 //! Oxford RobotCar SDK's (commit 16ce332, CC BY-NC-SA 4.0, University of Oxford; see
 //! `data/LICENSE-robotcar-sdk`). Parsers for user-supplied copies are here too.
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use crate::transform::{XyzRpy, matrix_from_xyzrpy, rigid_inverse};
 use nalgebra::Matrix4;
 use std::path::Path;
@@ -54,8 +54,14 @@ pub enum Camera {
 
 impl Camera {
     /// All cameras.
-    pub const ALL: [Camera; 6] =
-        [Camera::StereoLeft, Camera::StereoCentre, Camera::StereoRight, Camera::MonoLeft, Camera::MonoRight, Camera::MonoRear];
+    pub const ALL: [Camera; 6] = [
+        Camera::StereoLeft,
+        Camera::StereoCentre,
+        Camera::StereoRight,
+        Camera::MonoLeft,
+        Camera::MonoRight,
+        Camera::MonoRear,
+    ];
 
     /// Parses a directory name as the SDK does (`stereo/left`, `stereo/centre`, `stereo/right`,
     /// `mono_left`, `mono_right`, `mono_rear`); errors name the argument.
@@ -150,7 +156,10 @@ impl CameraModel {
     pub fn builtin(name: &str) -> Result<CameraModel> {
         let (_, text) = MODELS.iter().find(|(n, _)| *n == name).ok_or_else(|| {
             let known: Vec<&str> = MODELS.iter().map(|(n, _)| *n).collect();
-            RobotcarError::invalid("model", format!("unknown camera model `{name}`, expected one of {}", known.join(", ")))
+            RobotcarError::invalid(
+                "model",
+                format!("unknown camera model `{name}`, expected one of {}", known.join(", ")),
+            )
         })?;
         CameraModel::parse(name, text, Path::new(&format!("data/models/{name}.txt")))
     }
@@ -220,7 +229,11 @@ pub fn parse_extrinsics(text: &str, path: &Path) -> Result<XyzRpy> {
     }
     let fields: Vec<&str> = line.split_whitespace().collect();
     if fields.len() != 6 {
-        return Err(RobotcarError::parse(path, i + 1, format!("expected 6 numbers (x y z roll pitch yaw), found {}", fields.len())));
+        return Err(RobotcarError::parse(
+            path,
+            i + 1,
+            format!("expected 6 numbers (x y z roll pitch yaw), found {}", fields.len()),
+        ));
     }
     let mut v = [0.0; 6];
     for (k, f) in fields.iter().enumerate() {

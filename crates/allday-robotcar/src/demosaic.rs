@@ -4,7 +4,7 @@
 //! Pattern names give the top-left 2x2 block row by row, as colour-demosaicing and MATLAB
 //! name them (FORMAT.md §3.1): stereo GBRG, mono RGGB (OpenCV calls these BayerGR / BayerBG).
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use crate::image::{BayerImage, RgbF32};
 use rayon::prelude::*;
 
@@ -56,7 +56,12 @@ fn check(raw: &BayerImage) -> Result<()> {
     if raw.width < 2 || raw.height < 2 || raw.data.len() != raw.width * raw.height {
         return Err(RobotcarError::invalid(
             "raw",
-            format!("a {}x{} mosaic with {} values: need at least 2x2 and width*height values", raw.width, raw.height, raw.data.len()),
+            format!(
+                "a {}x{} mosaic with {} values: need at least 2x2 and width*height values",
+                raw.width,
+                raw.height,
+                raw.data.len()
+            ),
         ));
     }
     Ok(())
@@ -225,16 +230,16 @@ mod tests {
         // FORMAT.md §3.2, from running colour-demosaicing's bilinear method.
         let rgb = demosaic_bilinear(&sdk_mosaic(), BayerPattern::Gbrg).unwrap();
         let r = [
-            52.5, 40.0, 45.0, 50.0, 55.0, 27.5, 105.0, 80.0, 90.0, 100.0, 110.0, 55.0, 195.0, 140.0, 150.0, 160.0, 170.0,
-            85.0, 427.5, 300.0, 315.0, 330.0, 345.0, 172.5,
+            52.5, 40.0, 45.0, 50.0, 55.0, 27.5, 105.0, 80.0, 90.0, 100.0, 110.0, 55.0, 195.0, 140.0, 150.0, 160.0,
+            170.0, 85.0, 427.5, 300.0, 315.0, 330.0, 345.0, 172.5,
         ];
         let g = [
-            15.0, 30.0, 37.5, 45.0, 62.5, 42.5, 55.0, 80.0, 90.0, 100.0, 110.0, 150.0, 162.5, 140.0, 150.0, 160.0, 170.0,
-            132.5, 82.5, 250.0, 142.5, 275.0, 157.5, 360.0,
+            15.0, 30.0, 37.5, 45.0, 62.5, 42.5, 55.0, 80.0, 90.0, 100.0, 110.0, 150.0, 162.5, 140.0, 150.0, 160.0,
+            170.0, 132.5, 82.5, 250.0, 142.5, 275.0, 157.5, 360.0,
         ];
         let b = [
-            15.0, 30.0, 45.0, 60.0, 75.0, 135.0, 40.0, 80.0, 90.0, 100.0, 110.0, 180.0, 70.0, 140.0, 150.0, 160.0, 170.0,
-            270.0, 35.0, 70.0, 75.0, 80.0, 85.0, 135.0,
+            15.0, 30.0, 45.0, 60.0, 75.0, 135.0, 40.0, 80.0, 90.0, 100.0, 110.0, 180.0, 70.0, 140.0, 150.0, 160.0,
+            170.0, 270.0, 35.0, 70.0, 75.0, 80.0, 85.0, 135.0,
         ];
         assert_eq!(plane(&rgb, 0), r);
         assert_eq!(plane(&rgb, 1), g);

@@ -1,7 +1,7 @@
 //! How far chained visual odometry drifts from GPS: the VO track aligned to the GPS track in
 //! 2-D (rotation + translation, least squares), then the residuals.
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use crate::poses::{GpsFix, PoseSamples, VisualOdometry};
 use crate::transform::matrix_from_xyzrpy;
 use nalgebra::{Matrix4, Vector2};
@@ -47,9 +47,12 @@ fn gps_at(gps: &[GpsFix], t: i64) -> Option<Vector2<f64>> {
     Some(Vector2::new(a.northing + f * (b.northing - a.northing), a.easting + f * (b.easting - a.easting)))
 }
 
+/// (easting, northing) points, metres, relative to a track's first GPS fix.
+type Track2d = Vec<(f64, f64)>;
+
 /// Aligns `track` (VO x, y) to `gps` positions in 2-D and measures the residuals; also
-/// returns the aligned VO and the GPS positions, as (easting, northing) minus the first fix.
-fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<(TrackDrift, Vec<(f64, f64)>, Vec<(f64, f64)>)> {
+/// returns the aligned VO and the GPS positions.
+fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<(TrackDrift, Track2d, Track2d)> {
     let mut pairs = Vec::new();
     let mut length = 0.0;
     for (k, (t, p)) in samples.timestamps.iter().zip(&samples.poses).enumerate() {
@@ -98,9 +101,16 @@ pub fn vo_drift(vo: &VisualOdometry, gps: &[GpsFix]) -> Result<DriftReport> {
         chain.timestamps.push(row.source);
         chain.poses.push(next);
     }
-    let (sdk_chain, sdk_chain_track, gps_track) = track_drift(&chain, gps)
-        .ok_or_else(|| RobotcarError::invalid("gps", "fewer than 3 VO samples fall within the GPS fixes' time range"))?;
-    let segments =
-        vo.trajectory().segments.iter().filter_map(|s| track_drift(s, gps)).map(|t| t.0).filter(|d| d.length_m >= 50.0).collect();
+    let (sdk_chain, sdk_chain_track, gps_track) = track_drift(&chain, gps).ok_or_else(|| {
+        RobotcarError::invalid("gps", "fewer than 3 VO samples fall within the GPS fixes' time range")
+    })?;
+    let segments = vo
+        .trajectory()
+        .segments
+        .iter()
+        .filter_map(|s| track_drift(s, gps))
+        .map(|t| t.0)
+        .filter(|d| d.length_m >= 50.0)
+        .collect();
     Ok(DriftReport { sdk_chain, sdk_chain_track, gps_track, segments })
 }

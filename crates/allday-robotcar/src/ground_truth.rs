@@ -2,7 +2,7 @@
 //! (network) resolution and at full resolution, as `.npy` and KITTI-style 16-bit PNG, plus
 //! an overlay on the prepared image where one exists.
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use crate::lidar::{AccumulationStats, LidarAccumulator, LmsScan, SparseDepth};
 use crate::traversal::Traversal;
 use allday_geometry::Intrinsics;
@@ -58,19 +58,15 @@ pub fn ground_truth(
         let results: Vec<FrameGroundTruth> = batch
             .par_iter()
             .map(|&t0| {
-                let (points, stats) =
-                    accumulator.points(t0, |t| Ok(cache.get(&t).cloned().flatten()))?;
+                let (points, stats) = accumulator.points(t0, |t| Ok(cache.get(&t).cloned().flatten()))?;
                 let mut full_depth = SparseDepth::rasterise(&points, full, rule);
                 let mut network_depth = SparseDepth::rasterise(&points, network, rule);
                 if let Some(filter) = accumulator.config().occlusion {
                     // Decide at full resolution; keep at the network resolution only the
                     // points whose full-resolution pixel survived.
                     filter.apply(&mut full_depth);
-                    let kept: Vec<[f64; 3]> = points
-                        .iter()
-                        .filter(|p| full_depth.keeps(p, full, rule, filter.tolerance))
-                        .copied()
-                        .collect();
+                    let kept: Vec<[f64; 3]> =
+                        points.iter().filter(|p| full_depth.keeps(p, full, rule, filter.tolerance)).copied().collect();
                     network_depth = SparseDepth::rasterise(&kept, network, rule);
                 }
                 Ok(FrameGroundTruth { timestamp: t0, network: network_depth, full: full_depth, stats })
@@ -106,7 +102,9 @@ impl GroundTruthWriter {
         if let Some(images) = &self.images {
             let path = images.join(format!("{t}.png"));
             if path.exists() {
-                let img = image::open(&path).map_err(|e| RobotcarError::parse(&path, 0, format!("not a readable PNG: {e}")))?.into_rgb8();
+                let img = image::open(&path)
+                    .map_err(|e| RobotcarError::parse(&path, 0, format!("not a readable PNG: {e}")))?
+                    .into_rgb8();
                 if (img.width() as usize, img.height() as usize) == (gt.network.width, gt.network.height) {
                     let overlay = gt.network.overlay(img.as_raw())?;
                     crate::image::write_png(

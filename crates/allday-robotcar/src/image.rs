@@ -1,7 +1,7 @@
 //! Image buffers and PNG input/output: raw Bayer mosaics in, RGB out, and the area resize
 //! used by preparation.
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use image::{ColorType, ImageFormat};
 use rayon::prelude::*;
 use std::path::Path;
@@ -116,7 +116,10 @@ fn area_taps(n_in: usize, n_out: usize) -> Vec<Vec<(usize, f32)>> {
 /// Resizes by area averaging (antialiased downscaling), separable, rows in parallel.
 pub fn resize_area(img: &RgbF32, width: usize, height: usize) -> Result<RgbF32> {
     if width == 0 || height == 0 {
-        return Err(RobotcarError::invalid("width/height", format!("resize target must be positive, got {width}x{height}")));
+        return Err(RobotcarError::invalid(
+            "width/height",
+            format!("resize target must be positive, got {width}x{height}"),
+        ));
     }
     if img.width == width && img.height == height {
         return Ok(img.clone());

@@ -7,7 +7,7 @@
 //! `C · E_cam · E_ins · inv(I(t_0)) · I(t_i) · inv(E_ins) · E_laser · x_L`.
 
 use crate::calibration::{Camera, CameraModel, extrinsics};
-use crate::error::{RobotcarError, Result, read_file};
+use crate::error::{Result, RobotcarError, read_file};
 use crate::poses::{InsLog, PoseMode, VisualOdometry, VoTrajectory};
 use crate::text::TimestampEntry;
 use crate::transform::rigid_inverse;
@@ -27,11 +27,14 @@ pub struct LmsScan {
 impl LmsScan {
     /// Decodes a `.bin` scan: little-endian f64 triples (x, y, reflectance).
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<LmsScan> {
-        if bytes.len() % 24 != 0 {
+        if !bytes.len().is_multiple_of(24) {
             return Err(RobotcarError::parse(
                 path,
                 0,
-                format!("{} bytes is not a whole number of (x, y, reflectance) f64 triples (24 bytes each)", bytes.len()),
+                format!(
+                    "{} bytes is not a whole number of (x, y, reflectance) f64 triples (24 bytes each)",
+                    bytes.len()
+                ),
             ));
         }
         let n = bytes.len() / 24;
@@ -175,7 +178,15 @@ impl OcclusionFilter {
         let (w, h) = (depth.width, depth.height);
         let r = ((self.radius * w) as f64 / 1280.0).round().max(1.0) as usize;
         // Separable window minimum (0 = no return is ignored).
-        let near = |a: f32, b: f32| if a <= 0.0 { b } else if b <= 0.0 { a } else { a.min(b) };
+        let near = |a: f32, b: f32| {
+            if a <= 0.0 {
+                b
+            } else if b <= 0.0 {
+                a
+            } else {
+                a.min(b)
+            }
+        };
         let mut rows = vec![0.0f32; w * h];
         for y in 0..h {
             for x in 0..w {
@@ -323,8 +334,9 @@ impl SparseDepth {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| RobotcarError::io(dir, e))?;
         }
-        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(self.width as u32, self.height as u32, values)
-            .ok_or_else(|| RobotcarError::invalid("depth", "buffer size does not match width x height"))?;
+        let img =
+            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(self.width as u32, self.height as u32, values)
+                .ok_or_else(|| RobotcarError::invalid("depth", "buffer size does not match width x height"))?;
         img.save_with_format(path, image::ImageFormat::Png)
             .map_err(|e| RobotcarError::io(path, std::io::Error::other(e.to_string())))
     }
@@ -344,7 +356,10 @@ impl SparseDepth {
     /// by depth on a log scale (turbo: 2 m red ... 60 m blue). `rgb` is 8-bit RGB of the same size.
     pub fn overlay(&self, rgb: &[u8]) -> Result<Vec<u8>> {
         if rgb.len() != 3 * self.width * self.height {
-            return Err(RobotcarError::invalid("rgb", format!("{} values for a {}x{} depth map", rgb.len(), self.width, self.height)));
+            return Err(RobotcarError::invalid(
+                "rgb",
+                format!("{} values for a {}x{} depth map", rgb.len(), self.width, self.height),
+            ));
         }
         let mut out: Vec<u8> = rgb.iter().map(|&v| v / 2).collect();
         for (i, &d) in self.data.iter().enumerate() {
@@ -387,8 +402,19 @@ pub struct LidarAccumulator {
 impl LidarAccumulator {
     /// An accumulator for `camera` (its shipped model and extrinsics), the LiDAR scan list
     /// `scans` (from `lms_front.timestamps`) and `poses`.
-    pub fn new(camera: Camera, scans: Vec<TimestampEntry>, poses: PoseSource, config: GroundTruthConfig) -> Result<Self> {
-        LidarAccumulator::with_model(&CameraModel::for_camera(camera), &extrinsics(camera.extrinsics_name())?, scans, poses, config)
+    pub fn new(
+        camera: Camera,
+        scans: Vec<TimestampEntry>,
+        poses: PoseSource,
+        config: GroundTruthConfig,
+    ) -> Result<Self> {
+        LidarAccumulator::with_model(
+            &CameraModel::for_camera(camera),
+            &extrinsics(camera.extrinsics_name())?,
+            scans,
+            poses,
+            config,
+        )
     }
 
     /// As [`LidarAccumulator::new`] with an explicit model and vehicle -> camera extrinsics.
@@ -435,7 +461,10 @@ impl LidarAccumulator {
         let pairs: Vec<(i64, i64)> = match self.config.mode {
             PoseMode::SdkCompat => {
                 // build_pointcloud's in-place insert: file i is (origin, t_0, t_1, ...)[i], paired with pose t_i.
-                std::iter::once(t0).chain(window.iter().map(|s| s.timestamp)).zip(window.iter().map(|s| s.timestamp)).collect()
+                std::iter::once(t0)
+                    .chain(window.iter().map(|s| s.timestamp))
+                    .zip(window.iter().map(|s| s.timestamp))
+                    .collect()
             }
             PoseMode::Corrected => {
                 let pairs: Vec<(i64, i64)> = window
@@ -487,11 +516,21 @@ mod tests {
     #[test]
     fn sdk_compat_reproduces_the_build_pointcloud_test_vector() {
         // FORMAT.md §7.2: scans at 2000, 3000, 4000 each holding the point (1, 0), window [2000, 4000].
-        let scans: Vec<TimestampEntry> = [2000, 3000, 4000].iter().map(|&t| TimestampEntry { timestamp: t, chunk: 1 }).collect();
+        let scans: Vec<TimestampEntry> =
+            [2000, 3000, 4000].iter().map(|&t| TimestampEntry { timestamp: t, chunk: 1 }).collect();
         let config = GroundTruthConfig { before_us: 0, after_us: 2000, ..GroundTruthConfig::sdk_compat() };
-        let model = CameraModel { name: "id".into(), fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, g_camera_image: Matrix4::identity() };
-        let acc = LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::vo(vo_test_file()), config).unwrap();
-        let load = |t: i64| Ok(if [2000, 3000, 4000].contains(&t) { Some(Box::new(LmsScan { points: vec![[1.0, 0.0]], reflectance: vec![t as f64 / 100.0] })) } else { None });
+        let model =
+            CameraModel { name: "id".into(), fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, g_camera_image: Matrix4::identity() };
+        let acc =
+            LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::vo(vo_test_file()), config)
+                .unwrap();
+        let load = |t: i64| {
+            Ok(if [2000, 3000, 4000].contains(&t) {
+                Some(Box::new(LmsScan { points: vec![[1.0, 0.0]], reflectance: vec![t as f64 / 100.0] }))
+            } else {
+                None
+            })
+        };
         let (points, stats) = acc.points(2000, load).unwrap();
         let expected = [[1.87218, 0.230834, 2.034655], [2.839782, 0.416587, 2.034655], [3.784006, 0.698011, 2.034655]];
         assert_eq!(points.len(), 3);
@@ -503,8 +542,16 @@ mod tests {
         assert_eq!(stats.scans_used, 3);
         // Corrected: each scan with its own pose; the scan at 2000 is at the origin itself.
         let corrected = GroundTruthConfig { mode: PoseMode::Corrected, ..config };
-        let scans: Vec<TimestampEntry> = [2000, 3000, 4000].iter().map(|&t| TimestampEntry { timestamp: t, chunk: 1 }).collect();
-        let acc = LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::vo(vo_test_file()), corrected).unwrap();
+        let scans: Vec<TimestampEntry> =
+            [2000, 3000, 4000].iter().map(|&t| TimestampEntry { timestamp: t, chunk: 1 }).collect();
+        let acc = LidarAccumulator::with_model(
+            &model,
+            &Matrix4::identity(),
+            scans,
+            PoseSource::vo(vo_test_file()),
+            corrected,
+        )
+        .unwrap();
         let (points, _) = acc.points(2000, load).unwrap();
         assert!((points[0][0] - 1.87218).abs() < 1e-5 && (points[1][0] - 2.839782).abs() < 1e-5);
     }
@@ -523,7 +570,10 @@ mod tests {
     #[test]
     fn truncated_scans_are_named() {
         let e = LmsScan::from_bytes(&[0u8; 30], Path::new("lms_front/1.bin")).unwrap_err().to_string();
-        assert_eq!(e, "lms_front/1.bin: 30 bytes is not a whole number of (x, y, reflectance) f64 triples (24 bytes each)");
+        assert_eq!(
+            e,
+            "lms_front/1.bin: 30 bytes is not a whole number of (x, y, reflectance) f64 triples (24 bytes each)"
+        );
         let scan = LmsScan { points: vec![[1.5, -2.0]], reflectance: vec![7.0] };
         assert_eq!(LmsScan::from_bytes(&scan.to_bytes(), Path::new("x")).unwrap(), scan);
     }

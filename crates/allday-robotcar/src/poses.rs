@@ -6,7 +6,7 @@
 //! time `t` into the frame at the origin time, in the pose source's own frame (the vehicle
 //! frame for VO, the INS frame for INS and RTK).
 
-use crate::error::{RobotcarError, Result, read_text};
+use crate::error::{Result, RobotcarError, read_text};
 use crate::text::Csv;
 use crate::transform::{XyzRpy, matrix_from_xyzrpy, rotation_from_quaternion, sdk_quaternion_from_rotation};
 use nalgebra::{Matrix3, Matrix4, Rotation3, UnitQuaternion, Vector3};
@@ -97,7 +97,9 @@ impl VisualOdometry {
             if let Some(prev) = rows.last()
                 && source <= prev.source
             {
-                return Err(csv.error(row.0, format!("source {source} is not after the previous row's ({})", prev.source)));
+                return Err(
+                    csv.error(row.0, format!("source {source} is not after the previous row's ({})", prev.source))
+                );
             }
             rows.push(VoRow { source, destination, motion, line: row.0 });
         }
@@ -114,7 +116,12 @@ impl VisualOdometry {
             .windows(2)
             .enumerate()
             .filter(|(_, w)| w[1].destination != w[0].source)
-            .map(|(i, w)| VoGap { row: i + 1, line: w[1].line, previous_source: w[0].source, destination: w[1].destination })
+            .map(|(i, w)| VoGap {
+                row: i + 1,
+                line: w[1].line,
+                previous_source: w[0].source,
+                destination: w[1].destination,
+            })
             .collect()
     }
 
@@ -189,7 +196,10 @@ impl PoseSamples {
             return Err(RobotcarError::invalid("poses", "no pose samples"));
         }
         if let Some(w) = self.timestamps.windows(2).find(|w| w[1] <= w[0]) {
-            return Err(RobotcarError::invalid("poses", format!("sample times not increasing: {} then {}", w[0], w[1])));
+            return Err(RobotcarError::invalid(
+                "poses",
+                format!("sample times not increasing: {} then {}", w[0], w[1]),
+            ));
         }
         Ok(())
     }
@@ -229,11 +239,16 @@ impl PoseSamples {
             (rotation_from_quaternion(&q), pl * (1.0 - f) + pu * f)
         };
         let (r0, p0) = at(origin);
-        let r0_inv = r0.try_inverse().ok_or(RobotcarError::NoPose { timestamp: origin, reason: "singular origin pose".into() })?;
-        Ok(requests.iter().map(|&t| {
-            let (r, p) = at(t);
-            compose(&r0_inv, &r, &(p - p0))
-        }).collect())
+        let r0_inv = r0
+            .try_inverse()
+            .ok_or(RobotcarError::NoPose { timestamp: origin, reason: "singular origin pose".into() })?;
+        Ok(requests
+            .iter()
+            .map(|&t| {
+                let (r, p) = at(t);
+                compose(&r0_inv, &r, &(p - p0))
+            })
+            .collect())
     }
 
     /// Whether `t` lies within the samples (inclusive).
@@ -350,14 +365,39 @@ impl InsSample {
 
 /// The `gps/ins.csv` header (FORMAT.md §6.2).
 pub const INS_HEADER: [&str; 15] = [
-    "timestamp", "ins_status", "latitude", "longitude", "altitude", "northing", "easting", "down", "utm_zone",
-    "velocity_north", "velocity_east", "velocity_down", "roll", "pitch", "yaw",
+    "timestamp",
+    "ins_status",
+    "latitude",
+    "longitude",
+    "altitude",
+    "northing",
+    "easting",
+    "down",
+    "utm_zone",
+    "velocity_north",
+    "velocity_east",
+    "velocity_down",
+    "roll",
+    "pitch",
+    "yaw",
 ];
 
 /// The first 14 columns of `rtk.csv` (FORMAT.md §6.4; MATLAB's 23-column variant has more after them).
 pub const RTK_HEADER: [&str; 14] = [
-    "timestamp", "latitude", "longitude", "altitude", "northing", "easting", "down", "utm_zone", "velocity_north",
-    "velocity_east", "velocity_down", "roll", "pitch", "yaw",
+    "timestamp",
+    "latitude",
+    "longitude",
+    "altitude",
+    "northing",
+    "easting",
+    "down",
+    "utm_zone",
+    "velocity_north",
+    "velocity_east",
+    "velocity_down",
+    "roll",
+    "pitch",
+    "yaw",
 ];
 
 /// An INS or RTK log.
@@ -388,7 +428,14 @@ impl InsLog {
         InsLog::parse(text, path, &RTK_HEADER, true, [4, 5, 6, 11, 12, 13], None)
     }
 
-    fn parse(text: &str, path: &Path, header: &[&str], extra: bool, cols: [usize; 6], status: Option<usize>) -> Result<InsLog> {
+    fn parse(
+        text: &str,
+        path: &Path,
+        header: &[&str],
+        extra: bool,
+        cols: [usize; 6],
+        status: Option<usize>,
+    ) -> Result<InsLog> {
         let csv = Csv::parse(text, path, header, extra)?;
         let mut samples: Vec<InsSample> = Vec::with_capacity(csv.rows().len());
         for row in csv.rows() {
@@ -401,7 +448,10 @@ impl InsLog {
             if let Some(prev) = samples.last()
                 && timestamp <= prev.timestamp
             {
-                return Err(csv.error(row.0, format!("timestamp {timestamp} is not after the previous one ({})", prev.timestamp)));
+                return Err(csv.error(
+                    row.0,
+                    format!("timestamp {timestamp} is not after the previous one ({})", prev.timestamp),
+                ));
             }
             let status = status.map(|c| row.1[c].to_string()).unwrap_or_default();
             samples.push(InsSample { timestamp, northing, easting, down, roll, pitch, yaw, status });
@@ -464,8 +514,18 @@ pub struct GpsFix {
 
 /// The `gps/gps.csv` header.
 pub const GPS_HEADER: [&str; 12] = [
-    "timestamp", "num_satellites", "latitude", "longitude", "altitude", "latitude_sigma", "longitude_sigma",
-    "altitude_sigma", "northing", "easting", "down", "utm_zone",
+    "timestamp",
+    "num_satellites",
+    "latitude",
+    "longitude",
+    "altitude",
+    "latitude_sigma",
+    "longitude_sigma",
+    "altitude_sigma",
+    "northing",
+    "easting",
+    "down",
+    "utm_zone",
 ];
 
 /// Parses `gps/gps.csv` text.
@@ -480,7 +540,9 @@ pub fn parse_gps(text: &str, path: &Path) -> Result<Vec<GpsFix>> {
         if let Some(prev) = out.last()
             && timestamp <= prev.timestamp
         {
-            return Err(csv.error(row.0, format!("timestamp {timestamp} is not after the previous one ({})", prev.timestamp)));
+            return Err(
+                csv.error(row.0, format!("timestamp {timestamp} is not after the previous one ({})", prev.timestamp))
+            );
         }
         out.push(GpsFix {
             timestamp,

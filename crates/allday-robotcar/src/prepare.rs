@@ -4,7 +4,7 @@
 
 use crate::calibration::{Camera, CameraModel};
 use crate::demosaic::{Demosaic, demosaic};
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use crate::image::{resize_area, write_png};
 use crate::text::TimestampEntry;
 use crate::traversal::Traversal;
@@ -31,7 +31,13 @@ pub struct PrepareConfig {
 
 impl Default for PrepareConfig {
     fn default() -> Self {
-        PrepareConfig { camera: Camera::StereoLeft, width: 640, height: 384, crop_bottom: 0.2, demosaic: Demosaic::EdgeAware }
+        PrepareConfig {
+            camera: Camera::StereoLeft,
+            width: 640,
+            height: 384,
+            crop_bottom: 0.2,
+            demosaic: Demosaic::EdgeAware,
+        }
     }
 }
 
@@ -43,10 +49,16 @@ impl PrepareConfig {
 
     fn check(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 {
-            return Err(RobotcarError::invalid("width/height", format!("must be positive, got {}x{}", self.width, self.height)));
+            return Err(RobotcarError::invalid(
+                "width/height",
+                format!("must be positive, got {}x{}", self.width, self.height),
+            ));
         }
         if !(0.0..0.95).contains(&self.crop_bottom) {
-            return Err(RobotcarError::invalid("crop_bottom", format!("must be in [0, 0.95), got {}", self.crop_bottom)));
+            return Err(RobotcarError::invalid(
+                "crop_bottom",
+                format!("must be in [0, 0.95), got {}", self.crop_bottom),
+            ));
         }
         Ok(())
     }
@@ -82,7 +94,12 @@ impl PrepareConfig {
 
 /// The intrinsics after preparation of `width x height` raw images: (full resolution
 /// cropped, output resolution).
-pub fn prepared_intrinsics(model: &CameraModel, width: usize, height: usize, config: &PrepareConfig) -> Result<(Intrinsics, Intrinsics)> {
+pub fn prepared_intrinsics(
+    model: &CameraModel,
+    width: usize,
+    height: usize,
+    config: &PrepareConfig,
+) -> Result<(Intrinsics, Intrinsics)> {
     let full = model.intrinsics(width, height)?.cropped(0, 0, width, config.kept_rows(height))?;
     let net = full.resized(config.width, config.height)?;
     Ok((full, net))
@@ -195,7 +212,15 @@ pub fn prepare(
     let mut missing = Vec::new();
     for (entry, o) in frames.iter().zip(&outcome) {
         match o {
-            Some(_) => index += &format!("{},{},{}/{}.png\n", entry.timestamp, entry.chunk, config.camera.directory(), entry.timestamp),
+            Some(_) => {
+                index += &format!(
+                    "{},{},{}/{}.png\n",
+                    entry.timestamp,
+                    entry.chunk,
+                    config.camera.directory(),
+                    entry.timestamp
+                )
+            }
             None => missing.push(entry.timestamp),
         }
     }

@@ -3,7 +3,7 @@
 //! authors' own split files, shipped with this crate (MIT, AllDay-DeMoN; see
 //! `data/splits/LICENSE-AllDay-DeMoN`).
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use crate::poses::{GpsFix, InsLog, VisualOdometry};
 use crate::text::{TimestampEntry, parse_timestamp, parse_timestamps};
 use crate::transform::matrix_from_xyzrpy;
@@ -55,7 +55,11 @@ pub fn parse_triplets(text: &str, path: &Path) -> Result<Vec<[i64; 3]>> {
             continue;
         }
         if fields.len() != 3 {
-            return Err(RobotcarError::parse(path, i + 1, format!("expected `previous centre next`, found {} fields", fields.len())));
+            return Err(RobotcarError::parse(
+                path,
+                i + 1,
+                format!("expected `previous centre next`, found {} fields", fields.len()),
+            ));
         }
         let mut t = [0i64; 3];
         for (k, name) in ["previous", "centre", "next"].into_iter().enumerate() {

@@ -4,7 +4,7 @@
 //! and the 1-based line (FORMAT.md §10: split on whitespace or commas, accept a missing
 //! final newline, read timestamps as integers, check CSV headers by name).
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use std::path::Path;
 
 /// One line of a `*.timestamps` file: the frame time and the download chunk holding it.
@@ -71,7 +71,11 @@ impl<'a> Csv<'a> {
     pub(crate) fn parse(text: &'a str, path: &'a Path, expected: &[&str], allow_extra: bool) -> Result<Self> {
         let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
         let Some((_, first)) = lines.next() else {
-            return Err(RobotcarError::parse(path, 1, format!("empty file, expected the header `{}`", expected.join(","))));
+            return Err(RobotcarError::parse(
+                path,
+                1,
+                format!("empty file, expected the header `{}`", expected.join(",")),
+            ));
         };
         let header: Vec<&str> = first.trim_start_matches('\u{feff}').split(',').map(str::trim).collect();
         for (k, name) in expected.iter().enumerate() {
@@ -81,7 +85,11 @@ impl<'a> Csv<'a> {
                     return Err(RobotcarError::parse(
                         path,
                         1,
-                        format!("header column {} is `{h}`, expected `{name}` (header `{}`)", k + 1, expected.join(",")),
+                        format!(
+                            "header column {} is `{h}`, expected `{name}` (header `{}`)",
+                            k + 1,
+                            expected.join(",")
+                        ),
                     ));
                 }
                 None => {
@@ -147,10 +155,13 @@ mod tests {
     #[test]
     fn timestamps_parse_without_final_newline() {
         let t = parse_timestamps("1418132416737115 1\n1418132416799606 2", Path::new("s.timestamps")).unwrap();
-        assert_eq!(t, vec![
-            TimestampEntry { timestamp: 1418132416737115, chunk: 1 },
-            TimestampEntry { timestamp: 1418132416799606, chunk: 2 }
-        ]);
+        assert_eq!(
+            t,
+            vec![
+                TimestampEntry { timestamp: 1418132416737115, chunk: 1 },
+                TimestampEntry { timestamp: 1418132416799606, chunk: 2 }
+            ]
+        );
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! conversions reproduce the SDK's own choices (root order, the largest-candidate quaternion
 //! with unnormalised sign) so that cross-checks agree to the last digit.
 
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// `x, y, z, roll, pitch, yaw` as the SDK's files write them.
@@ -43,7 +43,8 @@ pub fn isometry_from_xyzrpy(v: &XyzRpy) -> Isometry3<f64> {
 pub fn isometry_from_matrix(m: &Matrix4<f64>, arg: &'static str) -> Result<Isometry3<f64>> {
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
     let orthogonality = (r.transpose() * r - Matrix3::identity()).abs().max();
-    if !(orthogonality < 1e-6 && (r.determinant() - 1.0).abs() < 1e-6) || m.row(3).transpose() != nalgebra::Vector4::w() {
+    if !(orthogonality < 1e-6 && (r.determinant() - 1.0).abs() < 1e-6) || m.row(3).transpose() != nalgebra::Vector4::w()
+    {
         return Err(RobotcarError::invalid(arg, format!("not a rigid transform:{m}")));
     }
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
@@ -92,10 +93,30 @@ pub fn sdk_quaternion_from_rotation(r: &Matrix3<f64>) -> [f64; 4] {
         }
     }
     match best {
-        0 => [w, (r[(2, 1)] - r[(1, 2)]) / (4.0 * w), (r[(0, 2)] - r[(2, 0)]) / (4.0 * w), (r[(1, 0)] - r[(0, 1)]) / (4.0 * w)],
-        1 => [(r[(2, 1)] - r[(1, 2)]) / (4.0 * x), x, (r[(0, 1)] + r[(1, 0)]) / (4.0 * x), (r[(2, 0)] + r[(0, 2)]) / (4.0 * x)],
-        2 => [(r[(0, 2)] - r[(2, 0)]) / (4.0 * y), (r[(0, 1)] + r[(1, 0)]) / (4.0 * y), y, (r[(1, 2)] + r[(2, 1)]) / (4.0 * y)],
-        _ => [(r[(1, 0)] - r[(0, 1)]) / (4.0 * z), (r[(2, 0)] + r[(0, 2)]) / (4.0 * z), (r[(1, 2)] + r[(2, 1)]) / (4.0 * z), z],
+        0 => [
+            w,
+            (r[(2, 1)] - r[(1, 2)]) / (4.0 * w),
+            (r[(0, 2)] - r[(2, 0)]) / (4.0 * w),
+            (r[(1, 0)] - r[(0, 1)]) / (4.0 * w),
+        ],
+        1 => [
+            (r[(2, 1)] - r[(1, 2)]) / (4.0 * x),
+            x,
+            (r[(0, 1)] + r[(1, 0)]) / (4.0 * x),
+            (r[(2, 0)] + r[(0, 2)]) / (4.0 * x),
+        ],
+        2 => [
+            (r[(0, 2)] - r[(2, 0)]) / (4.0 * y),
+            (r[(0, 1)] + r[(1, 0)]) / (4.0 * y),
+            y,
+            (r[(1, 2)] + r[(2, 1)]) / (4.0 * y),
+        ],
+        _ => [
+            (r[(1, 0)] - r[(0, 1)]) / (4.0 * z),
+            (r[(2, 0)] + r[(0, 2)]) / (4.0 * z),
+            (r[(1, 2)] + r[(2, 1)]) / (4.0 * z),
+            z,
+        ],
     }
 }
 
@@ -133,26 +154,4 @@ pub fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
     out[(1, 3)] = ti.y;
     out[(2, 3)] = ti.z;
     out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn lms_front_matrix_and_quaternion_match_the_sdk() {
-        // FORMAT.md §5.2, from the SDK's build_se3_transform and so3_to_quaternion.
-        let m = matrix_from_xyzrpy(&[1.7589, 0.2268, 1.0411, -0.0437, -1.4572, 0.0356]);
-        let sdk = Matrix3::new(
-            0.1132803527, 0.0078185274, -0.9935323006, 0.0040344851, 0.9999571737, 0.0083290905, 0.9935548725,
-            -0.0049519136, 0.1132439576,
-        );
-        let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-        assert!((r - sdk).abs().max() < 1e-9);
-        let q = sdk_quaternion_from_rotation(&r);
-        let sdk_q = [0.7460699505, -0.0044503213, -0.6658514968, -0.0012679918];
-        for k in 0..4 {
-            assert!((q[k] - sdk_q[k]).abs() < 1e-9, "{q:?}");
-        }
-    }
 }

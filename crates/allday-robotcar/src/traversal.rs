@@ -1,7 +1,7 @@
 //! A traversal folder read in place (FORMAT.md §1): timestamps, images, scans and pose files.
 
 use crate::calibration::Camera;
-use crate::error::{RobotcarError, Result, read_text};
+use crate::error::{Result, RobotcarError, read_text};
 use crate::image::BayerImage;
 use crate::lidar::{LmsScan, PoseSource};
 use crate::poses::{GpsFix, InsLog, VisualOdometry, read_gps};
@@ -52,7 +52,10 @@ impl Traversal {
     /// Opens a traversal folder (it must exist).
     pub fn open(root: &Path) -> Result<Traversal> {
         if !root.is_dir() {
-            return Err(RobotcarError::io(root, std::io::Error::new(std::io::ErrorKind::NotFound, "not a traversal folder")));
+            return Err(RobotcarError::io(
+                root,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "not a traversal folder"),
+            ));
         }
         Ok(Traversal { root: root.to_path_buf() })
     }

@@ -7,7 +7,7 @@
 //! The intrinsics of the camera models are valid only after this step.
 
 use crate::calibration::LUT_HASHES;
-use crate::error::{RobotcarError, Result, read_file};
+use crate::error::{Result, RobotcarError, read_file};
 use crate::image::RgbF32;
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
@@ -66,7 +66,9 @@ impl Lut {
                     return Err(RobotcarError::parse(
                         path,
                         0,
-                        format!("SHA-256 {got} differs from the SDK's {hash} for `{model}`: a corrupt or different table"),
+                        format!(
+                            "SHA-256 {got} differs from the SDK's {hash} for `{model}`: a corrupt or different table"
+                        ),
                     ));
                 }
                 LutCheck::HashVerified
@@ -82,7 +84,10 @@ impl Lut {
             return Err(RobotcarError::parse(
                 path,
                 0,
-                format!("{} bytes, a {width}x{height} table has 2*{width}*{height} f64 = {expected} bytes", bytes.len()),
+                format!(
+                    "{} bytes, a {width}x{height} table has 2*{width}*{height} f64 = {expected} bytes",
+                    bytes.len()
+                ),
             ));
         }
         Ok(())
@@ -125,8 +130,7 @@ impl Lut {
 
     /// The identity table (for images that are already undistorted, such as synthetic ones).
     pub fn identity(width: usize, height: usize) -> Result<Lut> {
-        let coords: Vec<(f64, f64)> =
-            (0..height).flat_map(|y| (0..width).map(move |x| (x as f64, y as f64))).collect();
+        let coords: Vec<(f64, f64)> = (0..height).flat_map(|y| (0..width).map(move |x| (x as f64, y as f64))).collect();
         Lut::from_coordinates(&coords, width, height)
     }
 
@@ -188,8 +192,8 @@ mod tests {
         let out = lut.undistort(&img).unwrap();
         let got: Vec<f32> = out.data.iter().step_by(3).map(|v| v.trunc()).collect();
         let expected = [
-            20.0, 30.0, 40.0, 50.0, 60.0, 0.0, 80.0, 90.0, 100.0, 110.0, 120.0, 0.0, 140.0, 150.0, 160.0, 170.0, 180.0, 0.0,
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            20.0, 30.0, 40.0, 50.0, 60.0, 0.0, 80.0, 90.0, 100.0, 110.0, 120.0, 0.0, 140.0, 150.0, 160.0, 170.0, 180.0,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
         ];
         assert_eq!(got, expected);
     }
@@ -197,7 +201,8 @@ mod tests {
     #[test]
     fn samples_on_the_last_row_and_column_are_kept() {
         let lut = Lut::from_coordinates(&[(1.0, 1.0), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0)], 2, 2).unwrap();
-        let img = RgbF32 { width: 2, height: 2, data: vec![1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0, 4.0, 4.0, 4.0] };
+        let img =
+            RgbF32 { width: 2, height: 2, data: vec![1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0, 4.0, 4.0, 4.0] };
         let out = lut.undistort(&img).unwrap();
         assert_eq!(out.data.iter().step_by(3).copied().collect::<Vec<_>>(), vec![4.0, 1.0, 2.0, 3.0]);
     }

@@ -7,7 +7,7 @@
 //! `down = -(origin_altitude + z)`.
 
 use crate::calibration::Camera;
-use crate::error::{RobotcarError, Result};
+use crate::error::{Result, RobotcarError};
 use crate::lidar::LmsScan;
 use crate::poses::{GPS_HEADER, VO_HEADER};
 use crate::transform::xyzrpy_from_matrix;
@@ -61,10 +61,16 @@ impl RecordingLayout {
         }
         for (i, f) in self.frames.iter().enumerate() {
             if f.rgb.len() != 3 * self.width * self.height {
-                return Err(RobotcarError::invalid("frames", format!("frame {i} has {} bytes for {}x{} RGB", f.rgb.len(), self.width, self.height)));
+                return Err(RobotcarError::invalid(
+                    "frames",
+                    format!("frame {i} has {} bytes for {}x{} RGB", f.rgb.len(), self.width, self.height),
+                ));
             }
             if i > 0 && f.timestamp <= self.frames[i - 1].timestamp {
-                return Err(RobotcarError::invalid("frames", format!("frame {i}'s timestamp is not after the previous one")));
+                return Err(RobotcarError::invalid(
+                    "frames",
+                    format!("frame {i}'s timestamp is not after the previous one"),
+                ));
             }
         }
         Ok(())
@@ -95,8 +101,12 @@ impl RecordingLayout {
         for w in self.frames.windows(2) {
             let motion = (w[0].world_from_vehicle.inverse() * w[1].world_from_vehicle).to_homogeneous();
             let [x, y, z, roll, pitch, yaw] = xyzrpy_from_matrix(&motion)?;
-            writeln!(vo, "{},{},{x:.9e},{y:.9e},{z:.9e},{roll:.9e},{pitch:.9e},{yaw:.9e}", w[1].timestamp, w[0].timestamp)
-                .expect("writing to a String");
+            writeln!(
+                vo,
+                "{},{},{x:.9e},{y:.9e},{z:.9e},{roll:.9e},{pitch:.9e},{yaw:.9e}",
+                w[1].timestamp, w[0].timestamp
+            )
+            .expect("writing to a String");
         }
         write_text(&root.join("vo/vo.csv"), &vo)?;
 
@@ -107,8 +117,12 @@ impl RecordingLayout {
             let (northing, easting, altitude) = (n0 + p.y, e0 + p.x, a0 + p.z);
             // Latitude / longitude are approximate (about 111.2 km per degree of latitude at Oxford).
             let (lat, lon) = (51.76 + p.y / 111_200.0, -1.26 + p.x / 68_900.0);
-            writeln!(gps, "{t},8,{lat:.6},{lon:.6},{altitude:.6},1.0,1.0,2.0,{northing:.6},{easting:.6},{:.6},30U", -altitude)
-                .expect("writing to a String");
+            writeln!(
+                gps,
+                "{t},8,{lat:.6},{lon:.6},{altitude:.6},1.0,1.0,2.0,{northing:.6},{easting:.6},{:.6},30U",
+                -altitude
+            )
+            .expect("writing to a String");
         }
         write_text(&root.join("gps/gps.csv"), &gps)?;
 

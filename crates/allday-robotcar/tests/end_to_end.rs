@@ -68,7 +68,14 @@ fn layout(seq: &Sequence) -> RecordingLayout {
 /// The synthetic camera as a RobotCar camera model (stereo/left's axes, synthetic intrinsics).
 fn model(seq: &Sequence) -> CameraModel {
     let k = seq.intrinsics();
-    CameraModel { name: "synthetic".into(), fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, ..CameraModel::for_camera(Camera::StereoLeft) }
+    CameraModel {
+        name: "synthetic".into(),
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        ..CameraModel::for_camera(Camera::StereoLeft)
+    }
 }
 
 #[test]
@@ -88,7 +95,13 @@ fn a_synthetic_drive_round_trips_through_the_robotcar_layout() {
 
     // Preparation: 320x240 -> crop to 192 rows -> 160x96.
     let lut = Lut::identity(config.width, config.height).unwrap();
-    let prep = PrepareConfig { camera: Camera::StereoLeft, width: 160, height: 96, crop_bottom: 0.2, demosaic: Demosaic::EdgeAware };
+    let prep = PrepareConfig {
+        camera: Camera::StereoLeft,
+        width: 160,
+        height: 96,
+        crop_bottom: 0.2,
+        demosaic: Demosaic::EdgeAware,
+    };
     let out = dir.0.join("prepared");
     let calls = std::sync::atomic::AtomicUsize::new(0);
     let progress = |_: Progress| {
@@ -130,7 +143,8 @@ fn a_synthetic_drive_round_trips_through_the_robotcar_layout() {
     let scans = traversal.lidar_timestamps("lms_front").unwrap();
     let identity = Matrix4::identity();
     let accumulator =
-        LidarAccumulator::with_model(&model(&seq), &identity, scans, PoseSource::vo(vo), GroundTruthConfig::default()).unwrap();
+        LidarAccumulator::with_model(&model(&seq), &identity, scans, PoseSource::vo(vo), GroundTruthConfig::default())
+            .unwrap();
     let full = report.full_intrinsics;
     let truth: Vec<_> = seq.frames().take(4).collect();
     let wanted: Vec<i64> = truth.iter().map(|f| f.timestamp_us as i64).collect();

@@ -66,8 +66,10 @@ fn project(model: &CameraModel, e_cam: &Matrix4<f64>, p: [f64; 3]) -> Option<(f6
 #[test]
 fn projection_matches_the_sdk_vectors() {
     let models = ["stereo_narrow_left", "stereo_narrow_right", "stereo_wide_left", "stereo_wide_right"];
+    // (vehicle point, (u, v) per model, depth)
+    type Case = ([f64; 3], [(f64, f64); 4], f64);
     #[rustfmt::skip]
-    let table: [([f64; 3], [(f64, f64); 4], f64); 3] = [
+    let table: [Case; 3] = [
         ([10.0, 1.0, 0.5], [(740.270923, 532.649439), (728.693265, 532.649439), (741.951374, 542.531198), (718.359989, 542.531198)], 10.0),
         ([20.0, -3.0, 1.2], [(499.063678, 542.297729), (493.274849, 542.297729), (496.190372, 552.361638), (484.394680, 552.361638)], 20.0),
         ([5.0, 0.0, 0.0], [(643.788025, 484.407990), (620.632708, 484.407990), (643.646973, 493.378998), (596.464203, 493.378998)], 5.0),
@@ -78,7 +80,10 @@ fn projection_matches_the_sdk_vectors() {
         for (name, (u, v)) in models.iter().zip(uvs) {
             let m = CameraModel::builtin(name).unwrap();
             let (pu, pv, d) = project(&m, &identity, point).unwrap();
-            assert!(close(pu, u, 1e-5) && close(pv, v, 1e-5) && close(d, depth, 1e-9), "{name} {point:?}: ({pu}, {pv}, {d})");
+            assert!(
+                close(pu, u, 1e-5) && close(pv, v, 1e-5) && close(d, depth, 1e-9),
+                "{name} {point:?}: ({pu}, {pv}, {d})"
+            );
         }
     }
     for name in models {
@@ -180,7 +185,10 @@ fn vo_gaps_are_found_and_never_bridged() {
     let vo = VisualOdometry::parse(text, Path::new("vo.csv")).unwrap();
     let gaps = vo.gaps();
     assert_eq!(gaps.len(), 1);
-    assert_eq!((gaps[0].line, gaps[0].previous_source, gaps[0].destination, gaps[0].missing_us()), (4, 3000, 4000, 1000));
+    assert_eq!(
+        (gaps[0].line, gaps[0].previous_source, gaps[0].destination, gaps[0].missing_us()),
+        (4, 3000, 4000, 1000)
+    );
     // The SDK chains 3000 -> 5000 as if it were one row; the corrected path refuses.
     let sdk = vo.relative_poses(&[5000], 3000, PoseMode::SdkCompat).unwrap();
     assert!(close(sdk[0][(0, 3)], 1.0, 1e-12));
@@ -234,9 +242,19 @@ fn real_vo(traversal: &str) -> VisualOdometry {
 fn real_vo_matches_the_sdk_on_both_traversals() {
     let day = real_vo("2014-12-09-13-21-02");
     let origin = 1418132485914975;
-    let out = day.relative_poses(&[1418132486039964, 1418132487164815, origin + 500_000], origin, PoseMode::SdkCompat).unwrap();
-    let m1 = [[0.9999973, 0.001973547, -0.001226839, 0.801813], [-0.001973359, 0.999998041, 0.000154407, -0.007510673], [0.001227142, -0.000151986, 0.999999236, -0.0476512]];
-    let m2 = [[0.996098907, 0.088242925, 0.000392811, 7.210784926], [-0.088243012, 0.996098954, 0.000210973, -0.353520734], [-0.000372662, -0.000244813, 0.999999901, -0.43751054]];
+    let out = day
+        .relative_poses(&[1418132486039964, 1418132487164815, origin + 500_000], origin, PoseMode::SdkCompat)
+        .unwrap();
+    let m1 = [
+        [0.9999973, 0.001973547, -0.001226839, 0.801813],
+        [-0.001973359, 0.999998041, 0.000154407, -0.007510673],
+        [0.001227142, -0.000151986, 0.999999236, -0.0476512],
+    ];
+    let m2 = [
+        [0.996098907, 0.088242925, 0.000392811, 7.210784926],
+        [-0.088243012, 0.996098954, 0.000210973, -0.353520734],
+        [-0.000372662, -0.000244813, 0.999999901, -0.43751054],
+    ];
     for (pose, m) in out.iter().zip([m1, m2]) {
         for r in 0..3 {
             for c in 0..4 {
@@ -254,11 +272,17 @@ fn real_vo_matches_the_sdk_on_both_traversals() {
 
     let night = real_vo("2014-12-16-18-44-24");
     let origin = 1418755542457865;
-    let out = night.relative_poses(&[1418755542520357, 1418755543457728, origin + 500_000], origin, PoseMode::SdkCompat).unwrap();
+    let out = night
+        .relative_poses(&[1418755542520357, 1418755543457728, origin + 500_000], origin, PoseMode::SdkCompat)
+        .unwrap();
     for (k, v) in [0.2117578, 0.01431194, -0.01043013].into_iter().enumerate() {
         assert!(close(out[0][(k, 3)], v, 1e-7));
     }
-    let m = [[0.989818453, -0.142248254, -0.004986445, 3.964331612], [0.14228094, 0.989801828, 0.006962444, 0.510812482], [0.003945197, -0.007601032, 0.999963329, -0.17070792]];
+    let m = [
+        [0.989818453, -0.142248254, -0.004986445, 3.964331612],
+        [0.14228094, 0.989801828, 0.006962444, 0.510812482],
+        [0.003945197, -0.007601032, 0.999963329, -0.17070792],
+    ];
     for r in 0..3 {
         for c in 0..4 {
             assert!(close(out[1][(r, c)], m[r][c], 2e-8), "{}", out[1]);

@@ -1,11 +1,11 @@
 //! Property tests of the geometric conventions.
 
+use allday_geometry::Intrinsics;
+use allday_robotcar::lidar::{PixelRule, SparseDepth};
 use allday_robotcar::poses::PoseSamples;
 use allday_robotcar::transform::{
     matrix_from_xyzrpy, rotation_from_quaternion, rotation_from_rpy, rpy_from_rotation, sdk_quaternion_from_rotation,
 };
-use allday_robotcar::lidar::{PixelRule, SparseDepth};
-use allday_geometry::Intrinsics;
 use nalgebra::{Matrix3, Point3};
 use proptest::prelude::*;
 use std::f64::consts::{FRAC_PI_2, PI};
