@@ -239,7 +239,7 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
 }
 
 /// A synthetic drive from `allday-synth` as a recording in the RobotCar layout (stereo/left
-/// GBRG mosaics, VO, GPS, `lms_front`), for trying the whole pipeline without the dataset;
+/// GBRG mosaics, VO, GPS, INS at 50 Hz, `lms_front`), for trying the whole pipeline without the dataset;
 /// with the camera model to prepare it with (synthetic intrinsics, stereo/left's axes; its
 /// images are already undistorted, so the identity table applies).
 pub fn synthetic_layout(
@@ -281,6 +281,7 @@ pub fn synthetic_layout(
         height: k.height,
         frames,
         gps: rec.gps.iter().map(|g| (g.timestamp_us as i64, g.position)).collect(),
+        ins: rec.vehicle_poses.iter().map(|p| (p.timestamp_us as i64, p.world_from_vehicle)).collect(),
         scans,
         utm_origin: [5735000.0, 620000.0, 60.0],
     };

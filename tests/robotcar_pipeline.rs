@@ -23,6 +23,12 @@ fn prepared_robotcar_data_trains_and_evaluates() {
     layout.write(&drive).unwrap();
     let traversal = Traversal::open(&drive).unwrap();
 
+    // With gps/ins.csv present the split rebuild uses it, as the authors did.
+    let splits_report = allday::robotcar::rebuild(&traversal, 1, None).unwrap();
+    assert!(splits_report.source.contains("ins.csv"), "{}", splits_report.source);
+    assert!(splits_report.triplets.0 + splits_report.triplets.1 + splits_report.triplets.2 > 0);
+    assert!(splits_report.overlap.is_none()); // not one of the paper's traversals
+
     let prepared = root.join("prepared");
     let config = PrepareConfig {
         camera: Camera::StereoLeft,

@@ -40,6 +40,8 @@ pub struct RecordingLayout {
     pub frames: Vec<RecordedFrame>,
     /// GPS fixes in the world frame.
     pub gps: Vec<(i64, Point3<f64>)>,
+    /// INS-rate vehicle poses (world <- vehicle), written as `gps/ins.csv` when not empty.
+    pub ins: Vec<(i64, Isometry3<f64>)>,
     /// `lms_front` scans.
     pub scans: Vec<(i64, LmsScan)>,
     /// UTM northing, easting and altitude of the world origin.
@@ -76,8 +78,28 @@ impl RecordingLayout {
         Ok(())
     }
 
+    /// `gps/ins.csv`: the INS frame (`E_ins`: INS -> vehicle) in local north-east-down,
+    /// `T(northing, easting, down, roll, pitch, yaw) = M · world_from_vehicle · E_ins`, where
+    /// `M` maps the east-north-up world to NED at the UTM origin.
+    fn ins_csv(&self) -> Result<String> {
+        let [n0, e0, a0] = self.utm_origin;
+        let enu_to_ned =
+            nalgebra::Matrix4::new(0.0, 1.0, 0.0, n0, 1.0, 0.0, 0.0, e0, 0.0, 0.0, -1.0, -a0, 0.0, 0.0, 0.0, 1.0);
+        let e_ins = crate::calibration::extrinsics("ins")?;
+        let mut out = crate::poses::INS_HEADER.join(",") + "\n";
+        for (t, world_from_vehicle) in &self.ins {
+            let pose = enu_to_ned * world_from_vehicle.to_homogeneous() * e_ins;
+            let [n, e, d, roll, pitch, yaw] = xyzrpy_from_matrix(&pose)?;
+            let (lat, lon) = (51.76 + (n - n0) / 111_200.0, -1.26 + (e - e0) / 68_900.0);
+            writeln!(out, "{t},INS_SOLUTION_GOOD,{lat:.6},{lon:.6},{:.6},{n:.6},{e:.6},{d:.6},30U,0,0,0,{roll:.9},{pitch:.9},{yaw:.9}", -d)
+                .expect("writing to a String");
+        }
+        Ok(out)
+    }
+
     /// Writes `<root>/<camera dir>/<t>.png` (Bayer mosaics), `<camera>.timestamps`,
-    /// `vo/vo.csv` (each frame relative to the previous one), `gps/gps.csv`,
+    /// `vo/vo.csv` (each frame relative to the previous one), `gps/gps.csv`, `gps/ins.csv`
+    /// (when INS poses are given),
     /// `lms_front.timestamps` and `lms_front/<t>.bin`. Every file is in chunk 1.
     pub fn write(&self, root: &Path) -> Result<()> {
         self.check()?;
@@ -125,6 +147,9 @@ impl RecordingLayout {
             .expect("writing to a String");
         }
         write_text(&root.join("gps/gps.csv"), &gps)?;
+        if !self.ins.is_empty() {
+            write_text(&root.join("gps/ins.csv"), &self.ins_csv()?)?;
+        }
 
         let scan_dir = root.join("lms_front");
         create(&scan_dir)?;

@@ -56,6 +56,7 @@ fn layout(seq: &Sequence) -> RecordingLayout {
         height: rec.intrinsics.height,
         frames,
         gps: rec.gps.iter().map(|g| (g.timestamp_us as i64, g.position)).collect(),
+        ins: rec.vehicle_poses.iter().map(|p| (p.timestamp_us as i64, p.world_from_vehicle)).collect(),
         scans: rec
             .lidar
             .iter()
@@ -139,40 +140,45 @@ fn a_synthetic_drive_round_trips_through_the_robotcar_layout() {
     let mean_err = err / (160.0 * 96.0 * 3.0);
     assert!(mean_err < 4.0, "mean absolute difference {mean_err} of 255");
 
-    // LiDAR ground truth at the first frames agrees with the renderer's depth.
-    let scans = traversal.lidar_timestamps("lms_front").unwrap();
-    let identity = Matrix4::identity();
-    let accumulator =
-        LidarAccumulator::with_model(&model(&seq), &identity, scans, PoseSource::vo(vo), GroundTruthConfig::default())
-            .unwrap();
-    let full = report.full_intrinsics;
+    // LiDAR ground truth at the first frames agrees with the renderer's depth, with VO poses
+    // and with INS poses (which go through the INS extrinsics on both sides).
     let truth: Vec<_> = seq.frames().take(4).collect();
     let wanted: Vec<i64> = truth.iter().map(|f| f.timestamp_us as i64).collect();
-    let mut relative = Vec::new();
-    let mut checked = 0;
-    ground_truth(&traversal, &accumulator, &wanted, &report.intrinsics, &full, |gt| {
-        let frame = truth.iter().find(|f| f.timestamp_us as i64 == gt.timestamp).unwrap();
-        assert_eq!(gt.stats.scans_missing, 0);
-        assert!(gt.network.valid_pixels() > 200, "{} pixels with LiDAR", gt.network.valid_pixels());
-        for y in 0..full.height {
-            for x in 0..full.width {
-                let d = gt.full.data[y * full.width + x];
-                let exact = frame.depth.at(x, y);
-                if d > 0.0 && exact > 0.0 {
-                    relative.push(((d - exact) / exact).abs());
+    let identity = Matrix4::identity();
+    let ins = traversal.ins().unwrap().expect("the writer wrote gps/ins.csv");
+    assert_eq!(ins.samples.len(), seq.record().unwrap().vehicle_poses.len());
+    for poses in [PoseSource::vo(vo), PoseSource::Ins(ins)] {
+        let scans = traversal.lidar_timestamps("lms_front").unwrap();
+        let accumulator =
+            LidarAccumulator::with_model(&model(&seq), &identity, scans, poses, GroundTruthConfig::default()).unwrap();
+        let full = report.full_intrinsics;
+        let mut relative = Vec::new();
+        let mut checked = 0;
+        ground_truth(&traversal, &accumulator, &wanted, &report.intrinsics, &full, |gt| {
+            let frame = truth.iter().find(|f| f.timestamp_us as i64 == gt.timestamp).unwrap();
+            assert_eq!(gt.stats.scans_missing, 0);
+            assert!(gt.network.valid_pixels() > 200, "{} pixels with LiDAR", gt.network.valid_pixels());
+            for y in 0..full.height {
+                for x in 0..full.width {
+                    let d = gt.full.data[y * full.width + x];
+                    let exact = frame.depth.at(x, y);
+                    if d > 0.0 && exact > 0.0 {
+                        relative.push(((d - exact) / exact).abs());
+                    }
                 }
             }
-        }
-        checked += 1;
-        Ok(())
-    })
-    .unwrap();
-    assert_eq!(checked, 4);
-    relative.sort_by(f32::total_cmp);
-    let median = relative[relative.len() / 2];
-    assert!(relative.len() > 1000, "{} pixels compared", relative.len());
-    assert!(median < 0.01, "median relative error {median} over {} pixels", relative.len());
-    eprintln!("median |gt - exact| / exact = {median:.5} over {} pixels", relative.len());
+            checked += 1;
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(checked, 4);
+        relative.sort_by(f32::total_cmp);
+        let median = relative[relative.len() / 2];
+        assert!(relative.len() > 1000, "{} pixels compared", relative.len());
+        assert!(median < 0.01, "median relative error {median} over {} pixels", relative.len());
+        eprintln!("median |gt - exact| / exact = {median:.5} over {} pixels", relative.len());
+    }
+    let full = report.full_intrinsics;
 
     // The SDK recipe runs on the same recording (hold + off-by-one: worse, but still close).
     let sdk = LidarAccumulator::with_model(
