@@ -12,7 +12,7 @@ use allday::robotcar_data::calibration::{Camera, CameraModel};
 use allday::robotcar_data::ground_truth::ground_truth;
 use allday::robotcar_data::image::BayerImage;
 use allday::robotcar_data::lidar::{GroundTruthConfig, LidarAccumulator, PoseSource};
-use allday::robotcar_data::prepare::{PrepareConfig, prepare, prepare_image, prepared_intrinsics};
+use allday::robotcar_data::prepare::{PrepareConfig, prepare, prepare_image, prepare_image_composed, prepared_intrinsics};
 use allday::robotcar_data::{Lut, Traversal};
 use allday::synth::{Sequence, SynthConfig};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -96,6 +96,9 @@ fn setup() -> (Traversal, Lut, CameraModel, PathBuf) {
     (Traversal::open(&dir.join("traversal")).unwrap(), lut, model, dir)
 }
 
+/// One image's preparation, fused or composed.
+type Prepare = fn(&BayerImage, &Lut, &PrepareConfig) -> allday::robotcar_data::Result<Vec<u8>>;
+
 fn bench(c: &mut Criterion) {
     // As the `allday` binary does (src/allocator.rs): freed buffers are reused, not unmapped.
     allday::allocator::retain_freed_memory();
@@ -106,15 +109,17 @@ fn bench(c: &mut Criterion) {
     group.sample_size(20).measurement_time(Duration::from_secs(8));
     for (w, h) in [(640usize, 384usize), (320, 192)] {
         let config = PrepareConfig { width: w, height: h, ..Default::default() };
-        let mut i = 0;
-        group.bench_function(format!("prepare_1280x960_to_{w}x{h}"), |b| {
-            b.iter(|| {
-                let path = traversal.image_path(Camera::StereoLeft, frames[i % frames.len()].timestamp);
-                i += 1;
-                let raw = BayerImage::read_png(&path).unwrap();
-                black_box(prepare_image(&raw, &lut, &config).unwrap())
-            })
-        });
+        for (name, path) in [("", prepare_image as Prepare), ("_composed", prepare_image_composed as Prepare)] {
+            let mut i = 0;
+            group.bench_function(format!("prepare_1280x960_to_{w}x{h}{name}"), |b| {
+                b.iter(|| {
+                    let file = traversal.image_path(Camera::StereoLeft, frames[i % frames.len()].timestamp);
+                    i += 1;
+                    let raw = BayerImage::read_png(&file).unwrap();
+                    black_box(path(&raw, &lut, &config).unwrap())
+                })
+            });
+        }
     }
     // The tool's throughput: `prepare` over 32 frames, in parallel, PNGs written (a fresh folder each time).
     let out = dir.join("prepared-bench");

@@ -25,6 +25,12 @@ fn main() {
         let t5 = t.elapsed();
         let bytes = small.to_u8_saturating();
         let t6 = t.elapsed();
+        let config = allday::robotcar_data::PrepareConfig::default();
+        let fused = allday::robotcar_data::prepare::prepare_image(&raw, &lut, &config).unwrap();
+        let t7 = t.elapsed();
+        let composed = allday::robotcar_data::prepare::prepare_image_composed(&raw, &lut, &config).unwrap();
+        let t8 = t.elapsed();
+        println!("prepare_image (fused) {:?}, composed {:?} ({} {})", t7 - t6, t8 - t7, fused.len(), composed.len());
         println!(
             "decode {:?} edge-aware {:?} bilinear {:?} undistort {:?} resize {:?} cast {:?} ({} {})",
             t1,

@@ -87,16 +87,16 @@ fn reflect_half(i: isize, n: usize) -> usize {
     }
 }
 
-/// Whole-sample symmetric: -1 -> 1, n -> n - 2; keeps the mosaic's 2-periodicity.
+/// Whole-sample symmetric: -1 -> 1, n -> n - 2, repeated for reaches beyond the image (a
+/// 2-pixel-wide image reflects -2 to 0); keeps the mosaic's 2-periodicity.
 #[inline]
 fn mirror(i: isize, n: usize) -> usize {
-    if i < 0 {
-        (-i) as usize
-    } else if i as usize >= n {
-        2 * n - 2 - i as usize
-    } else {
-        i as usize
+    if n == 1 {
+        return 0;
     }
+    let period = 2 * (n as isize - 1);
+    let m = i.rem_euclid(period);
+    if m >= n as isize { (period - m) as usize } else { m as usize }
 }
 
 /// The SDK's bilinear demosaic (colour-demosaicing's `demosaicing_CFA_Bayer_bilinear`):
@@ -149,21 +149,18 @@ pub fn demosaic_edge_aware(raw: &BayerImage, pattern: BayerPattern) -> Result<Rg
     });
     // Colour of (x, y) by parity, and the parity class of green sites with red/blue left-right.
     let colour = [[pattern.colour(0, 0), pattern.colour(1, 0)], [pattern.colour(0, 1), pattern.colour(1, 1)]];
-    // Pass 1: full green plane (padded the same way).
+    // Pass 1: full green plane (padded the same way). Green sites copy the mosaic; the
+    // other sites (every second pixel of a row) are estimated; then the pad is mirrored.
     let mut green = vec![0.0f32; pw * (h + 2 * P)];
     green.par_chunks_mut(pw).enumerate().for_each(|(py, row)| {
         let y = mirror(py as isize - P as isize, h);
         let yy = y + P;
         let r = |dy: isize| &padded[(yy as isize + dy) as usize * pw..][..pw];
         let (m2, m1, c0, p1, p2) = (r(-2), r(-1), r(0), r(1), r(2));
-        for (px, g) in row.iter_mut().enumerate() {
-            let x = xs[px];
-            let i = x + P;
+        row.copy_from_slice(c0);
+        let first = usize::from(colour[y & 1][0] == 1);
+        for i in (P + first..P + w).step_by(2) {
             let c = c0[i];
-            if colour[y & 1][x & 1] == 1 {
-                *g = c;
-                continue;
-            }
             let (gl, gr, gu, gd) = (c0[i - 1], c0[i + 1], m1[i], p1[i]);
             let lap_h = 2.0 * c - c0[i - 2] - c0[i + 2];
             let lap_v = 2.0 * c - m2[i] - p2[i];
@@ -171,7 +168,7 @@ pub fn demosaic_edge_aware(raw: &BayerImage, pattern: BayerPattern) -> Result<Rg
             let grad_v = (gu - gd).abs() + lap_v.abs();
             let est_h = 0.5 * (gl + gr) + 0.25 * lap_h;
             let est_v = 0.5 * (gu + gd) + 0.25 * lap_v;
-            *g = if grad_h < grad_v {
+            row[i] = if grad_h < grad_v {
                 est_h
             } else if grad_v < grad_h {
                 est_v
@@ -179,35 +176,46 @@ pub fn demosaic_edge_aware(raw: &BayerImage, pattern: BayerPattern) -> Result<Rg
                 0.5 * (est_h + est_v)
             };
         }
+        for (p, &x) in xs.iter().enumerate().filter(|(p, _)| *p < P || *p >= P + w) {
+            row[p] = row[x + P];
+        }
     });
     // Pass 2: red and blue as colour differences to green, from the plane raw - green
-    // (0 at green sites, R - G at red ones, B - G at blue ones).
+    // (0 at green sites, R - G at red ones, B - G at blue ones). Each row holds two
+    // alternating site classes, handled in two strided loops.
     let diff: Vec<f32> = padded.iter().zip(&green).map(|(r, g)| r - g).collect();
     let mut out = RgbF32::zeros(w, h);
     out.data.par_chunks_mut(3 * w).enumerate().for_each(|(y, row)| {
         let k = (y + P) * pw;
         let (du, dc, dd) = (&diff[k - pw..k], &diff[k..k + pw], &diff[k + pw..k + 2 * pw]);
         let (gc, rc) = (&green[k..k + pw], &padded[k..k + pw]);
-        for x in 0..w {
-            let i = x + P;
-            let g = gc[i];
-            let mut rgb = [g; 3];
-            match colour[y & 1][x & 1] {
-                1 => {
-                    // Green site: one colour sits left/right, the other above/below.
-                    let across = colour[y & 1][(x + 1) & 1];
-                    rgb[across] = g + 0.5 * (dc[i - 1] + dc[i + 1]);
-                    rgb[2 - across] = g + 0.5 * (du[i] + dd[i]);
+        for parity in 0..2 {
+            let own = colour[y & 1][parity];
+            if own == 1 {
+                // Green site: one colour sits left/right, the other above/below.
+                let across = colour[y & 1][1 - parity];
+                for x in (parity..w).step_by(2) {
+                    let i = x + P;
+                    let g = gc[i];
+                    let px = &mut row[3 * x..3 * x + 3];
+                    px[1] = g;
+                    px[across] = g + 0.5 * (dc[i - 1] + dc[i + 1]);
+                    px[2 - across] = g + 0.5 * (du[i] + dd[i]);
                 }
-                own => {
-                    // Red or blue site: the other colour sits on the four diagonals.
-                    rgb[own] = rc[i];
-                    rgb[2 - own] = g + 0.25 * (du[i - 1] + du[i + 1] + dd[i - 1] + dd[i + 1]);
+            } else {
+                // Red or blue site: the other colour sits on the four diagonals.
+                for x in (parity..w).step_by(2) {
+                    let i = x + P;
+                    let g = gc[i];
+                    let px = &mut row[3 * x..3 * x + 3];
+                    px[1] = g;
+                    px[own] = rc[i];
+                    px[2 - own] = g + 0.25 * (du[i - 1] + du[i + 1] + dd[i - 1] + dd[i + 1]);
                 }
             }
-            for c in 0..3 {
-                row[3 * x + c] = rgb[c].clamp(0.0, 255.0);
-            }
+        }
+        for v in row.iter_mut() {
+            *v = v.clamp(0.0, 255.0);
         }
     });
     Ok(out)
@@ -223,6 +231,93 @@ mod tests {
 
     fn plane(img: &RgbF32, c: usize) -> Vec<f32> {
         img.data.iter().skip(c).step_by(3).copied().collect()
+    }
+
+    /// The edge-aware method written pixel by pixel with mirrored reads: the reference the
+        /// padded, strided implementation must reproduce exactly.
+        fn edge_aware_reference(raw: &BayerImage, pattern: BayerPattern) -> Result<RgbF32> {
+        check(raw)?;
+        let (w, h) = (raw.width, raw.height);
+        let at = |x: isize, y: isize| raw.data[mirror(y, h) * w + mirror(x, w)] as f32;
+        // Pass 1: full green plane.
+        let mut green = vec![0.0f32; w * h];
+        green.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            let yi = y as isize;
+            for (x, g) in row.iter_mut().enumerate() {
+                let xi = x as isize;
+                let c = at(xi, yi);
+                if pattern.colour(x, y) == 1 {
+                    *g = c;
+                    continue;
+                }
+                let (gl, gr, gu, gd) = (at(xi - 1, yi), at(xi + 1, yi), at(xi, yi - 1), at(xi, yi + 1));
+                let lap_h = 2.0 * c - at(xi - 2, yi) - at(xi + 2, yi);
+                let lap_v = 2.0 * c - at(xi, yi - 2) - at(xi, yi + 2);
+                let grad_h = (gl - gr).abs() + lap_h.abs();
+                let grad_v = (gu - gd).abs() + lap_v.abs();
+                let est_h = 0.5 * (gl + gr) + 0.25 * lap_h;
+                let est_v = 0.5 * (gu + gd) + 0.25 * lap_v;
+                *g = if grad_h < grad_v {
+                    est_h
+                } else if grad_v < grad_h {
+                    est_v
+                } else {
+                    0.5 * (est_h + est_v)
+                };
+            }
+        });
+        let g_at = |x: isize, y: isize| green[mirror(y, h) * w + mirror(x, w)];
+        // Pass 2: red and blue as colour differences to green.
+        let mut out = RgbF32::zeros(w, h);
+        out.data.par_chunks_mut(3 * w).enumerate().for_each(|(y, row)| {
+            let yi = y as isize;
+            for x in 0..w {
+                let xi = x as isize;
+                let own = pattern.colour(x, y);
+                let g = g_at(xi, yi);
+                let diff = |dx: isize, dy: isize| at(xi + dx, yi + dy) - g_at(xi + dx, yi + dy);
+                let mut rgb = [0.0f32; 3];
+                rgb[1] = g;
+                for c in [0usize, 2] {
+                    rgb[c] = if own == c {
+                        at(xi, yi)
+                    } else if own == 1 {
+                        // Green site: the colour sits either left/right or above/below.
+                        if pattern.colour(mirror(xi + 1, w), y) == c {
+                            g + 0.5 * (diff(-1, 0) + diff(1, 0))
+                        } else {
+                            g + 0.5 * (diff(0, -1) + diff(0, 1))
+                        }
+                    } else {
+                        // The other colour's site: the colour sits on the four diagonals.
+                        g + 0.25 * (diff(-1, -1) + diff(1, -1) + diff(-1, 1) + diff(1, 1))
+                    };
+                }
+                for c in 0..3 {
+                    row[3 * x + c] = rgb[c].clamp(0.0, 255.0);
+                }
+            }
+        });
+        Ok(out)
+    }
+
+    #[test]
+    fn edge_aware_matches_its_pixel_by_pixel_reference() {
+        let mut state = 12345u32;
+        for (w, h) in [(2, 2), (3, 5), (7, 4), (16, 9), (33, 20)] {
+            let data: Vec<u8> = (0..w * h)
+                .map(|_| {
+                    state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+                    (state >> 24) as u8
+                })
+                .collect();
+            let raw = BayerImage { width: w, height: h, data };
+            for pattern in [BayerPattern::Gbrg, BayerPattern::Rggb] {
+                let fast = demosaic_edge_aware(&raw, pattern).unwrap();
+                let reference = edge_aware_reference(&raw, pattern).unwrap();
+                assert_eq!(fast, reference, "{w}x{h} {pattern:?}");
+            }
+        }
     }
 
     #[test]

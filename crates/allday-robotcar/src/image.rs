@@ -94,7 +94,7 @@ pub fn write_png(path: &Path, data: &[u8], width: usize, height: usize, color: C
 /// Area-weighted taps of a 1-D resize from `n_in` to `n_out` samples: output sample `i`
 /// averages the input interval `[i s, (i + 1) s)`, `s = n_in / n_out` (OpenCV's INTER_AREA
 /// for downscaling; on upscaling it degenerates to nearest-neighbour-like boxes).
-fn area_taps(n_in: usize, n_out: usize) -> Vec<Vec<(usize, f32)>> {
+pub(crate) fn area_taps(n_in: usize, n_out: usize) -> Vec<Vec<(usize, f32)>> {
     let s = n_in as f64 / n_out as f64;
     (0..n_out)
         .map(|i| {

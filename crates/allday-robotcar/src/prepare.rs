@@ -5,7 +5,7 @@
 use crate::calibration::{Camera, CameraModel};
 use crate::demosaic::{Demosaic, demosaic};
 use crate::error::{Result, RobotcarError};
-use crate::image::{resize_area, write_png};
+use crate::image::{area_taps, resize_area, write_png};
 use crate::text::TimestampEntry;
 use crate::traversal::Traversal;
 use crate::undistort::Lut;
@@ -131,8 +131,64 @@ pub struct PrepareReport {
     pub index: PathBuf,
 }
 
-/// Prepares one image: raw mosaic -> RGB, undistorted, cropped, resized, 8-bit.
+/// Rows beyond the last one read that a demosaic needs to give that row its full-image value
+/// (the edge-aware method reads 2 rows around a pixel for green, then green 1 row around).
+const DEMOSAIC_REACH: usize = 3;
+
+fn check_raw(raw: &crate::image::BayerImage, lut: &Lut) -> Result<()> {
+    if (raw.width, raw.height) != (lut.width, lut.height) {
+        return Err(RobotcarError::invalid(
+            "raw",
+            format!("{}x{} image for a {}x{} distortion table", raw.width, raw.height, lut.width, lut.height),
+        ));
+    }
+    Ok(())
+}
+
+/// Prepares one image: raw mosaic -> RGB, undistorted, cropped, resized, 8-bit. Fused: only
+/// the raw rows the crop reads are demosaiced, and each output row undistorts the rows it
+/// averages into a scratch row, resizes and rounds them at once (no full-size intermediates).
+/// [`prepare_image_composed`] is the same in separate passes.
 pub fn prepare_image(raw: &crate::image::BayerImage, lut: &Lut, config: &PrepareConfig) -> Result<Vec<u8>> {
+    config.check()?;
+    check_raw(raw, lut)?;
+    let kept = config.kept_rows(lut.height);
+    let needed = (lut.source_rows(kept) + DEMOSAIC_REACH).min(raw.height).max(2);
+    let top = crate::image::BayerImage { width: raw.width, height: needed, data: raw.data[..raw.width * needed].to_vec() };
+    let rgb = demosaic(&top, config.camera.bayer_pattern(), config.demosaic)?;
+    lut.check_image(&rgb, kept)?;
+    let (ow, oh) = (config.width, config.height);
+    let (tx, ty) = (area_taps(lut.width, ow), area_taps(kept, oh));
+    let mut out = vec![0u8; 3 * ow * oh];
+    out.par_chunks_mut(3 * ow).enumerate().for_each_init(
+        || (vec![0.0f32; 3 * lut.width], vec![0.0f32; 3 * ow]),
+        |(scratch, acc), (oy, row)| {
+            acc.fill(0.0);
+            for &(sy, wy) in &ty[oy] {
+                lut.undistort_row(&rgb, sy, scratch);
+                for (px, taps) in acc.chunks_exact_mut(3).zip(&tx) {
+                    for &(sx, wx) in taps {
+                        let w = wx * wy;
+                        let s = &scratch[3 * sx..3 * sx + 3];
+                        px[0] += w * s[0];
+                        px[1] += w * s[1];
+                        px[2] += w * s[2];
+                    }
+                }
+            }
+            for (o, v) in row.iter_mut().zip(acc.iter()) {
+                *o = v.round().clamp(0.0, 255.0) as u8;
+            }
+        },
+    );
+    Ok(out)
+}
+
+/// The composed reference of [`prepare_image`]: full demosaic, undistortion of the kept rows,
+/// area resize, 8-bit cast, each a separate pass over whole images.
+pub fn prepare_image_composed(raw: &crate::image::BayerImage, lut: &Lut, config: &PrepareConfig) -> Result<Vec<u8>> {
+    config.check()?;
+    check_raw(raw, lut)?;
     let rgb = demosaic(raw, config.camera.bayer_pattern(), config.demosaic)?;
     let undistorted = lut.undistort_rows(&rgb, config.kept_rows(lut.height))?;
     Ok(resize_area(&undistorted, config.width, config.height)?.to_u8_saturating())
@@ -234,4 +290,53 @@ pub fn prepare(
         full_intrinsics: full,
         index: index_path,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::demosaic::BayerPattern;
+    use crate::image::BayerImage;
+
+    /// A mosaic of a smooth colour field with edges, and a LUT with barrel distortion.
+    fn scene(w: usize, h: usize) -> (BayerImage, Lut) {
+        let raw = BayerPattern::Gbrg.mosaic(w, h, |x, y| {
+            let v = |a: usize, b: usize| ((a * 7 + b * 3 + (x / 5) * 40) % 256) as u8;
+            [v(x, y), v(y, x), if (x / 9 + y / 7) % 2 == 0 { 30 } else { 220 }]
+        });
+        let (cx, cy) = ((w - 1) as f64 / 2.0, (h - 1) as f64 / 2.0);
+        let r2 = cx * cx + cy * cy;
+        let coords: Vec<(f64, f64)> = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x as f64, y as f64)))
+            .map(|(x, y)| {
+                let s = 1.0 - 0.1 * ((x - cx).powi(2) + (y - cy).powi(2)) / r2;
+                (cx + (x - cx) * s, cy + (y - cy) * s + 0.3)
+            })
+            .collect();
+        (raw, Lut::from_coordinates(&coords, w, h).unwrap())
+    }
+
+    #[test]
+    fn fused_preparation_matches_the_composed_passes() {
+        let (raw, lut) = scene(96, 72);
+        for demosaic in [Demosaic::EdgeAware, Demosaic::Bilinear] {
+            for (w, h) in [(48, 29), (24, 15), (96, 58), (35, 20)] {
+                let config = PrepareConfig { width: w, height: h, demosaic, ..Default::default() };
+                let fused = prepare_image(&raw, &lut, &config).unwrap();
+                let composed = prepare_image_composed(&raw, &lut, &config).unwrap();
+                // Only the summation order differs: at most one level, on rare pixels.
+                let differing = fused.iter().zip(&composed).filter(|(a, b)| a != b).count();
+                let worst = fused.iter().zip(&composed).map(|(a, b)| (*a as i32 - *b as i32).abs()).max().unwrap();
+                assert!(worst <= 1 && differing * 200 <= fused.len(), "{demosaic:?} {w}x{h}: {differing} differ, worst {worst}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_raw_image_of_the_wrong_size_is_named() {
+        let (raw, lut) = scene(96, 72);
+        let small = BayerImage { width: 64, height: 72, data: raw.data[..64 * 72].to_vec() };
+        let e = prepare_image(&small, &lut, &PrepareConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("64x72 image for a 96x72 distortion table"), "{e}");
+    }
 }

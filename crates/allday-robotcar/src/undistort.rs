@@ -134,32 +134,58 @@ impl Lut {
         Lut::from_coordinates(&coords, width, height)
     }
 
-    /// Undistorts the first `rows` rows of the output (all rows when `rows >= height`).
-    pub fn undistort_rows(&self, img: &RgbF32, rows: usize) -> Result<RgbF32> {
-        if (img.width, img.height) != (self.width, self.height) {
+    /// How many rows of the raw image undistorting the first `rows` output rows reads (each
+    /// sample's row and the one below it): a raw image cut there gives the same output.
+    pub fn source_rows(&self, rows: usize) -> usize {
+        let w = self.width;
+        let taps = &self.taps[..rows.min(self.height) * w];
+        taps.iter().filter(|t| t.base != u32::MAX).map(|t| t.base as usize / w + 2).max().unwrap_or(0)
+    }
+
+    /// Undistorts output row `y` into `row` (`3 * width` values) from `img`, which holds at
+    /// least [`Lut::source_rows`]`(y + 1)` rows. Callers check the sizes.
+    pub(crate) fn undistort_row(&self, img: &RgbF32, y: usize, row: &mut [f32]) {
+        let w = self.width;
+        let d = &img.data;
+        for (out, tap) in row.chunks_exact_mut(3).zip(&self.taps[y * w..(y + 1) * w]) {
+            if tap.base == u32::MAX {
+                out.fill(0.0);
+                continue;
+            }
+            let b = 3 * tap.base as usize;
+            let (top, bottom) = (&d[b..b + 6], &d[b + 3 * w..b + 3 * w + 6]);
+            let (fx, fy) = (tap.fx, tap.fy);
+            for c in 0..3 {
+                let t = top[c] + fx * (top[3 + c] - top[c]);
+                let u = bottom[c] + fx * (bottom[3 + c] - bottom[c]);
+                out[c] = t + fy * (u - t);
+            }
+        }
+    }
+
+    /// Checks that `img` can be undistorted for the first `rows` output rows.
+    pub(crate) fn check_image(&self, img: &RgbF32, rows: usize) -> Result<()> {
+        let needed = self.source_rows(rows);
+        if img.width != self.width || img.height < needed || img.height > self.height {
             return Err(RobotcarError::invalid(
                 "image",
-                format!("{}x{} image for a {}x{} distortion table", img.width, img.height, self.width, self.height),
+                format!(
+                    "{}x{} image for a {}x{} distortion table (its first {rows} rows read {needed} rows)",
+                    img.width, img.height, self.width, self.height
+                ),
             ));
         }
+        Ok(())
+    }
+
+    /// Undistorts the first `rows` rows of the output (all rows when `rows >= height`).
+    /// `img` may hold only the raw rows those read ([`Lut::source_rows`]).
+    pub fn undistort_rows(&self, img: &RgbF32, rows: usize) -> Result<RgbF32> {
         let rows = rows.min(self.height);
+        self.check_image(img, rows)?;
         let w = self.width;
         let mut out = RgbF32::zeros(w, rows);
-        out.data.par_chunks_mut(3 * w).enumerate().for_each(|(y, row)| {
-            for (x, tap) in self.taps[y * w..(y + 1) * w].iter().enumerate() {
-                if tap.base == u32::MAX {
-                    continue;
-                }
-                let b = 3 * tap.base as usize;
-                let (fx, fy) = (tap.fx, tap.fy);
-                let d = &img.data;
-                for c in 0..3 {
-                    let top = d[b + c] + fx * (d[b + 3 + c] - d[b + c]);
-                    let bottom = d[b + 3 * w + c] + fx * (d[b + 3 * w + 3 + c] - d[b + 3 * w + c]);
-                    row[3 * x + c] = top + fy * (bottom - top);
-                }
-            }
-        });
+        out.data.par_chunks_mut(3 * w).enumerate().for_each(|(y, row)| self.undistort_row(img, y, row));
         Ok(out)
     }
 
