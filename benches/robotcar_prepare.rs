@@ -12,7 +12,9 @@ use allday::robotcar_data::calibration::{Camera, CameraModel};
 use allday::robotcar_data::ground_truth::ground_truth;
 use allday::robotcar_data::image::BayerImage;
 use allday::robotcar_data::lidar::{GroundTruthConfig, LidarAccumulator, PoseSource};
-use allday::robotcar_data::prepare::{PrepareConfig, prepare, prepare_image, prepare_image_composed, prepared_intrinsics};
+use allday::robotcar_data::prepare::{
+    PrepareConfig, prepare, prepare_image, prepare_image_composed, prepared_intrinsics,
+};
 use allday::robotcar_data::{Lut, Traversal};
 use allday::synth::{Sequence, SynthConfig};
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -13,6 +13,7 @@ use allday_eval::{DepthErrors, DepthMap, EvalConfig, evaluate_image, markdown_ta
 use allday_geometry::{Padding, reconstruct, transformation_from_parameters};
 use allday_nets::{DepthNet, MotionNet};
 use candle_core::{Device, Tensor};
+use nalgebra::Isometry3;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -52,6 +53,24 @@ pub struct HeadMetrics {
     pub total_epe: Option<f64>,
     /// AUROC of |residual flow| as a detector of moving pixels.
     pub moving_auroc: Option<f64>,
+    /// Zhou et al.'s ATE over 5-frame snippets of consecutive test frames: mean and std of
+    /// t_ate (m) and r_ate (rad), and the snippets (allday_eval::trajectory).
+    pub ate: Option<AteJson>,
+}
+
+/// [`allday_eval::AteSummary`] for JSON.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct AteJson {
+    /// Snippets evaluated.
+    pub snippets: usize,
+    /// Mean t_ate, metres.
+    pub t_mean: f64,
+    /// Std of t_ate.
+    pub t_std: f64,
+    /// Mean r_ate, radians.
+    pub r_mean: f64,
+    /// Std of r_ate.
+    pub r_std: f64,
 }
 
 /// The results of one condition.
@@ -158,17 +177,51 @@ struct HeadAccumulator {
     total_epe: (f64, usize),
     scores: Vec<f64>,
     moving: Vec<bool>,
+    /// (sequence, target time, next time, predicted, true) motions `T_{target <- next}`.
+    motions: Vec<(usize, u64, u64, Isometry3<f64>, Isometry3<f64>)>,
+}
+
+/// The ATE over runs of consecutive motions (each run's next frame is the following
+/// run's target), snippets of [`allday_eval::SNIPPET_FRAMES`] frames pooled over runs.
+fn trajectory_error(mut motions: Vec<(usize, u64, u64, Isometry3<f64>, Isometry3<f64>)>) -> Result<Option<AteJson>> {
+    motions.sort_by_key(|m| (m.0, m.1));
+    let mut snippets = Vec::new();
+    let mut start = 0;
+    for end in 1..=motions.len() {
+        let breaks =
+            end == motions.len() || motions[end].0 != motions[end - 1].0 || motions[end].1 != motions[end - 1].2;
+        if breaks {
+            let run = &motions[start..end];
+            if run.len() >= allday_eval::SNIPPET_FRAMES - 1 {
+                let truth: Vec<_> = run.iter().map(|m| m.4).collect();
+                let pred: Vec<_> = run.iter().map(|m| m.3).collect();
+                snippets.extend(allday_eval::ate(&truth, &pred, allday_eval::SNIPPET_FRAMES)?.1);
+            }
+            start = end;
+        }
+    }
+    if snippets.is_empty() {
+        return Ok(None);
+    }
+    let n = snippets.len() as f64;
+    let stats = |f: fn(&allday_eval::trajectory::SnippetError) -> f64| {
+        let mean = snippets.iter().map(f).sum::<f64>() / n;
+        (mean, (snippets.iter().map(|e| (f(e) - mean).powi(2)).sum::<f64>() / n).sqrt())
+    };
+    let ((t_mean, t_std), (r_mean, r_std)) = (stats(|e| e.translation), stats(|e| e.rotation));
+    Ok(Some(AteJson { snippets: snippets.len(), t_mean, t_std, r_mean, r_std }))
 }
 
 impl HeadAccumulator {
-    fn finish(self) -> HeadMetrics {
+    fn finish(self) -> Result<HeadMetrics> {
         let mean = |(s, n): (f64, usize)| (n > 0).then(|| s / n as f64);
-        HeadMetrics {
+        Ok(HeadMetrics {
             lighting_pearson: pearson(&self.c_pred, &self.c_true),
             rigid_epe: mean(self.rigid_epe),
             total_epe: mean(self.total_epe),
             moving_auroc: auroc(&self.scores, &self.moving),
-        }
+            ate: trajectory_error(self.motions)?,
+        })
     }
 }
 
@@ -178,6 +231,7 @@ fn plane(t: &Tensor, row: usize) -> Result<Vec<f32>> {
 
 /// The heads of one batch against the truth of its samples (target and next frame), into
 /// the accumulator of each sample's condition.
+#[allow(clippy::too_many_arguments)]
 fn accumulate_heads(
     heads: &mut BTreeMap<String, HeadAccumulator>,
     conditions: &[String],
@@ -186,10 +240,17 @@ fn accumulate_heads(
     batch: &crate::data::TensorBatch,
     next: usize,
     truths: &[crate::data::SynthTruth],
+    motion_truths: &[(usize, u64, u64, Isometry3<f64>)],
 ) -> Result<()> {
     let (target, source) = (&batch.inputs[0], &batch.inputs[next]);
     let m = motion.forward(target, source, false)?;
+    // T_{next <- target}: it carries target points into the next frame.
     let pose = transformation_from_parameters(&m.axisangle.squeeze(1)?, &m.translation.squeeze(1)?, false)?;
+    let predicted = allday_geometry::se3::from_tensor(&pose)?;
+    for ((truth, condition), pred) in motion_truths.iter().zip(conditions).zip(&predicted) {
+        let (seq, t, n, gt) = *truth;
+        heads.entry(condition.clone()).or_default().motions.push((seq, t, n, pred.inverse(), gt));
+    }
     let (_, _, h, w) = depth.dims4()?;
     let rigid = reconstruct(source, depth, &batch.k, &batch.inv_k, &pose, None, Padding::Zeros)?.coords;
     let residual = match &m.flow {
@@ -329,20 +390,22 @@ pub fn evaluate_synth(
                 .iter()
                 .map(|&i| data.condition(i).map(str::to_string))
                 .collect::<std::result::Result<Vec<_>, _>>()?;
-            accumulate_heads(&mut heads, &conditions, motion, d, &batch, next, &truths)?;
+            let motion_truths =
+                chunk.iter().map(|&i| data.motion_truth(i)).collect::<std::result::Result<Vec<_>, _>>()?;
+            accumulate_heads(&mut heads, &conditions, motion, d, &batch, next, &truths, &motion_truths)?;
         }
     }
     if by_condition.is_empty() {
         return Err(AlldayError::Invalid { arg: "data", reason: "the split holds no samples".into() });
     }
     let networks = matches!(predictor, Predictor::Networks { .. });
-    Ok(by_condition
+    by_condition
         .into_iter()
         .map(|(condition, (errors, samples))| {
-            let h = networks.then(|| heads.remove(&condition).unwrap_or_default().finish());
-            (condition, condition_result(samples, errors, h))
+            let h = networks.then(|| heads.remove(&condition).unwrap_or_default().finish()).transpose()?;
+            Ok((condition, condition_result(samples, errors, h)))
         })
-        .collect())
+        .collect()
 }
 
 /// A Markdown report of several predictors' evaluations: one table per condition and
@@ -370,11 +433,17 @@ pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
         if !heads.is_empty() {
             let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
             out.push_str(&format!(
-                "**{condition}**, heads against truth\n\n| Model | Pearson(C, C*_img) | EPE rigid (px) | EPE rigid + residual (px) | AUROC moving |\n|---|---:|---:|---:|---:|\n"
+                "**{condition}**, heads against truth\n\n| Model | Pearson(C, C*_img) | EPE rigid (px) | EPE rigid + residual (px) | AUROC moving | t_ate (m) | r_ate (rad) |\n|---|---:|---:|---:|---:|---:|---:|\n"
             ));
             for (name, h) in heads {
+                let (t_ate, r_ate) = match h.ate {
+                    Some(a) => {
+                        (format!("{:.4} ± {:.4}", a.t_mean, a.t_std), format!("{:.5} ± {:.5}", a.r_mean, a.r_std))
+                    }
+                    None => ("–".to_string(), "–".to_string()),
+                };
                 out.push_str(&format!(
-                    "| {name} | {} | {} | {} | {} |\n",
+                    "| {name} | {} | {} | {} | {} | {t_ate} | {r_ate} |\n",
                     f(h.lighting_pearson),
                     f(h.rigid_epe),
                     f(h.total_epe),
@@ -390,6 +459,28 @@ pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trajectory_error_pools_snippets_of_consecutive_runs() {
+        let step = |k: u64| Isometry3::translation(0.0, 0.0, 1.0 + 0.01 * k as f64);
+        // Sequence 0: frames 0..7 consecutive (6 motions), then a gap, then 2 motions;
+        // sequence 1: 4 motions. Predictions are right up to a scale of 0.5.
+        let mut motions = Vec::new();
+        for (seq, frames) in [(0usize, 0u64..7), (0, 20..23), (1, 0..5)] {
+            let ts: Vec<u64> = frames.collect();
+            for w in ts.windows(2) {
+                let gt = step(w[0]);
+                let pred = Isometry3::from_parts((gt.translation.vector * 0.5).into(), gt.rotation);
+                motions.push((seq, w[0], w[1], pred, gt));
+            }
+        }
+        motions.reverse(); // any order
+        let ate = trajectory_error(motions).unwrap().unwrap();
+        // 6 motions give 3 snippets, 2 give none, 4 give 1.
+        assert_eq!(ate.snippets, 4);
+        assert!(ate.t_mean < 1e-12 && ate.r_mean < 1e-12);
+        assert!(trajectory_error(Vec::new()).unwrap().is_none());
+    }
 
     #[test]
     fn auroc_and_pearson_on_known_cases() {

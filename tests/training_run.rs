@@ -165,10 +165,11 @@ fn a_checkpoint_evaluates_and_predicts() {
     let heads = night.heads.expect("heads of the full model");
     assert!(heads.rigid_epe.is_some_and(|v| v.is_finite()) && heads.total_epe.is_some());
     assert!(heads.moving_auroc.is_none_or(|a| (0.0..=1.0).contains(&a)));
+    assert!(heads.ate.is_none_or(|a| a.snippets > 0 && a.t_mean.is_finite() && a.r_mean.is_finite()));
     let constant = evaluate_synth(Predictor::ConstantDepth, &config, &test, &dev).unwrap();
     assert!(constant["night"].heads.is_none());
     let md = allday::evaluate::markdown(&[("model", &e), ("constant", &constant)]);
-    assert!(md.contains("| model |") && md.contains("| constant |") && md.contains("AUROC"));
+    assert!(md.contains("| model |") && md.contains("| constant |") && md.contains("AUROC") && md.contains("t_ate"));
     // Prediction at another size than training, both fits.
     let frame = allday::data::Frame { width: 100, height: 70, pixels: vec![[0.3, 0.4, 0.5]; 7000] };
     for fit in [allday::predict::Fit::Resize, allday::predict::Fit::Pad] {

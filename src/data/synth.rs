@@ -28,6 +28,35 @@ struct SequenceDir {
     dir: PathBuf,
     intrinsics: Intrinsics,
     condition: String,
+    /// World-from-camera per frame timestamp (`poses.txt`).
+    poses: std::collections::HashMap<u64, nalgebra::Isometry3<f64>>,
+}
+
+/// Reads `poses.txt`: a comment line, then `timestamp r00 r01 r02 tx r10 ... tz` per frame.
+fn read_poses(path: &Path) -> Result<std::collections::HashMap<u64, nalgebra::Isometry3<f64>>, DataError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
+    let mut out = std::collections::HashMap::new();
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#')) {
+        let v: Vec<f64> = line
+            .split_whitespace()
+            .map(|f| f.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| DataError::file(path, Some(i + 1), format!("not a number: {e}")))?;
+        if v.len() != 13 {
+            return Err(DataError::file(
+                path,
+                Some(i + 1),
+                format!("expected a timestamp and 12 numbers, got {}", v.len()),
+            ));
+        }
+        let m = nalgebra::Matrix3::new(v[1], v[2], v[3], v[5], v[6], v[7], v[9], v[10], v[11]);
+        let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&m));
+        out.insert(
+            v[0] as u64,
+            nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(v[4], v[8], v[12]), rotation),
+        );
+    }
+    Ok(out)
 }
 
 /// Every sample of one split over one or more synthetic sequences.
@@ -115,7 +144,8 @@ impl SynthDataset {
         for (i, dir) in dirs.into_iter().enumerate() {
             let (intrinsics, condition) = read_header(&dir.join("sequence.toml"))?;
             entries.extend(read_split(&dir.join("splits").join(&file), i)?);
-            sequences.push(SequenceDir { dir, intrinsics, condition });
+            let poses = read_poses(&dir.join("poses.txt"))?;
+            sequences.push(SequenceDir { dir, intrinsics, condition, poses });
         }
         Ok(SynthDataset { sequences, entries, offsets: offsets.to_vec(), size: (width, height) })
     }
@@ -136,6 +166,19 @@ impl SynthDataset {
 
     fn path(seq: &SequenceDir, folder: &str, timestamp: u64, ext: &str) -> PathBuf {
         seq.dir.join(folder).join(format!("{timestamp}.{ext}"))
+    }
+
+    /// Sample `index`'s sequence, its target and next frame times, and the true motion of
+    /// the next frame in the target's camera, `T_{target <- next}`.
+    pub fn motion_truth(&self, index: usize) -> Result<(usize, u64, u64, nalgebra::Isometry3<f64>), DataError> {
+        let (entry, seq) = self.entry(index)?;
+        let [_, t, n] = entry.timestamps;
+        let pose = |ts: u64| {
+            seq.poses
+                .get(&ts)
+                .ok_or_else(|| DataError::file(&seq.dir.join("poses.txt"), None, format!("no pose for frame {ts}")))
+        };
+        Ok((entry.sequence, t, n, pose(t)?.inverse() * pose(n)?))
     }
 
     /// The lighting condition (`day`, `dusk`, `night`) of sample `index`'s sequence.

@@ -234,8 +234,8 @@ mod tests {
     }
 
     /// The edge-aware method written pixel by pixel with mirrored reads: the reference the
-        /// padded, strided implementation must reproduce exactly.
-        fn edge_aware_reference(raw: &BayerImage, pattern: BayerPattern) -> Result<RgbF32> {
+    /// padded, strided implementation must reproduce exactly.
+    fn edge_aware_reference(raw: &BayerImage, pattern: BayerPattern) -> Result<RgbF32> {
         check(raw)?;
         let (w, h) = (raw.width, raw.height);
         let at = |x: isize, y: isize| raw.data[mirror(y, h) * w + mirror(x, w)] as f32;

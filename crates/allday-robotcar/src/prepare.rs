@@ -154,7 +154,8 @@ pub fn prepare_image(raw: &crate::image::BayerImage, lut: &Lut, config: &Prepare
     check_raw(raw, lut)?;
     let kept = config.kept_rows(lut.height);
     let needed = (lut.source_rows(kept) + DEMOSAIC_REACH).min(raw.height).max(2);
-    let top = crate::image::BayerImage { width: raw.width, height: needed, data: raw.data[..raw.width * needed].to_vec() };
+    let top =
+        crate::image::BayerImage { width: raw.width, height: needed, data: raw.data[..raw.width * needed].to_vec() };
     let rgb = demosaic(&top, config.camera.bayer_pattern(), config.demosaic)?;
     lut.check_image(&rgb, kept)?;
     let (ow, oh) = (config.width, config.height);
@@ -327,7 +328,10 @@ mod tests {
                 // Only the summation order differs: at most one level, on rare pixels.
                 let differing = fused.iter().zip(&composed).filter(|(a, b)| a != b).count();
                 let worst = fused.iter().zip(&composed).map(|(a, b)| (*a as i32 - *b as i32).abs()).max().unwrap();
-                assert!(worst <= 1 && differing * 200 <= fused.len(), "{demosaic:?} {w}x{h}: {differing} differ, worst {worst}");
+                assert!(
+                    worst <= 1 && differing * 200 <= fused.len(),
+                    "{demosaic:?} {w}x{h}: {differing} differ, worst {worst}"
+                );
             }
         }
     }
