@@ -177,13 +177,15 @@ struct HeadAccumulator {
     total_epe: (f64, usize),
     scores: Vec<f64>,
     moving: Vec<bool>,
-    /// (sequence, target time, next time, predicted, true) motions `T_{target <- next}`.
-    motions: Vec<(usize, u64, u64, Isometry3<f64>, Isometry3<f64>)>,
+    motions: Vec<MotionPair>,
 }
+
+/// (sequence, target time, next time, predicted, true) motion `T_{target <- next}`.
+type MotionPair = (usize, u64, u64, Isometry3<f64>, Isometry3<f64>);
 
 /// The ATE over runs of consecutive motions (each run's next frame is the following
 /// run's target), snippets of [`allday_eval::SNIPPET_FRAMES`] frames pooled over runs.
-fn trajectory_error(mut motions: Vec<(usize, u64, u64, Isometry3<f64>, Isometry3<f64>)>) -> Result<Option<AteJson>> {
+fn trajectory_error(mut motions: Vec<MotionPair>) -> Result<Option<AteJson>> {
     motions.sort_by_key(|m| (m.0, m.1));
     let mut snippets = Vec::new();
     let mut start = 0;
