@@ -125,7 +125,7 @@ pub struct SplitReport {
 pub fn rebuild(traversal: &Traversal, stride: usize, out: Option<&Path>) -> Result<SplitReport> {
     let frames: Vec<i64> = traversal.camera_timestamps(Camera::StereoLeft)?.iter().map(|e| e.timestamp).collect();
     let (positions, source) = match traversal.ins()? {
-        Some(ins) => (FramePositions::from_ins_nearest(&frames, &ins), "gps/ins.csv (nearest sample)"),
+        Some(ins) => (FramePositions::from_ins_nearest(&frames, &ins)?, "gps/ins.csv (nearest sample)"),
         None => (
             FramePositions::from_vo_and_gps(&frames, &traversal.vo()?, &traversal.gps()?)?,
             "vo/vo.csv (travel) + gps/gps.csv (UTM)",

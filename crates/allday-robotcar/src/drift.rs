@@ -95,7 +95,8 @@ fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<(TrackDrift, Tra
 
 /// Chains `vo` (whole file as the SDK, and per gap-free segment) and compares it with `gps`.
 pub fn vo_drift(vo: &VisualOdometry, gps: &[GpsFix]) -> Result<DriftReport> {
-    let mut chain = PoseSamples { timestamps: vec![vo.rows[0].destination], poses: vec![Matrix4::identity()] };
+    let first = vo.rows.first().ok_or_else(|| RobotcarError::invalid("vo", "no rows"))?;
+    let mut chain = PoseSamples { timestamps: vec![first.destination], poses: vec![Matrix4::identity()] };
     for row in &vo.rows {
         let next = chain.poses.last().expect("starts with a pose") * matrix_from_xyzrpy(&row.motion);
         chain.timestamps.push(row.source);

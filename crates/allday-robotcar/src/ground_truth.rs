@@ -64,7 +64,7 @@ pub fn ground_truth(
                 if let Some(filter) = accumulator.config().occlusion {
                     // Decide at full resolution; keep at the network resolution only the
                     // points whose full-resolution pixel survived.
-                    filter.apply(&mut full_depth);
+                    filter.apply(&mut full_depth)?;
                     let kept: Vec<[f64; 3]> =
                         points.iter().filter(|p| full_depth.keeps(p, full, rule, filter.tolerance)).copied().collect();
                     network_depth = SparseDepth::rasterise(&kept, network, rule);

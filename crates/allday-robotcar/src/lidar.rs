@@ -105,10 +105,13 @@ impl PoseSource {
             PoseSource::Vo { trajectory, .. } => {
                 trajectory.segment_of(origin).is_some_and(|s| trajectory.segments[s].covers(t))
             }
-            PoseSource::Ins(log) => {
-                let (a, b) = (log.samples[0].timestamp, log.samples[log.samples.len() - 1].timestamp);
-                (a..=b).contains(&t) && (a..=b).contains(&origin)
-            }
+            PoseSource::Ins(log) => match (log.samples.first(), log.samples.last()) {
+                (Some(a), Some(b)) => {
+                    let span = a.timestamp..=b.timestamp;
+                    span.contains(&t) && span.contains(&origin)
+                }
+                _ => false,
+            },
         }
     }
 
@@ -174,8 +177,11 @@ impl Default for OcclusionFilter {
 
 impl OcclusionFilter {
     /// Applies the filter to a depth map.
-    pub fn apply(&self, depth: &mut SparseDepth) {
+    pub fn apply(&self, depth: &mut SparseDepth) -> Result<()> {
         let (w, h) = (depth.width, depth.height);
+        if depth.data.len() != w * h {
+            return Err(RobotcarError::invalid("depth", format!("{} values for {w}x{h}", depth.data.len())));
+        }
         let r = ((self.radius * w) as f64 / 1280.0).round().max(1.0) as usize;
         // Separable window minimum (0 = no return is ignored).
         let near = |a: f32, b: f32| {
@@ -213,6 +219,7 @@ impl OcclusionFilter {
                 }
             }
         }
+        Ok(())
     }
 }
 
@@ -310,12 +317,12 @@ impl SparseDepth {
     }
 
     /// Whether `p` lands on a pixel of this map (made with `k` and `rule`) that holds a return
-    /// no nearer than `1 / (1 + tolerance)` of `p`'s depth.
+    /// no nearer than `1 / (1 + tolerance)` of `p`'s depth (false when `k` is another size).
     pub fn keeps(&self, p: &[f64; 3], k: &Intrinsics, rule: PixelRule, tolerance: f32) -> bool {
-        SparseDepth::pixel_of(p, k, rule).is_some_and(|(c, r, z)| {
-            let d = self.data[r * self.width + c];
-            d > 0.0 && z <= d * (1.0 + tolerance)
-        })
+        (k.width, k.height) == (self.width, self.height)
+            && SparseDepth::pixel_of(p, k, rule).is_some_and(|(c, r, z)| {
+                self.data.get(r * self.width + c).is_some_and(|&d| d > 0.0 && z <= d * (1.0 + tolerance))
+            })
     }
 
     /// Writes the depths as `.npy` (f32 metres, shape [H, W], 0 = none).
@@ -355,7 +362,7 @@ impl SparseDepth {
     /// An overlay for checking: the image darkened, each return drawn on its pixel coloured
     /// by depth on a log scale (turbo: 2 m red ... 60 m blue). `rgb` is 8-bit RGB of the same size.
     pub fn overlay(&self, rgb: &[u8]) -> Result<Vec<u8>> {
-        if rgb.len() != 3 * self.width * self.height {
+        if rgb.len() != 3 * self.width * self.height || self.data.len() != self.width * self.height {
             return Err(RobotcarError::invalid(
                 "rgb",
                 format!("{} values for a {}x{} depth map", rgb.len(), self.width, self.height),
@@ -559,10 +566,10 @@ mod tests {
     #[test]
     fn the_occlusion_filter_drops_returns_behind_nearer_ones() {
         let mut d = SparseDepth { width: 5, height: 1, data: vec![10.0, 0.0, 30.0, 0.0, 10.5] };
-        OcclusionFilter { radius: 256, tolerance: 0.1 }.apply(&mut d);
+        OcclusionFilter { radius: 256, tolerance: 0.1 }.apply(&mut d).unwrap();
         // A radius of 256 at width 5 is 1 pixel: the 30 m return sees only gaps and survives ...
         assert_eq!(d.data, vec![10.0, 0.0, 30.0, 0.0, 10.5]);
-        OcclusionFilter { radius: 512, tolerance: 0.1 }.apply(&mut d);
+        OcclusionFilter { radius: 512, tolerance: 0.1 }.apply(&mut d).unwrap();
         // ... within 2 pixels of 10 m it does not; 10.5 is within 10 % of 10.
         assert_eq!(d.data, vec![10.0, 0.0, 0.0, 0.0, 10.5]);
     }

@@ -192,8 +192,11 @@ fn compose(r0_inv: &Matrix3<f64>, r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix4
 
 impl PoseSamples {
     fn check_increasing(&self) -> Result<()> {
-        if self.timestamps.is_empty() {
-            return Err(RobotcarError::invalid("poses", "no pose samples"));
+        if self.timestamps.is_empty() || self.timestamps.len() != self.poses.len() {
+            return Err(RobotcarError::invalid(
+                "poses",
+                format!("{} sample times for {} poses (at least one of each)", self.timestamps.len(), self.poses.len()),
+            ));
         }
         if let Some(w) = self.timestamps.windows(2).find(|w| w[1] <= w[0]) {
             return Err(RobotcarError::invalid(

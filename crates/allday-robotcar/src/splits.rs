@@ -147,8 +147,11 @@ pub struct FramePositions {
 
 impl FramePositions {
     /// The authors' choice: each frame takes the nearest INS sample's northing, easting, down.
-    pub fn from_ins_nearest(frames: &[i64], ins: &InsLog) -> FramePositions {
+    pub fn from_ins_nearest(frames: &[i64], ins: &InsLog) -> Result<FramePositions> {
         let s = &ins.samples;
+        if s.is_empty() {
+            return Err(RobotcarError::invalid("ins", "no INS samples"));
+        }
         let nearest = |t: i64| {
             let i = s.partition_point(|x| x.timestamp < t);
             let candidates = [i.saturating_sub(1), i.min(s.len() - 1)];
@@ -156,10 +159,10 @@ impl FramePositions {
             &s[k]
         };
         let picked: Vec<_> = frames.iter().map(|&t| nearest(t)).collect();
-        FramePositions {
+        Ok(FramePositions {
             travel: picked.iter().map(|x| Point3::new(x.northing, x.easting, x.down)).collect(),
             utm: picked.iter().map(|x| (x.northing, x.easting)).collect(),
-        }
+        })
     }
 
     /// Without `ins.csv`: travelled distance from VO chained over the whole file (as the SDK
@@ -169,7 +172,8 @@ impl FramePositions {
         if gps.is_empty() {
             return Err(RobotcarError::invalid("gps", "no GPS fixes"));
         }
-        let mut times = vec![vo.rows[0].destination];
+        let first = vo.rows.first().ok_or_else(|| RobotcarError::invalid("vo", "no rows"))?;
+        let mut times = vec![first.destination];
         let mut chain = vec![nalgebra::Matrix4::identity()];
         for row in &vo.rows {
             let next = chain.last().expect("non-empty") * matrix_from_xyzrpy(&row.motion);
