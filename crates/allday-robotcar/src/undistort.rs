@@ -39,6 +39,8 @@ pub struct Lut {
     /// Image height.
     pub height: usize,
     taps: Vec<Tap>,
+    /// `reach[y]`: raw rows read by output rows `0..=y` (see [`Lut::source_rows`]).
+    reach: Vec<usize>,
 }
 
 /// The SHA-256 of `bytes` in lowercase hex.
@@ -124,8 +126,15 @@ impl Lut {
                 let (c0, r0) = ((u.floor()).min(wm - 1.0), (v.floor()).min(hm - 1.0));
                 Tap { base: (r0 as usize * width + c0 as usize) as u32, fx: (u - c0) as f32, fy: (v - r0) as f32 }
             })
-            .collect();
-        Ok(Lut { width, height, taps })
+            .collect::<Vec<_>>();
+        let mut reach = Vec::with_capacity(height);
+        let mut most = 0;
+        for row in taps.chunks_exact(width) {
+            let rows = row.iter().filter(|t| t.base != u32::MAX).map(|t| t.base as usize / width + 2).max().unwrap_or(0);
+            most = most.max(rows);
+            reach.push(most);
+        }
+        Ok(Lut { width, height, taps, reach })
     }
 
     /// The identity table (for images that are already undistorted, such as synthetic ones).
@@ -137,9 +146,10 @@ impl Lut {
     /// How many rows of the raw image undistorting the first `rows` output rows reads (each
     /// sample's row and the one below it): a raw image cut there gives the same output.
     pub fn source_rows(&self, rows: usize) -> usize {
-        let w = self.width;
-        let taps = &self.taps[..rows.min(self.height) * w];
-        taps.iter().filter(|t| t.base != u32::MAX).map(|t| t.base as usize / w + 2).max().unwrap_or(0)
+        match rows.min(self.height) {
+            0 => 0,
+            r => self.reach[r - 1],
+        }
     }
 
     /// Undistorts output row `y` into `row` (`3 * width` values) from `img`, which holds at
@@ -222,6 +232,17 @@ mod tests {
             0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
         ];
         assert_eq!(got, expected);
+    }
+
+    #[test]
+    fn source_rows_are_the_raw_rows_a_prefix_reads() {
+        let lut = Lut::identity(4, 6).unwrap();
+        // Output row y samples raw rows y and y + 1 (the last row pairs with the one above).
+        assert_eq!([0, 1, 2, 5, 6, 9].map(|r| lut.source_rows(r)), [0, 2, 3, 6, 6, 6]);
+        let img = RgbF32::zeros(4, 3);
+        assert!(lut.undistort_rows(&img, 2).is_ok());
+        let e = lut.undistort_rows(&img, 3).unwrap_err().to_string();
+        assert!(e.contains("its first 3 rows read 4 rows"), "{e}");
     }
 
     #[test]
