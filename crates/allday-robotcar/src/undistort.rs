@@ -130,7 +130,8 @@ impl Lut {
         let mut reach = Vec::with_capacity(height);
         let mut most = 0;
         for row in taps.chunks_exact(width) {
-            let rows = row.iter().filter(|t| t.base != u32::MAX).map(|t| t.base as usize / width + 2).max().unwrap_or(0);
+            let rows =
+                row.iter().filter(|t| t.base != u32::MAX).map(|t| t.base as usize / width + 2).max().unwrap_or(0);
             most = most.max(rows);
             reach.push(most);
         }
