@@ -142,7 +142,7 @@ fn bench(c: &mut Criterion) {
         &model,
         &Matrix4::identity(),
         scans,
-        PoseSource::vo(traversal.vo().unwrap()),
+        PoseSource::Vo(traversal.vo().unwrap()),
         GroundTruthConfig::default(),
     )
     .unwrap();

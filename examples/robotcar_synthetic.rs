@@ -57,7 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &model,
             &Matrix4::identity(),
             traversal.lidar_timestamps("lms_front")?,
-            PoseSource::vo(traversal.vo()?),
+            PoseSource::Vo(traversal.vo()?),
             *recipe,
         )?;
         let writer = GroundTruthWriter {

@@ -202,16 +202,13 @@ fn trajectory_error(mut motions: Vec<MotionPair>) -> Result<Option<AteJson>> {
             start = end;
         }
     }
-    if snippets.is_empty() {
-        return Ok(None);
-    }
-    let n = snippets.len() as f64;
-    let stats = |f: fn(&allday_eval::trajectory::SnippetError) -> f64| {
-        let mean = snippets.iter().map(f).sum::<f64>() / n;
-        (mean, (snippets.iter().map(|e| (f(e) - mean).powi(2)).sum::<f64>() / n).sqrt())
-    };
-    let ((t_mean, t_std), (r_mean, r_std)) = (stats(|e| e.translation), stats(|e| e.rotation));
-    Ok(Some(AteJson { snippets: snippets.len(), t_mean, t_std, r_mean, r_std }))
+    Ok(allday_eval::trajectory::summarize(&snippets).map(|a| AteJson {
+        snippets: a.snippets,
+        t_mean: a.t_mean,
+        t_std: a.t_std,
+        r_mean: a.r_mean,
+        r_std: a.r_std,
+    }))
 }
 
 impl HeadAccumulator {

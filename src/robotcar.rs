@@ -152,17 +152,16 @@ pub fn rebuild(traversal: &Traversal, stride: usize, out: Option<&Path>) -> Resu
         "### Splits rebuilt for {name}\n\nPositions: {source}; keyframes 0.5 m apart, stride {stride}, test thinned to 2 m.\n\n"
     );
     md += "| split | triplets |\n|---|---|\n";
-    writeln!(
+    let _ = writeln!(
         md,
         "| train | {} |\n| val | {} |\n| test | {} |\n| test frames (2 m) | {} |",
         splits.train.len(),
         splits.val.len(),
         splits.test.len(),
         splits.test_frames.len()
-    )
-    .expect("String");
+    );
     if let Some(o) = overlap {
-        writeln!(
+        let _ = writeln!(
             md,
             "\nAgainst the paper's {} test frames: {} exact ({:.1} %), {} within one frame ({:.1} %); {} rebuilt.",
             o.reference,
@@ -171,8 +170,7 @@ pub fn rebuild(traversal: &Traversal, stride: usize, out: Option<&Path>) -> Resu
             o.within_one_frame,
             100.0 * o.within_one_frame as f64 / o.reference as f64,
             o.rebuilt
-        )
-        .expect("String");
+        );
     }
     Ok(SplitReport {
         source,
@@ -194,7 +192,7 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
     let drift = vo_drift(&vo, &traversal.gps()?)?;
     let mut md = format!("### VO of {}\n\n", traversal.name());
     let longest = gaps.iter().map(|g| g.missing_us()).max().unwrap_or(0);
-    writeln!(
+    let _ = writeln!(
         md,
         "{} rows, {} gaps (longest {:.3} s missing), {} gap-free segments; {} of {} stereo frames have no VO row.\n",
         vo.rows.len(),
@@ -203,11 +201,10 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
         vo.trajectory().segments.len(),
         without_vo,
         frames.len()
-    )
-    .expect("String");
+    );
     md += "| track | length (m) | RMSE to GPS (m) | max (m) | end (m) | drift (end / length) |\n|---|---|---|---|---|---|\n";
     let mut row = |name: String, d: &allday_robotcar::drift::TrackDrift| {
-        writeln!(
+        let _ = writeln!(
             md,
             "| {name} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} % |",
             d.length_m,
@@ -215,8 +212,7 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
             d.max_m,
             d.end_m,
             100.0 * d.end_m / d.length_m
-        )
-        .expect("String");
+        );
     };
     row("whole file, chained as the SDK (gaps bridged)".into(), &drift.sdk_chain);
     let mut segments = drift.segments.clone();
@@ -225,7 +221,7 @@ pub fn vo_report(traversal: &Traversal, plot: Option<&Path>) -> Result<String> {
         row(format!("segment {} (longest first)", i + 1), s);
     }
     if let Some(d) = gaps.first() {
-        writeln!(md, "\nFirst gap: line {}, {} µs missing.", d.line, d.missing_us()).expect("String");
+        let _ = writeln!(md, "\nFirst gap: line {}, {} µs missing.", d.line, d.missing_us());
     }
     if let Some(stem) = plot {
         allday_eval::plot::plot_trajectories(

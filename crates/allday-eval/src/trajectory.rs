@@ -41,10 +41,11 @@ pub struct SnippetError {
 /// Accumulates `motions` (each the pose of frame `k + 1` in frame `k`, `T_{k <- k+1}`) from
 /// the identity: the poses of the frames in the first frame.
 pub fn accumulate(motions: &[Isometry3<f64>]) -> Vec<Isometry3<f64>> {
-    let mut out = vec![Isometry3::identity()];
+    let mut pose = Isometry3::identity();
+    let mut out = vec![pose];
     for m in motions {
-        let next = out.last().expect("starts with the identity") * m;
-        out.push(next);
+        pose *= m;
+        out.push(pose);
     }
     out
 }
@@ -71,11 +72,18 @@ pub fn snippet_error(gt: &[Isometry3<f64>], pred: &[Isometry3<f64>]) -> Result<S
     Ok(SnippetError { translation: sq.sqrt() / gt.len() as f64, rotation, scale })
 }
 
-fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
-    let n = values.clone().count() as f64;
-    let mean = values.clone().sum::<f64>() / n;
-    let var = values.map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
+/// Mean and (population) standard deviation of snippet errors; `None` for no snippets.
+pub fn summarize(errors: &[SnippetError]) -> Option<AteSummary> {
+    if errors.is_empty() {
+        return None;
+    }
+    let n = errors.len() as f64;
+    let mean_std = |f: fn(&SnippetError) -> f64| {
+        let mean = errors.iter().map(f).sum::<f64>() / n;
+        (mean, (errors.iter().map(|e| (f(e) - mean).powi(2)).sum::<f64>() / n).sqrt())
+    };
+    let ((t_mean, t_std), (r_mean, r_std)) = (mean_std(|e| e.translation), mean_std(|e| e.rotation));
+    Some(AteSummary { snippets: errors.len(), t_mean, t_std, r_mean, r_std })
 }
 
 /// ATE over every snippet of `frames` consecutive frames (one per start frame, as SfMLearner's
@@ -106,24 +114,8 @@ pub fn ate(
             snippet_error(&accumulate(&gt_motions[s..s + frames - 1]), &accumulate(&pred_motions[s..s + frames - 1]))
         })
         .collect::<Result<_>>()?;
-    let (t_mean, t_std) = mean_std(errors.iter().map(|e| e.translation));
-    let (r_mean, r_std) = mean_std(errors.iter().map(|e| e.rotation));
-    Ok((AteSummary { snippets: errors.len(), t_mean, t_std, r_mean, r_std }, errors))
-}
-
-/// The single least-squares scale `Σ g·p / Σ p·p` that brings a whole predicted trajectory
-/// (positions in its first frame) onto the ground truth, for plotting.
-pub fn trajectory_scale(gt: &[Isometry3<f64>], pred: &[Isometry3<f64>]) -> Result<f64> {
-    if gt.len() != pred.len() || gt.is_empty() {
-        return Err(EvalError::invalid(
-            "pred",
-            format!("{} predicted poses for {} ground-truth ones", pred.len(), gt.len()),
-        ));
-    }
-    let (gp, pp) = gt.iter().zip(pred).fold((0.0, 0.0), |(a, b), (g, p)| {
-        (a + g.translation.vector.dot(&p.translation.vector), b + p.translation.vector.norm_squared())
-    });
-    Ok(if pp > 0.0 { gp / pp } else { 1.0 })
+    let summary = summarize(&errors).ok_or_else(|| EvalError::invalid("frames", "no snippet"))?;
+    Ok((summary, errors))
 }
 
 #[cfg(test)]

@@ -2,9 +2,8 @@
 //! 2-D (rotation + translation, least squares), then the residuals.
 
 use crate::error::{Result, RobotcarError};
-use crate::poses::{GpsFix, PoseSamples, VisualOdometry};
-use crate::transform::matrix_from_xyzrpy;
-use nalgebra::{Matrix4, Vector2};
+use crate::poses::{GpsFix, PoseSamples, VisualOdometry, gps_position_at};
+use nalgebra::Vector2;
 
 /// The drift of one chained track.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -37,16 +36,6 @@ pub struct DriftReport {
     pub segments: Vec<TrackDrift>,
 }
 
-fn gps_at(gps: &[GpsFix], t: i64) -> Option<Vector2<f64>> {
-    let i = gps.partition_point(|g| g.timestamp <= t);
-    if i == 0 || i == gps.len() {
-        return None;
-    }
-    let (a, b) = (&gps[i - 1], &gps[i]);
-    let f = (t - a.timestamp) as f64 / (b.timestamp - a.timestamp) as f64;
-    Some(Vector2::new(a.northing + f * (b.northing - a.northing), a.easting + f * (b.easting - a.easting)))
-}
-
 /// (easting, northing) points, metres, relative to a track's first GPS fix.
 type Track2d = Vec<(f64, f64)>;
 
@@ -60,8 +49,8 @@ fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<(TrackDrift, Tra
             let q = &samples.poses[k - 1];
             length += Vector2::new(p[(0, 3)] - q[(0, 3)], p[(1, 3)] - q[(1, 3)]).norm();
         }
-        if let Some(g) = gps_at(gps, *t) {
-            pairs.push((Vector2::new(p[(0, 3)], p[(1, 3)]), g));
+        if let Some((n, e)) = gps_position_at(gps, *t) {
+            pairs.push((Vector2::new(p[(0, 3)], p[(1, 3)]), Vector2::new(n, e)));
         }
     }
     if pairs.len() < 3 {
@@ -83,25 +72,22 @@ fn track_drift(samples: &PoseSamples, gps: &[GpsFix]) -> Option<(TrackDrift, Tra
     let origin = pairs[0].1;
     let en = |v: &Vector2<f64>| (v.y - origin.y, v.x - origin.x);
     let drift = TrackDrift {
-        span: (samples.timestamps[0], *samples.timestamps.last().expect("non-empty")),
+        span: (samples.timestamps[0], samples.timestamps[samples.timestamps.len() - 1]),
         length_m: length,
         samples: pairs.len(),
         rmse_m: (residuals.iter().map(|r| r * r).sum::<f64>() / n).sqrt(),
         max_m: residuals.iter().copied().fold(0.0, f64::max),
-        end_m: *residuals.last().expect("non-empty"),
+        end_m: residuals[residuals.len() - 1],
     };
     Some((drift, aligned.iter().map(en).collect(), pairs.iter().map(|(_, g)| en(g)).collect()))
 }
 
 /// Chains `vo` (whole file as the SDK, and per gap-free segment) and compares it with `gps`.
 pub fn vo_drift(vo: &VisualOdometry, gps: &[GpsFix]) -> Result<DriftReport> {
-    let first = vo.rows.first().ok_or_else(|| RobotcarError::invalid("vo", "no rows"))?;
-    let mut chain = PoseSamples { timestamps: vec![first.destination], poses: vec![Matrix4::identity()] };
-    for row in &vo.rows {
-        let next = chain.poses.last().expect("starts with a pose") * matrix_from_xyzrpy(&row.motion);
-        chain.timestamps.push(row.source);
-        chain.poses.push(next);
+    if vo.rows.is_empty() {
+        return Err(RobotcarError::invalid("vo", "no rows"));
     }
+    let chain = vo.sdk_chain();
     let (sdk_chain, sdk_chain_track, gps_track) = track_drift(&chain, gps).ok_or_else(|| {
         RobotcarError::invalid("gps", "fewer than 3 VO samples fall within the GPS fixes' time range")
     })?;

@@ -60,15 +60,20 @@ pub fn ground_truth(
             .map(|&t0| {
                 let (points, stats) = accumulator.points(t0, |t| Ok(cache.get(&t).cloned().flatten()))?;
                 let mut full_depth = SparseDepth::rasterise(&points, full, rule);
-                let mut network_depth = SparseDepth::rasterise(&points, network, rule);
-                if let Some(filter) = accumulator.config().occlusion {
-                    // Decide at full resolution; keep at the network resolution only the
-                    // points whose full-resolution pixel survived.
-                    filter.apply(&mut full_depth)?;
-                    let kept: Vec<[f64; 3]> =
-                        points.iter().filter(|p| full_depth.keeps(p, full, rule, filter.tolerance)).copied().collect();
-                    network_depth = SparseDepth::rasterise(&kept, network, rule);
-                }
+                let network_depth = match accumulator.config().occlusion {
+                    None => SparseDepth::rasterise(&points, network, rule),
+                    Some(filter) => {
+                        // Decide at full resolution; keep at the network resolution only the
+                        // points whose full-resolution pixel survived.
+                        filter.apply(&mut full_depth)?;
+                        let kept: Vec<[f64; 3]> = points
+                            .iter()
+                            .filter(|p| full_depth.keeps(p, full, rule, filter.tolerance))
+                            .copied()
+                            .collect();
+                        SparseDepth::rasterise(&kept, network, rule)
+                    }
+                };
                 Ok(FrameGroundTruth { timestamp: t0, network: network_depth, full: full_depth, stats })
             })
             .collect::<Result<_>>()?;

@@ -8,7 +8,7 @@
 
 use crate::calibration::{Camera, CameraModel, extrinsics};
 use crate::error::{Result, RobotcarError, read_file};
-use crate::poses::{InsLog, PoseMode, VisualOdometry, VoTrajectory};
+use crate::poses::{InsLog, PoseMode, VisualOdometry};
 use crate::text::TimestampEntry;
 use crate::transform::rigid_inverse;
 use allday_geometry::Intrinsics;
@@ -39,9 +39,9 @@ impl LmsScan {
         }
         let n = bytes.len() / 24;
         let mut scan = LmsScan { points: Vec::with_capacity(n), reflectance: Vec::with_capacity(n) };
-        for (k, triple) in bytes.chunks_exact(24).enumerate() {
-            let v = |i: usize| f64::from_le_bytes(triple[8 * i..8 * i + 8].try_into().expect("8 bytes"));
-            let (x, y, r) = (v(0), v(1), v(2));
+        let (values, _) = bytes.as_chunks::<8>();
+        for (k, triple) in values.chunks_exact(3).enumerate() {
+            let [x, y, r] = [0, 1, 2].map(|i| f64::from_le_bytes(triple[i]));
             if !(x.is_finite() && y.is_finite() && r.is_finite()) {
                 return Err(RobotcarError::parse(path, 0, format!("point {k} is not finite: ({x}, {y}, {r})")));
             }
@@ -72,54 +72,39 @@ impl LmsScan {
 #[derive(Clone, Debug)]
 pub enum PoseSource {
     /// Stereo visual odometry (poses of the vehicle frame).
-    Vo {
-        /// The rows, for `SdkCompat`.
-        odometry: VisualOdometry,
-        /// The gap-free segments, for `Corrected`.
-        trajectory: VoTrajectory,
-    },
+    Vo(VisualOdometry),
     /// INS (`gps/ins.csv`) or RTK (`rtk.csv`) poses of the INS frame.
     Ins(InsLog),
 }
 
 impl PoseSource {
-    /// VO poses.
-    pub fn vo(odometry: VisualOdometry) -> PoseSource {
-        let trajectory = odometry.trajectory();
-        PoseSource::Vo { odometry, trajectory }
-    }
-
     /// `inv(P(origin)) · P(t)` per request.
     pub fn relative_poses(&self, requests: &[i64], origin: i64, mode: PoseMode) -> Result<Vec<Matrix4<f64>>> {
-        match (self, mode) {
-            (PoseSource::Vo { odometry, .. }, PoseMode::SdkCompat) => odometry.relative_poses(requests, origin, mode),
-            (PoseSource::Vo { trajectory, .. }, PoseMode::Corrected) => trajectory.relative_poses(requests, origin),
-            (PoseSource::Ins(log), _) => log.relative_poses(requests, origin, mode),
+        match self {
+            PoseSource::Vo(vo) => vo.relative_poses(requests, origin, mode),
+            PoseSource::Ins(log) => log.relative_poses(requests, origin, mode),
         }
     }
 
-    /// Whether a `Corrected` pose of `t` relative to `origin` exists (same VO segment, or
-    /// inside the INS samples).
-    pub fn connects(&self, t: i64, origin: i64) -> bool {
-        match self {
-            PoseSource::Vo { trajectory, .. } => {
-                trajectory.segment_of(origin).is_some_and(|s| trajectory.segments[s].covers(t))
+    /// The times a `Corrected` pose can connect to `origin`: its gap-free VO segment, or the
+    /// INS samples' span; `None` when `origin` itself has no pose.
+    pub fn span(&self, origin: i64) -> Option<std::ops::RangeInclusive<i64>> {
+        let span = match self {
+            PoseSource::Vo(vo) => {
+                let t = vo.trajectory();
+                let seg = &t.segments[t.segment_of(origin)?];
+                *seg.timestamps.first()?..=*seg.timestamps.last()?
             }
-            PoseSource::Ins(log) => match (log.samples.first(), log.samples.last()) {
-                (Some(a), Some(b)) => {
-                    let span = a.timestamp..=b.timestamp;
-                    span.contains(&t) && span.contains(&origin)
-                }
-                _ => false,
-            },
-        }
+            PoseSource::Ins(log) => log.samples.first()?.timestamp..=log.samples.last()?.timestamp,
+        };
+        span.contains(&origin).then_some(span)
     }
 
     /// The chain factors around the bracket: (image <- pose-source frame, pose-source frame
     /// <- laser), given `C · E_cam`.
     fn chain(&self, image_from_vehicle: &Matrix4<f64>, e_laser: &Matrix4<f64>) -> Result<(Matrix4<f64>, Matrix4<f64>)> {
         Ok(match self {
-            PoseSource::Vo { .. } => (*image_from_vehicle, *e_laser),
+            PoseSource::Vo(_) => (*image_from_vehicle, *e_laser),
             PoseSource::Ins(_) => {
                 let e_ins = extrinsics("ins")?;
                 (image_from_vehicle * e_ins, rigid_inverse(&e_ins) * e_laser)
@@ -474,10 +459,11 @@ impl LidarAccumulator {
                     .collect()
             }
             PoseMode::Corrected => {
+                let span = self.poses.span(t0);
                 let pairs: Vec<(i64, i64)> = window
                     .iter()
                     .map(|s| (s.timestamp, s.timestamp))
-                    .filter(|&(_, t)| self.poses.connects(t, t0))
+                    .filter(|(t, _)| span.as_ref().is_some_and(|r| r.contains(t)))
                     .collect();
                 stats.scans_unposed = window.len() - pairs.len();
                 if pairs.is_empty() {
@@ -529,7 +515,7 @@ mod tests {
         let model =
             CameraModel { name: "id".into(), fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, g_camera_image: Matrix4::identity() };
         let acc =
-            LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::vo(vo_test_file()), config)
+            LidarAccumulator::with_model(&model, &Matrix4::identity(), scans, PoseSource::Vo(vo_test_file()), config)
                 .unwrap();
         let load = |t: i64| {
             Ok(if [2000, 3000, 4000].contains(&t) {
@@ -555,7 +541,7 @@ mod tests {
             &model,
             &Matrix4::identity(),
             scans,
-            PoseSource::vo(vo_test_file()),
+            PoseSource::Vo(vo_test_file()),
             corrected,
         )
         .unwrap();

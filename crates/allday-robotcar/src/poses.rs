@@ -64,13 +64,16 @@ impl VoGap {
 /// The VO header (FORMAT.md §6.1).
 pub const VO_HEADER: [&str; 8] = ["source_timestamp", "destination_timestamp", "x", "y", "z", "roll", "pitch", "yaw"];
 
-/// A traversal's visual odometry.
+/// A traversal's visual odometry (made by [`VisualOdometry::parse`] or
+/// [`VisualOdometry::read`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct VisualOdometry {
     /// The rows in file order.
     pub rows: Vec<VoRow>,
     /// The file they came from.
     pub path: PathBuf,
+    /// The gap-free segments, chained on first use.
+    trajectory: std::sync::OnceLock<VoTrajectory>,
 }
 
 impl VisualOdometry {
@@ -106,7 +109,7 @@ impl VisualOdometry {
         if rows.is_empty() {
             return Err(RobotcarError::parse(path, 2, "no rows after the header"));
         }
-        Ok(VisualOdometry { rows, path: path.to_path_buf() })
+        Ok(VisualOdometry { rows, path: path.to_path_buf(), trajectory: std::sync::OnceLock::new() })
     }
 
     /// Rows whose destination is not the previous row's source (FORMAT.md §6.1: 4 in the
@@ -125,20 +128,32 @@ impl VisualOdometry {
             .collect()
     }
 
-    /// The odometry chained into gap-free segments of absolute poses.
-    pub fn trajectory(&self) -> VoTrajectory {
-        let mut segments: Vec<PoseSamples> = Vec::new();
-        for (i, row) in self.rows.iter().enumerate() {
-            let continues = i > 0 && row.destination == self.rows[i - 1].source;
-            if !continues {
-                segments.push(PoseSamples { timestamps: vec![row.destination], poses: vec![Matrix4::identity()] });
+    /// The odometry chained into gap-free segments of absolute poses (chained once).
+    pub fn trajectory(&self) -> &VoTrajectory {
+        self.trajectory.get_or_init(|| {
+            let mut segments: Vec<PoseSamples> = Vec::new();
+            for (i, row) in self.rows.iter().enumerate() {
+                match segments.last_mut() {
+                    Some(seg) if i > 0 && row.destination == self.rows[i - 1].source => seg.chain(row),
+                    _ => {
+                        let mut seg = PoseSamples::start(row.destination);
+                        seg.chain(row);
+                        segments.push(seg);
+                    }
+                }
             }
-            let seg = segments.last_mut().expect("a segment was just started");
-            let next = seg.poses.last().expect("segments start with a pose") * matrix_from_xyzrpy(&row.motion);
-            seg.timestamps.push(row.source);
-            seg.poses.push(next);
+            VoTrajectory { segments }
+        })
+    }
+
+    /// The whole file chained as the SDK chains it (every row onto the previous one, gaps
+    /// included), from the identity at the first row's destination.
+    pub fn sdk_chain(&self) -> PoseSamples {
+        let mut chain = PoseSamples::start(self.rows.first().map_or(0, |r| r.destination));
+        for row in &self.rows {
+            chain.chain(row);
         }
-        VoTrajectory { segments }
+        chain
     }
 
     /// `inv(P(origin)) · P(t)` for each request, as `interpolate_vo_poses` of the SDK computes
@@ -146,17 +161,15 @@ impl VisualOdometry {
     pub fn relative_poses(&self, requests: &[i64], origin: i64, mode: PoseMode) -> Result<Vec<Matrix4<f64>>> {
         match mode {
             PoseMode::SdkCompat => {
-                let lower = requests.iter().copied().chain([origin]).min().expect("origin is there");
-                let upper = requests.iter().copied().chain([origin]).max().expect("origin is there");
-                let mut samples = PoseSamples { timestamps: vec![0], poses: vec![Matrix4::identity()] };
+                let lower = requests.iter().fold(origin, |a, &b| a.min(b));
+                let upper = requests.iter().fold(origin, |a, &b| a.max(b));
+                let mut samples = PoseSamples::start(0);
                 for row in &self.rows {
                     if row.source < lower {
                         samples.timestamps[0] = row.source;
                         continue;
                     }
-                    let next = samples.poses.last().expect("starts with a pose") * matrix_from_xyzrpy(&row.motion);
-                    samples.timestamps.push(row.source);
-                    samples.poses.push(next);
+                    samples.chain(row);
                     if row.source >= upper {
                         break;
                     }
@@ -191,6 +204,18 @@ fn compose(r0_inv: &Matrix3<f64>, r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix4
 }
 
 impl PoseSamples {
+    /// The identity at `t`.
+    fn start(t: i64) -> PoseSamples {
+        PoseSamples { timestamps: vec![t], poses: vec![Matrix4::identity()] }
+    }
+
+    /// Appends the pose at `row.source`: the last pose times the row's motion.
+    fn chain(&mut self, row: &VoRow) {
+        let last = self.poses.last().copied().unwrap_or_else(Matrix4::identity);
+        self.timestamps.push(row.source);
+        self.poses.push(last * matrix_from_xyzrpy(&row.motion));
+    }
+
     fn check_increasing(&self) -> Result<()> {
         if self.timestamps.is_empty() || self.timestamps.len() != self.poses.len() {
             return Err(RobotcarError::invalid(
@@ -478,7 +503,7 @@ impl InsLog {
     pub fn relative_poses(&self, requests: &[i64], origin: i64, mode: PoseMode) -> Result<Vec<Matrix4<f64>>> {
         match mode {
             PoseMode::SdkCompat => {
-                let upper = requests.iter().copied().chain([origin]).max().expect("origin is there");
+                let upper = requests.iter().fold(origin, |a, &b| a.max(b));
                 let end = self.samples.iter().position(|s| s.timestamp >= upper).map_or(self.samples.len(), |i| i + 1);
                 let loaded = &self.samples[..end];
                 let samples = PoseSamples {
@@ -563,6 +588,21 @@ pub fn parse_gps(text: &str, path: &Path) -> Result<Vec<GpsFix>> {
         return Err(RobotcarError::parse(path, 2, "no rows after the header"));
     }
     Ok(out)
+}
+
+/// The GPS (northing, easting) at `t`, linear between the fixes around it; `None` outside them.
+pub fn gps_position_at(gps: &[GpsFix], t: i64) -> Option<(f64, f64)> {
+    let i = gps.partition_point(|g| g.timestamp <= t);
+    if i == gps.len() {
+        // At or after the last fix: only its own time is covered.
+        return gps.last().filter(|g| g.timestamp == t).map(|g| (g.northing, g.easting));
+    }
+    if i == 0 {
+        return None;
+    }
+    let (a, b) = (&gps[i - 1], &gps[i]);
+    let f = (t - a.timestamp) as f64 / (b.timestamp - a.timestamp) as f64;
+    Some((a.northing + f * (b.northing - a.northing), a.easting + f * (b.easting - a.easting)))
 }
 
 /// Reads `gps/gps.csv`.

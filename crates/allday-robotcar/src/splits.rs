@@ -4,9 +4,8 @@
 //! `data/splits/LICENSE-AllDay-DeMoN`).
 
 use crate::error::{Result, RobotcarError};
-use crate::poses::{GpsFix, InsLog, VisualOdometry};
+use crate::poses::{GpsFix, InsLog, VisualOdometry, gps_position_at};
 use crate::text::{TimestampEntry, parse_timestamp, parse_timestamps};
-use crate::transform::matrix_from_xyzrpy;
 use allday_geometry::{keyframes_by_distance, travelled_distance, triplets};
 use nalgebra::Point3;
 use std::path::Path;
@@ -154,9 +153,8 @@ impl FramePositions {
         }
         let nearest = |t: i64| {
             let i = s.partition_point(|x| x.timestamp < t);
-            let candidates = [i.saturating_sub(1), i.min(s.len() - 1)];
-            let k = candidates.into_iter().min_by_key(|&k| (s[k].timestamp - t).abs()).expect("two candidates");
-            &s[k]
+            let (a, b) = (i.saturating_sub(1), i.min(s.len() - 1));
+            if (s[a].timestamp - t).abs() <= (s[b].timestamp - t).abs() { &s[a] } else { &s[b] }
         };
         let picked: Vec<_> = frames.iter().map(|&t| nearest(t)).collect();
         Ok(FramePositions {
@@ -172,35 +170,28 @@ impl FramePositions {
         if gps.is_empty() {
             return Err(RobotcarError::invalid("gps", "no GPS fixes"));
         }
-        let first = vo.rows.first().ok_or_else(|| RobotcarError::invalid("vo", "no rows"))?;
-        let mut times = vec![first.destination];
-        let mut chain = vec![nalgebra::Matrix4::identity()];
-        for row in &vo.rows {
-            let next = chain.last().expect("non-empty") * matrix_from_xyzrpy(&row.motion);
-            times.push(row.source);
-            chain.push(next);
+        if vo.rows.is_empty() {
+            return Err(RobotcarError::invalid("vo", "no rows"));
         }
+        let chain = vo.sdk_chain();
         let travel = frames
             .iter()
             .map(|&t| {
-                let k = times.partition_point(|&s| s <= t).saturating_sub(1);
-                let m = &chain[k];
+                let k = chain.timestamps.partition_point(|&s| s <= t).saturating_sub(1);
+                let m = &chain.poses[k];
                 Point3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)])
             })
             .collect();
+        // Clamped to the first / last fix outside the fixes' span.
+        let (first, last) = (&gps[0], &gps[gps.len() - 1]);
         let utm = frames
             .iter()
             .map(|&t| {
-                let i = gps.partition_point(|g| g.timestamp <= t);
-                if i == 0 {
-                    (gps[0].northing, gps[0].easting)
-                } else if i == gps.len() {
-                    (gps[i - 1].northing, gps[i - 1].easting)
+                gps_position_at(gps, t).unwrap_or(if t < first.timestamp {
+                    (first.northing, first.easting)
                 } else {
-                    let (a, b) = (&gps[i - 1], &gps[i]);
-                    let f = (t - a.timestamp) as f64 / (b.timestamp - a.timestamp) as f64;
-                    (a.northing + f * (b.northing - a.northing), a.easting + f * (b.easting - a.easting))
-                }
+                    (last.northing, last.easting)
+                })
             })
             .collect();
         Ok(FramePositions { travel, utm })

@@ -33,12 +33,6 @@ pub fn matrix_from_xyzrpy(v: &XyzRpy) -> Matrix4<f64> {
     m
 }
 
-/// `v` as an isometry (the rotation re-orthonormalised through a unit quaternion).
-pub fn isometry_from_xyzrpy(v: &XyzRpy) -> Isometry3<f64> {
-    let r = Rotation3::from_matrix_unchecked(rotation_from_rpy(v[3], v[4], v[5]));
-    Isometry3::from_parts(Translation3::new(v[0], v[1], v[2]), UnitQuaternion::from_rotation_matrix(&r))
-}
-
 /// A rigid 4x4 matrix as an isometry; errors when its rotation block is not a rotation.
 pub fn isometry_from_matrix(m: &Matrix4<f64>, arg: &'static str) -> Result<Isometry3<f64>> {
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();

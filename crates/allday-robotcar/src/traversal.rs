@@ -126,7 +126,7 @@ impl Traversal {
     pub fn pose_source(&self, file: PoseFile) -> Result<PoseSource> {
         let path = self.root.join(file.relative_path());
         Ok(match file {
-            PoseFile::Vo => PoseSource::vo(VisualOdometry::read(&path)?),
+            PoseFile::Vo => PoseSource::Vo(VisualOdometry::read(&path)?),
             PoseFile::Ins => PoseSource::Ins(InsLog::read_ins(&path)?),
             PoseFile::Rtk => PoseSource::Ins(InsLog::read_rtk(&path)?),
         })

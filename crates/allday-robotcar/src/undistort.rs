@@ -102,8 +102,9 @@ impl Lut {
         }
         Lut::check_length(bytes, width, height, path)?;
         let n = width * height;
-        let value = |k: usize| f64::from_le_bytes(bytes[8 * k..8 * k + 8].try_into().expect("8 bytes"));
-        let coords: Vec<(f64, f64)> = (0..n).map(|k| (value(k), value(n + k))).collect();
+        let (values, _) = bytes.as_chunks::<8>();
+        let coords: Vec<(f64, f64)> =
+            (0..n).map(|k| (f64::from_le_bytes(values[k]), f64::from_le_bytes(values[n + k]))).collect();
         Lut::from_coordinates(&coords, width, height)
     }
 

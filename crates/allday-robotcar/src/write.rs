@@ -91,8 +91,11 @@ impl RecordingLayout {
             let pose = enu_to_ned * world_from_vehicle.to_homogeneous() * e_ins;
             let [n, e, d, roll, pitch, yaw] = xyzrpy_from_matrix(&pose)?;
             let (lat, lon) = (51.76 + (n - n0) / 111_200.0, -1.26 + (e - e0) / 68_900.0);
-            writeln!(out, "{t},INS_SOLUTION_GOOD,{lat:.6},{lon:.6},{:.6},{n:.6},{e:.6},{d:.6},30U,0,0,0,{roll:.9},{pitch:.9},{yaw:.9}", -d)
-                .expect("writing to a String");
+            let _ = writeln!(
+                out,
+                "{t},INS_SOLUTION_GOOD,{lat:.6},{lon:.6},{:.6},{n:.6},{e:.6},{d:.6},30U,0,0,0,{roll:.9},{pitch:.9},{yaw:.9}",
+                -d
+            );
         }
         Ok(out)
     }
@@ -123,12 +126,11 @@ impl RecordingLayout {
         for w in self.frames.windows(2) {
             let motion = (w[0].world_from_vehicle.inverse() * w[1].world_from_vehicle).to_homogeneous();
             let [x, y, z, roll, pitch, yaw] = xyzrpy_from_matrix(&motion)?;
-            writeln!(
+            let _ = writeln!(
                 vo,
                 "{},{},{x:.9e},{y:.9e},{z:.9e},{roll:.9e},{pitch:.9e},{yaw:.9e}",
                 w[1].timestamp, w[0].timestamp
-            )
-            .expect("writing to a String");
+            );
         }
         write_text(&root.join("vo/vo.csv"), &vo)?;
 
@@ -139,12 +141,11 @@ impl RecordingLayout {
             let (northing, easting, altitude) = (n0 + p.y, e0 + p.x, a0 + p.z);
             // Latitude / longitude are approximate (about 111.2 km per degree of latitude at Oxford).
             let (lat, lon) = (51.76 + p.y / 111_200.0, -1.26 + p.x / 68_900.0);
-            writeln!(
+            let _ = writeln!(
                 gps,
                 "{t},8,{lat:.6},{lon:.6},{altitude:.6},1.0,1.0,2.0,{northing:.6},{easting:.6},{:.6},30U",
                 -altitude
-            )
-            .expect("writing to a String");
+            );
         }
         write_text(&root.join("gps/gps.csv"), &gps)?;
         if !self.ins.is_empty() {

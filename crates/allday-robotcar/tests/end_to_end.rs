@@ -147,7 +147,7 @@ fn a_synthetic_drive_round_trips_through_the_robotcar_layout() {
     let identity = Matrix4::identity();
     let ins = traversal.ins().unwrap().expect("the writer wrote gps/ins.csv");
     assert_eq!(ins.samples.len(), seq.record().unwrap().vehicle_poses.len());
-    for poses in [PoseSource::vo(vo), PoseSource::Ins(ins)] {
+    for poses in [PoseSource::Vo(vo), PoseSource::Ins(ins)] {
         let scans = traversal.lidar_timestamps("lms_front").unwrap();
         let accumulator =
             LidarAccumulator::with_model(&model(&seq), &identity, scans, poses, GroundTruthConfig::default()).unwrap();
@@ -185,7 +185,7 @@ fn a_synthetic_drive_round_trips_through_the_robotcar_layout() {
         &model(&seq),
         &identity,
         traversal.lidar_timestamps("lms_front").unwrap(),
-        PoseSource::vo(traversal.vo().unwrap()),
+        PoseSource::Vo(traversal.vo().unwrap()),
         GroundTruthConfig { mode: PoseMode::SdkCompat, ..GroundTruthConfig::sdk_compat() },
     )
     .unwrap();
