@@ -152,8 +152,8 @@ struct ConvInputGrad {
     x_dims: [usize; 4],
 }
 
-/// `(x, dy) -> [Cout, C k k (+1)]`: the weight gradient, flattened, and the bias gradient
-/// as its last column when `bias`.
+/// `(x, dy) -> [Cout C k k (+ Cout)]`: the weight gradient, flattened, followed by the bias
+/// gradient when `bias`.
 struct ConvWeightGrad {
     op: ConvOp,
     cout: usize,
@@ -207,9 +207,9 @@ impl ConvOp {
         };
         let (dw, db) = if weight.track_op() || bias {
             let g = x.apply_op2_no_bwd(&grad, &ConvWeightGrad { op: *self, cout, bias })?;
-            let kf = cin * k * k;
-            let dw = g.narrow(1, 0, kf)?.contiguous()?.reshape(weight.shape())?;
-            let db = if bias { Some(g.narrow(1, kf, 1)?.flatten_all()?) } else { None };
+            let n = cout * cin * k * k;
+            let dw = g.narrow(0, 0, n)?.reshape(weight.shape())?;
+            let db = if bias { Some(g.narrow(0, n, cout)?) } else { None };
             (Some(dw), db)
         } else {
             (None, None)
@@ -299,6 +299,11 @@ impl CustomOp2 for ConvInputGrad {
     }
 }
 
+/// Length of [`ConvWeightGrad`]'s output.
+fn g_len(s: &ConvShape, bias: bool) -> usize {
+    s.cout * s.kf() + if bias { s.cout } else { 0 }
+}
+
 impl CustomOp2 for ConvWeightGrad {
     fn name(&self) -> &'static str {
         "conv2d-weight-grad"
@@ -319,7 +324,7 @@ impl CustomOp2 for ConvWeightGrad {
             let x = slice::<T>(s_x, l_x, self.name())?;
             let dy = slice::<T>(s_g, l_g, self.name())?;
             let g = conv_kernels::weight_grad(x, dy, &s, self.bias)?;
-            Ok((T::to_cpu_storage_owned(g), Shape::from((s.cout, s.kf() + usize::from(self.bias)))))
+            Ok((T::to_cpu_storage_owned(g), Shape::from(g_len(&s, self.bias))))
         })
     }
 }

@@ -14,7 +14,7 @@
 
 use crate::conv::{ConvPadding, ConvSpec};
 use crate::cpu::{SharedMut, threads, zeroed};
-use crate::matmul::{Mat, Threads, gemm};
+use crate::matmul::{Mat, MatMut, gemm};
 use crate::pad::reflect_signed;
 use crate::real::Real;
 use candle_core::Result;
@@ -118,10 +118,13 @@ fn contiguous_run(cols: &[Option<usize>]) -> Option<(usize, usize, usize)> {
     Some((f, len, c0))
 }
 
-/// One tile: output rows `r0..r1` of batch item `item`.
+/// One tile: output rows `r0..r1` of batch items `i0..i1` — a band of one item, or whole
+/// items when an item's output is too small for an efficient GEMM on its own. Its patch
+/// matrix has one column per pixel, item after item.
 #[derive(Clone, Copy, Debug)]
 struct Tile {
-    item: usize,
+    i0: usize,
+    i1: usize,
     r0: usize,
     r1: usize,
     /// Index of the band within its item (its parity schedules the input gradient).
@@ -136,106 +139,153 @@ struct Plan {
 }
 
 impl Plan {
-    /// Bands of at least `min_rows` output rows sized to the tile target.
+    /// Bands of at least `min_rows` output rows sized to the tile target; items whose
+    /// whole output is under the least tile width are grouped into one tile.
     fn new(s: &ConvShape, g: &Geometry, min_rows: usize) -> Self {
-        let target_pixels = TILE_ELEMS.load(Ordering::Relaxed) / s.kf().max(1);
-        let rows = (target_pixels / g.wo)
-            .max(MIN_TILE_PIXELS.load(Ordering::Relaxed).div_ceil(g.wo))
-            .max(min_rows)
-            .clamp(1, g.ho);
-        let bands = g.ho.div_ceil(rows);
-        let tiles: Vec<Tile> = (0..s.b)
-            .flat_map(|item| {
-                (0..bands).map(move |band| Tile { item, r0: band * rows, r1: ((band + 1) * rows).min(g.ho), band })
-            })
-            .collect();
-        let parallel = tiles.len() >= 2 * threads();
-        Plan { tiles, parallel }
+        Self::with_target(s, g, min_rows, 1)
     }
 
-    fn gemm_threads(&self) -> Threads {
-        if self.parallel { Threads::One } else { Threads::All }
+    /// As [`Plan::new`] with the tile target `scale` times larger (for work split across
+    /// threads within a tile).
+    fn with_target(s: &ConvShape, g: &Geometry, min_rows: usize, scale: usize) -> Self {
+        let target_pixels = scale * TILE_ELEMS.load(Ordering::Relaxed) / s.kf().max(1);
+        let min_pixels = MIN_TILE_PIXELS.load(Ordering::Relaxed);
+        let rows = (target_pixels / g.wo).max(min_pixels.div_ceil(g.wo)).max(min_rows).clamp(1, g.ho);
+        let tiles: Vec<Tile> = if rows == g.ho {
+            let per_item = g.ho * g.wo;
+            let group = target_pixels.max(min_pixels).div_ceil(per_item).clamp(1, s.b.max(1));
+            // As many tiles as that needs, items spread evenly over them.
+            let group = s.b.div_ceil(s.b.div_ceil(group).max(1)).max(1);
+            (0..s.b.div_ceil(group))
+                .map(|t| Tile { i0: t * group, i1: ((t + 1) * group).min(s.b), r0: 0, r1: g.ho, band: 0 })
+                .collect()
+        } else {
+            let bands = g.ho.div_ceil(rows);
+            (0..s.b)
+                .flat_map(|item| {
+                    (0..bands).map(move |band| Tile {
+                        i0: item,
+                        i1: item + 1,
+                        r0: band * rows,
+                        r1: ((band + 1) * rows).min(g.ho),
+                        band,
+                    })
+                })
+                .collect()
+        };
+        let parallel = tiles.len() >= 2 * threads();
+        Plan { tiles, parallel }
     }
 }
 
 impl Tile {
-    fn pixels(&self, wo: usize) -> usize {
+    /// Pixels of one item's part of the tile.
+    fn item_pixels(&self, wo: usize) -> usize {
         (self.r1 - self.r0) * wo
+    }
+
+    fn pixels(&self, wo: usize) -> usize {
+        (self.i1 - self.i0) * self.item_pixels(wo)
+    }
+
+    /// `(item, first column of its pixels in the tile's matrices)`.
+    fn items(&self, wo: usize) -> impl Iterator<Item = (usize, usize)> {
+        let seg = self.item_pixels(wo);
+        (self.i0..self.i1).map(move |it| (it, (it - self.i0) * seg))
     }
 }
 
-/// The patch matrix of one tile: row `(ci, i, j)`, column `(oh - r0, ow)` =
-/// `x[ci, rows(i, oh), cols(j, ow)]`; `patches` is `[C k k, pixels]`.
-fn gather_tile<T: Real>(item: &[T], s: &ConvShape, g: &Geometry, t: Tile, patches: &mut [T]) {
-    let (k, wo, pt) = (s.k, g.wo, t.pixels(g.wo));
+/// The tile's part of `dy` `[B, Cout, P]` as a `[Cout, pixels]` matrix: a view of `dy` for
+/// a one-item tile, else copied into `buf`.
+fn dy_tile<'a, T: Real>(dy: &'a [T], s: &ConvShape, g: &Geometry, t: &Tile, buf: &'a mut Vec<T>) -> Mat<'a, T> {
+    let (p, pt, seg) = (g.ho * g.wo, t.pixels(g.wo), t.item_pixels(g.wo));
+    if t.i1 - t.i0 == 1 {
+        return Mat::rows(&dy[t.i0 * s.cout * p + t.r0 * g.wo..], s.cout, pt, p);
+    }
+    buf.clear();
+    for co in 0..s.cout {
+        for (it, _) in t.items(g.wo) {
+            buf.extend_from_slice(&dy[(it * s.cout + co) * p + t.r0 * g.wo..][..seg]);
+        }
+    }
+    Mat::rows(buf, s.cout, pt, pt)
+}
+
+/// Rows `first..first + dst.len() / pixels` of a tile's patch matrix: row `(ci, i, j)`,
+/// column `(item, oh - r0, ow)` = `x[item, ci, rows(i, oh), cols(j, ow)]`; `x` is
+/// `[B,C,H,W]`, the whole matrix `[C k k, pixels]`. Rows are independent, so threads can
+/// gather disjoint row blocks of one tile.
+fn gather_rows<T: Real>(x: &[T], s: &ConvShape, g: &Geometry, t: Tile, first: usize, dst: &mut [T]) {
+    let (k, wo, pt, seg) = (s.k, g.wo, t.pixels(g.wo), t.item_pixels(g.wo));
     let read = |src: &[T], d: &mut [T], cols: &[Option<usize>]| {
         for (dv, cv) in d.iter_mut().zip(cols) {
             *dv = cv.map_or(T::zero(), |c| src[c]);
         }
     };
-    for ci in 0..s.c {
-        let plane = &item[ci * g.h * g.w..][..g.h * g.w];
-        for i in 0..k {
-            for j in 0..k {
-                let dst = &mut patches[((ci * k + i) * k + j) * pt..][..pt];
-                let cols = &g.cols[j * wo..][..wo];
-                for oh in t.r0..t.r1 {
-                    let d = &mut dst[(oh - t.r0) * wo..][..wo];
-                    let Some(r) = g.rows[i * g.ho + oh] else {
-                        d.fill(T::zero());
-                        continue;
-                    };
-                    let src = &plane[r * g.w..][..g.w];
-                    match g.runs[j] {
-                        Some((f, len, c0)) => {
-                            read(src, &mut d[..f], &cols[..f]);
-                            d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
-                            read(src, &mut d[f + len..], &cols[f + len..]);
-                        }
-                        None => read(src, d, cols),
+    for (n, row) in dst.chunks_mut(pt).enumerate() {
+        let r = first + n;
+        let (ci, i, j) = (r / (k * k), r / k % k, r % k);
+        let cols = &g.cols[j * wo..][..wo];
+        for (item, col0) in t.items(wo) {
+            let plane = &x[(item * s.c + ci) * g.h * g.w..][..g.h * g.w];
+            let out = &mut row[col0..][..seg];
+            for oh in t.r0..t.r1 {
+                let d = &mut out[(oh - t.r0) * wo..][..wo];
+                let Some(r) = g.rows[i * g.ho + oh] else {
+                    d.fill(T::zero());
+                    continue;
+                };
+                let src = &plane[r * g.w..][..g.w];
+                match g.runs[j] {
+                    Some((f, len, c0)) => {
+                        read(src, &mut d[..f], &cols[..f]);
+                        d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
+                        read(src, &mut d[f + len..], &cols[f + len..]);
                     }
+                    None => read(src, d, cols),
                 }
             }
         }
     }
 }
 
-/// The adjoint of [`gather_tile`] for one channel: adds the `k k` rows of `dpatches`
-/// belonging to channel `ci` into `rows`, input rows `lo..` of that channel's gradient plane.
+/// The adjoint of [`gather_rows`] for one channel of one item: adds `rows_of_channel`, the
+/// `k k` rows of a tile's patch gradient belonging to one channel, from the item's first
+/// column `col0`, into `dst`, input rows `lo..` of that channel's gradient plane.
 fn scatter_channel<T: Real>(
-    dpatches: &[T],
-    ci: usize,
+    rows_of_channel: &[T],
+    col0: usize,
     s: &ConvShape,
     g: &Geometry,
     t: Tile,
     lo: usize,
-    rows: &mut [T],
+    dst: &mut [T],
 ) {
     let (k, wo, pt) = (s.k, g.wo, t.pixels(g.wo));
     for i in 0..k {
         for j in 0..k {
-            let src = &dpatches[((ci * k + i) * k + j) * pt..][..pt];
+            let src = &rows_of_channel[(i * k + j) * pt + col0..][..t.item_pixels(wo)];
             let cols = &g.cols[j * wo..][..wo];
             for oh in t.r0..t.r1 {
                 let Some(r) = g.rows[i * g.ho + oh] else { continue };
-                let dst = &mut rows[(r - lo) * g.w..][..g.w];
+                let drow = &mut dst[(r - lo) * g.w..][..g.w];
                 let sv = &src[(oh - t.r0) * wo..][..wo];
                 match g.runs[j] {
                     Some((f, len, c0)) => {
-                        for (dv, gv) in dst[c0..c0 + len].iter_mut().zip(&sv[f..f + len]) {
+                        for (dv, gv) in drow[c0..c0 + len].iter_mut().zip(&sv[f..f + len]) {
                             *dv += *gv;
                         }
                         for (gv, cv) in sv[..f].iter().zip(&cols[..f]).chain(sv[f + len..].iter().zip(&cols[f + len..]))
                         {
                             if let Some(cc) = cv {
-                                dst[*cc] += *gv;
+                                drow[*cc] += *gv;
                             }
                         }
                     }
                     None => {
                         for (gv, cv) in sv.iter().zip(cols) {
                             if let Some(cc) = cv {
-                                dst[*cc] += *gv;
+                                drow[*cc] += *gv;
                             }
                         }
                     }
@@ -245,7 +295,34 @@ fn scatter_channel<T: Real>(
     }
 }
 
+/// Splits `0..n` into `threads()` near-equal contiguous blocks of whole `unit`s (at least one
+/// unit each): the work split of a tile across threads.
+fn blocks(n: usize, unit: usize) -> Vec<std::ops::Range<usize>> {
+    let units = n / unit.max(1);
+    let per = units.div_ceil(threads()).max(1) * unit.max(1);
+    (0..n).step_by(per.max(1)).map(|a| a..(a + per).min(n)).collect()
+}
+
+/// Copies the `[Cout, pixels]` output rows `co0..` of a tile into `out` `[B, Cout, P]`.
+fn write_tile<T: Real>(y: &[T], co0: usize, s: &ConvShape, g: &Geometry, t: &Tile, out: &SharedMut<'_, T>) -> Result<()> {
+    let (p, pt, seg) = (g.ho * g.wo, t.pixels(g.wo), t.item_pixels(g.wo));
+    for (n, row) in y.chunks(pt).enumerate() {
+        for (item, col0) in t.items(g.wo) {
+            // SAFETY: tiles cover disjoint (item, output row) ranges and, within a tile,
+            // callers write disjoint channel blocks, so live segments never overlap.
+            #[allow(unsafe_code)]
+            let dst = unsafe { out.segment((item * s.cout + co0 + n) * p + t.r0 * g.wo, seg)? };
+            dst.copy_from_slice(&row[col0..][..seg]);
+        }
+    }
+    Ok(())
+}
+
 /// `y = W · patches(x) (+ bias)`: `x` `[B,C,H,W]`, `weight` `[Cout, C k k]` -> `[B,Cout,Ho,Wo]`.
+///
+/// Many tiles: tiles in parallel. Few: tiles in turn, each gathered by row blocks in
+/// parallel and multiplied by output-channel blocks in parallel (single-threaded GEMMs:
+/// `gemm`'s own threading measured slower on these shapes).
 pub(crate) fn forward<T: Real>(x: &[T], weight: &[T], bias: Option<&[T]>, s: &ConvShape) -> Result<Vec<T>> {
     let g = Geometry::new(s);
     let plan = Plan::new(s, &g, 1);
@@ -253,68 +330,88 @@ pub(crate) fn forward<T: Real>(x: &[T], weight: &[T], bias: Option<&[T]>, s: &Co
     let mut out = zeroed::<T>(s.b * s.cout * p);
     let shared = SharedMut::new(&mut out);
     let w = Mat::rows(weight, s.cout, kf, kf);
-    let run = |bufs: &mut (Vec<T>, Vec<T>), t: &Tile| -> Result<()> {
+    // Output channels `co` of a tile whose patches are gathered, into `y` `[co.len(), pt]`.
+    let multiply = |y: &mut Vec<T>, patches: &[T], t: &Tile, co: std::ops::Range<usize>| -> Result<()> {
         let pt = t.pixels(g.wo);
-        let (patches, y) = bufs;
-        patches.resize(kf * pt, T::zero());
-        y.resize(s.cout * pt, T::zero());
-        gather_tile(&x[t.item * s.c * s.h * s.w..][..s.c * s.h * s.w], s, &g, *t, patches);
+        y.resize(co.len() * pt, T::zero());
         if let Some(bias) = bias {
-            for (row, &bv) in y.chunks_mut(pt).zip(bias) {
+            for (row, &bv) in y.chunks_mut(pt).zip(&bias[co.clone()]) {
                 row.fill(bv);
             }
         }
-        gemm(y, pt, w, Mat::rows(patches, kf, pt, pt), bias.is_some(), plan.gemm_threads())?;
-        for (co, row) in y.chunks(pt).enumerate() {
-            // SAFETY: tiles cover disjoint (item, output row) ranges, so the segments of
-            // live tasks never overlap.
-            #[allow(unsafe_code)]
-            let dst = unsafe { shared.segment((t.item * s.cout + co) * p + t.r0 * g.wo, pt)? };
-            dst.copy_from_slice(row);
-        }
-        Ok(())
+        let dst = MatMut::rows(y, co.len(), pt, pt)?;
+        gemm(dst, w.row_block(co.start, co.len()), Mat::rows(patches, kf, pt, pt), bias.is_some())?;
+        write_tile(y, co.start, s, &g, t, &shared)
     };
     if plan.parallel {
-        plan.tiles.par_iter().try_for_each_init(|| (Vec::new(), Vec::new()), run)?;
+        plan.tiles.par_iter().try_for_each_init(
+            || (Vec::new(), Vec::new()),
+            |(patches, y), t| {
+                patches.resize(kf * t.pixels(g.wo), T::zero());
+                gather_rows(x, s, &g, *t, 0, patches);
+                multiply(y, patches, t, 0..s.cout)
+            },
+        )?;
     } else {
-        let mut bufs = (Vec::new(), Vec::new());
-        plan.tiles.iter().try_for_each(|t| run(&mut bufs, t))?;
+        let mut patches = Vec::new();
+        for t in &plan.tiles {
+            let pt = t.pixels(g.wo);
+            patches.resize(kf * pt, T::zero());
+            let rows = blocks(kf, 1);
+            let per = rows[0].len() * pt;
+            patches.par_chunks_mut(per).zip(&rows).for_each(|(d, r)| gather_rows(x, s, &g, *t, r.start, d));
+            blocks(s.cout, 1).into_par_iter().try_for_each_init(Vec::new, |y, co| multiply(y, &patches, t, co))?;
+        }
     }
     Ok(out)
 }
 
 /// `dx = col2im(Wᵀ · dy)`: `weight` `[Cout, C k k]`, `dy` `[B,Cout,Ho,Wo]` -> `[B,C,H,W]`.
+///
+/// Many tiles: tiles in parallel, in two phases of bands whose input rows are disjoint.
+/// Few: tiles in turn, each split into input-channel blocks across threads (a channel's
+/// gradient is written by one thread).
 pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Result<Vec<T>> {
     let g = Geometry::new(s);
     // Bands of same parity must touch disjoint input rows: a band at least k / stride
     // rows high guarantees it for every band but the last, and the check below for all.
     let plan = Plan::new(s, &g, s.k.div_ceil(s.spec.stride));
-    let (kf, p, hw) = (s.kf(), g.ho * g.wo, s.h * s.w);
+    let (kf, kk, hw) = (s.kf(), s.k * s.k, s.h * s.w);
     let mut dx = zeroed::<T>(s.b * s.c * hw);
     let shared = SharedMut::new(&mut dx);
     let wt = Mat::rows(weight, s.cout, kf, kf).t();
-    let run = |dpatches: &mut Vec<T>, t: &Tile| -> Result<()> {
+    // Input channels `ch` of a tile, from its `[Cout, pt]` upstream gradient `dyt`.
+    let channels = |dpatches: &mut Vec<T>, dyt: Mat<'_, T>, t: &Tile, ch: std::ops::Range<usize>| -> Result<()> {
         let pt = t.pixels(g.wo);
-        dpatches.resize(kf * pt, T::zero());
-        let dyt = Mat::rows(&dy[t.item * s.cout * p + t.r0 * g.wo..], s.cout, pt, p);
-        gemm(dpatches, pt, wt, dyt, false, plan.gemm_threads())?;
+        dpatches.resize(ch.len() * kk * pt, T::zero());
+        let dst = MatMut::rows(dpatches, ch.len() * kk, pt, pt)?;
+        gemm(dst, wt.row_block(ch.start * kk, ch.len() * kk), dyt, false)?;
         let Some((lo, hi)) = g.input_rows(s.k, t.r0, t.r1) else { return Ok(()) };
-        for ci in 0..s.c {
-            // SAFETY: tasks running at the same time are bands of the same parity, whose
-            // input rows are disjoint (checked in `disjoint_parities`), or of different items.
-            #[allow(unsafe_code)]
-            let rows = unsafe { shared.segment((t.item * s.c + ci) * hw + lo * s.w, (hi + 1 - lo) * s.w)? };
-            scatter_channel(dpatches, ci, s, &g, *t, lo, rows);
+        for (item, col0) in t.items(g.wo) {
+            for (n, ci) in ch.clone().enumerate() {
+                // SAFETY: tasks running at the same time are bands of the same parity, whose
+                // input rows are disjoint (checked in `disjoint_parities`), tiles of
+                // different items, or disjoint channel blocks of one tile.
+                #[allow(unsafe_code)]
+                let rows = unsafe { shared.segment((item * s.c + ci) * hw + lo * s.w, (hi + 1 - lo) * s.w)? };
+                scatter_channel(&dpatches[n * kk * pt..][..kk * pt], col0, s, &g, *t, lo, rows);
+            }
         }
         Ok(())
     };
     if plan.parallel && disjoint_parities(&plan.tiles, &g, s.k) {
         for parity in 0..2 {
-            plan.tiles.par_iter().filter(|t| t.band % 2 == parity).try_for_each_init(Vec::new, run)?;
+            plan.tiles.par_iter().filter(|t| t.band % 2 == parity).try_for_each_init(
+                || (Vec::new(), Vec::new()),
+                |(dpatches, dy_buf), t| channels(dpatches, dy_tile(dy, s, &g, t, dy_buf), t, 0..s.c),
+            )?;
         }
     } else {
-        let mut buf = Vec::new();
-        plan.tiles.iter().try_for_each(|t| run(&mut buf, t))?;
+        let mut dy_buf = Vec::new();
+        for t in &plan.tiles {
+            let dyt = dy_tile(dy, s, &g, t, &mut dy_buf);
+            blocks(s.c, 1).into_par_iter().try_for_each_init(Vec::new, |dp, ch| channels(dp, dyt, t, ch))?;
+        }
     }
     Ok(dx)
 }
@@ -323,7 +420,7 @@ pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Resu
 /// one parity do, their row ranges being increasing).
 fn disjoint_parities(tiles: &[Tile], g: &Geometry, k: usize) -> bool {
     tiles.windows(3).all(|w| {
-        w[0].item != w[2].item
+        w[0].i0 != w[2].i0
             || match (g.input_rows(k, w[0].r0, w[0].r1), g.input_rows(k, w[2].r0, w[2].r1)) {
                 (Some((_, hi)), Some((lo, _))) => hi < lo,
                 _ => true,
@@ -331,83 +428,39 @@ fn disjoint_parities(tiles: &[Tile], g: &Geometry, k: usize) -> bool {
     })
 }
 
-/// Output channels from which the weight gradient is accumulated transposed (`dWᵀ =
-/// patches · dyᵀ`, no transposed copy of the patches); below it, the patches are
-/// transposed and `dW = dy · patchesᵀ` is faster (measured with `gemm` 0.19 on tiles:
-/// 157-174 vs 115-143 GFLOP/s at 64-256 channels, 89 vs 171 at 16).
-const TRANSPOSED_WGRAD_MIN_COUT: usize = 32;
-
-/// `[dW | db] = Σ_tiles dy_tile · patches_tileᵀ` (and the bias gradient `Σ dy`):
-/// `x` `[B,C,H,W]`, `dy` `[B,Cout,Ho,Wo]` -> `[Cout, C k k (+1)]`.
+/// `dW = Σ_tiles dy_tile · patches_tileᵀ` and the bias gradient `db = Σ dy`: `x`
+/// `[B,C,H,W]`, `dy` `[B,Cout,Ho,Wo]` -> `[Cout · C k k]` (`dW`, row-major) followed by
+/// `[Cout]` (`db`) when `with_bias`.
+///
+/// Tiles in turn, each tile's patch rows split in blocks across threads: a thread gathers
+/// only its rows and owns the matching columns of `dW`, so there are no partial sums to
+/// reduce. It computes them as `dWᵀ = patches · dyᵀ` (the operand layout measured fastest)
+/// written straight into `dW`'s column-major view, so there is no transpose either.
 pub(crate) fn weight_grad<T: Real>(x: &[T], dy: &[T], s: &ConvShape, with_bias: bool) -> Result<Vec<T>> {
     let g = Geometry::new(s);
-    let plan = Plan::new(s, &g, 1);
-    let (kf, p) = (s.kf(), g.ho * g.wo);
-    let transposed = s.cout >= TRANSPOSED_WGRAD_MIN_COUT;
-    let chunks = if plan.parallel { threads().min(plan.tiles.len()) } else { 1 };
-    let per_chunk = plan.tiles.len().div_ceil(chunks);
-    // Per chunk of tiles: dW (`[Cout, kf]`, or `[kf, Cout]` when `transposed`) and db.
-    let partial = |tiles: &[Tile]| -> Result<(Vec<T>, Vec<T>)> {
-        let (mut dw, mut db) = (zeroed::<T>(s.cout * kf), zeroed::<T>(s.cout));
-        let (mut patches, mut patches_t) = (Vec::new(), Vec::new());
-        for t in tiles {
-            let pt = t.pixels(g.wo);
-            patches.resize(kf * pt, T::zero());
-            gather_tile(&x[t.item * s.c * s.h * s.w..][..s.c * s.h * s.w], s, &g, *t, &mut patches);
-            let dyt = Mat::rows(&dy[t.item * s.cout * p + t.r0 * g.wo..], s.cout, pt, p);
-            if transposed {
-                gemm(&mut dw, s.cout, Mat::rows(&patches, kf, pt, pt), dyt.t(), true, plan.gemm_threads())?;
-            } else {
-                patches_t.resize(kf * pt, T::zero());
-                transpose(&patches, kf, pt, &mut patches_t);
-                gemm(&mut dw, kf, dyt, Mat::rows(&patches_t, pt, kf, kf), true, plan.gemm_threads())?;
-            }
-            if with_bias {
-                for (co, acc) in db.iter_mut().enumerate() {
-                    *acc += dy[(t.item * s.cout + co) * p + t.r0 * g.wo..][..pt].iter().copied().sum::<T>();
-                }
-            }
+    let kf = s.kf();
+    // Each thread holds a `threads()`-th of a tile's patches: tiles may be that much wider.
+    let plan = Plan::with_target(s, &g, 1, threads());
+    let mut out = zeroed::<T>(s.cout * kf + if with_bias { s.cout } else { 0 });
+    let (dw, db) = out.split_at_mut(s.cout * kf);
+    let shared = SharedMut::new(dw);
+    let rows = blocks(kf, 1);
+    let mut dy_buf = Vec::new();
+    for t in &plan.tiles {
+        let pt = t.pixels(g.wo);
+        let dyt = dy_tile(dy, s, &g, t, &mut dy_buf);
+        rows.par_iter().try_for_each_init(Vec::new, |patches, r| {
+            patches.resize(r.len() * pt, T::zero());
+            gather_rows(x, s, &g, *t, r.start, patches);
+            // SAFETY: threads own disjoint row blocks of dWᵀ (columns of dW), and tiles
+            // run in turn.
+            #[allow(unsafe_code)]
+            let dst = unsafe { MatMut::shared(&shared, r.start, r.len(), s.cout, 1, kf)? };
+            gemm(dst, Mat::rows(patches, r.len(), pt, pt), dyt.t(), true)
+        })?;
+        for (co, acc) in db.iter_mut().enumerate() {
+            *acc += dyt.data[co * dyt.rs..][..pt].iter().copied().sum::<T>();
         }
-        Ok((dw, db))
-    };
-    let mut parts = plan.tiles.par_chunks(per_chunk.max(1)).map(partial).collect::<Result<Vec<_>>>()?.into_iter();
-    let Some((mut dw, mut db)) = parts.next() else { return Ok(zeroed(s.cout * (kf + usize::from(with_bias)))) };
-    for (dw_part, db_part) in parts {
-        dw.par_chunks_mut(4096).zip(dw_part.par_chunks(4096)).for_each(|(a, b)| {
-            for (x, y) in a.iter_mut().zip(b) {
-                *x += *y;
-            }
-        });
-        for (x, y) in db.iter_mut().zip(&db_part) {
-            *x += *y;
-        }
-    }
-    if transposed {
-        let mut t = zeroed::<T>(s.cout * kf);
-        transpose(&dw, kf, s.cout, &mut t);
-        dw = t;
-    }
-    if !with_bias {
-        return Ok(dw);
-    }
-    let mut out = Vec::with_capacity(s.cout * (kf + 1));
-    for (row, b) in dw.chunks(kf).zip(&db) {
-        out.extend_from_slice(row);
-        out.push(*b);
     }
     Ok(out)
-}
-
-/// `dst[c][r] = src[r][c]` for a `rows x cols` row-major `src`, in cache-sized blocks.
-fn transpose<T: Real>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
-    const B: usize = 16;
-    for r0 in (0..rows).step_by(B) {
-        for c0 in (0..cols).step_by(B) {
-            for r in r0..(r0 + B).min(rows) {
-                for c in c0..(c0 + B).min(cols) {
-                    dst[c * rows + r] = src[r * cols + c];
-                }
-            }
-        }
-    }
 }

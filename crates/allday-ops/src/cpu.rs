@@ -127,6 +127,17 @@ impl<'a, T> SharedMut<'a, T> {
         SharedMut { ptr: data.as_mut_ptr(), len: data.len(), _borrow: std::marker::PhantomData }
     }
 
+    /// The raw pointer to element `start` and the number of elements from there (for a
+    /// strided view whose extent the caller checks against it).
+    pub(crate) fn raw_from(&self, start: usize) -> Result<(*mut T, usize)> {
+        if start > self.len {
+            bail!("offset {start} outside a buffer of {}", self.len)
+        }
+        // SAFETY: `start <= len`, inside (or one past) the borrowed buffer.
+        #[allow(unsafe_code)]
+        Ok((unsafe { self.ptr.add(start) }, self.len - start))
+    }
+
     /// `len` elements from `start` (bounds-checked: out of range is an error, not UB).
     ///
     /// # Safety

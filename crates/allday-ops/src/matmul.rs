@@ -6,6 +6,7 @@
 #![allow(unsafe_code)]
 
 use crate::real::Real;
+use crate::cpu::SharedMut;
 use candle_core::{Result, bail};
 
 /// A read-only `rows x cols` matrix inside `data`: element (r, c) at `r * rs + c * cs`.
@@ -24,6 +25,11 @@ impl<'a, T> Mat<'a, T> {
         Mat { data, rows, cols, rs, cs: 1 }
     }
 
+    /// Rows `first..first + n` (a view).
+    pub fn row_block(self, first: usize, n: usize) -> Self {
+        Mat { data: &self.data[(first * self.rs).min(self.data.len())..], rows: n, ..self }
+    }
+
     /// The transpose (a view: strides swapped).
     pub fn t(self) -> Self {
         Mat { data: self.data, rows: self.cols, cols: self.rows, rs: self.cs, cs: self.rs }
@@ -35,36 +41,65 @@ fn extent(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
     if rows == 0 || cols == 0 { 0 } else { (rows - 1) * rs + (cols - 1) * cs + 1 }
 }
 
-/// How a product may use the threads.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Threads {
-    /// On the calling thread (the caller parallelises over tiles).
-    One,
-    /// On rayon's pool, split inside the product.
-    All,
+/// A writable `rows x cols` matrix: element (r, c) at `r * rs + c * cs` from `ptr`.
+///
+/// Built from an exclusive slice ([`MatMut::rows`]) or from a [`SharedMut`] buffer that
+/// several threads write in element-disjoint, possibly interleaved parts
+/// ([`MatMut::shared`], e.g. each thread a block of columns of one weight gradient).
+pub(crate) struct MatMut<'a, T> {
+    ptr: *mut T,
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+    _borrow: std::marker::PhantomData<&'a mut T>,
 }
 
-/// `dst = a · b` (or `dst += a · b` when `accumulate`), `dst` an `a.rows x b.cols` matrix in
-/// `dst_data` with row stride `dst_rs` and column stride 1.
+impl<'a, T> MatMut<'a, T> {
+    fn checked(ptr: *mut T, len: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> Result<Self> {
+        // Distinct elements must be distinct memory: one stride must step over a whole
+        // row or column of the other.
+        let injective = rows <= 1 || cols <= 1 || rs >= cols * cs || cs >= rows * rs;
+        if extent(rows, cols, rs, cs) > len || !injective {
+            bail!("gemm: destination {rows}x{cols} with strides ({rs}, {cs}) does not fit a buffer of {len}")
+        }
+        Ok(MatMut { ptr, rows, cols, rs, cs, _borrow: std::marker::PhantomData })
+    }
+
+    /// Row-major `rows x cols` with row stride `rs` in `data`.
+    pub fn rows(data: &'a mut [T], rows: usize, cols: usize, rs: usize) -> Result<Self> {
+        Self::checked(data.as_mut_ptr(), data.len(), rows, cols, rs, 1)
+    }
+
+    /// `rows x cols` with strides `(rs, cs)` from element `start` of `shared`.
+    ///
+    /// # Safety
+    /// No element of this matrix may be read or written through anything else while it
+    /// is alive.
+    pub unsafe fn shared(
+        shared: &SharedMut<'a, T>,
+        start: usize,
+        rows: usize,
+        cols: usize,
+        rs: usize,
+        cs: usize,
+    ) -> Result<Self> {
+        let (ptr, len) = shared.raw_from(start)?;
+        Self::checked(ptr, len, rows, cols, rs, cs)
+    }
+}
+
+/// `dst = a · b` (or `dst += a · b` when `accumulate`), single-threaded: callers split
+/// the work across threads themselves (the `gemm` crate's own threading measured slower
+/// on the convolution's shapes).
 ///
 /// Errors (never reads or writes out of bounds) when a stride or a slice is too short.
-pub(crate) fn gemm<T: Real>(
-    dst_data: &mut [T],
-    dst_rs: usize,
-    a: Mat<'_, T>,
-    b: Mat<'_, T>,
-    accumulate: bool,
-    threads: Threads,
-) -> Result<()> {
+pub(crate) fn gemm<T: Real>(dst: MatMut<'_, T>, a: Mat<'_, T>, b: Mat<'_, T>, accumulate: bool) -> Result<()> {
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    if b.rows != k {
-        bail!("gemm: inner dimensions {k} and {} differ", b.rows)
+    if b.rows != k || dst.rows != m || dst.cols != n {
+        bail!("gemm: shapes {}x{} = {m}x{k} by {}x{n} do not agree", dst.rows, dst.cols, b.rows)
     }
-    if extent(m, n, dst_rs, 1) > dst_data.len()
-        || extent(m, k, a.rs, a.cs) > a.data.len()
-        || extent(k, n, b.rs, b.cs) > b.data.len()
-        || (m > 1 && dst_rs < n)
-    {
+    if extent(m, k, a.rs, a.cs) > a.data.len() || extent(k, n, b.rs, b.cs) > b.data.len() {
         bail!("gemm: an operand's strides exceed its slice ({m}x{k} by {k}x{n})")
     }
     if m == 0 || n == 0 {
@@ -73,27 +108,26 @@ pub(crate) fn gemm<T: Real>(
     if k == 0 {
         if !accumulate {
             for r in 0..m {
-                dst_data[r * dst_rs..][..n].fill(T::zero());
+                for c in 0..n {
+                    // SAFETY: (r, c) is inside the destination's checked extent.
+                    unsafe { *dst.ptr.add(r * dst.rs + c * dst.cs) = T::zero() };
+                }
             }
         }
         return Ok(());
     }
-    let parallelism = match threads {
-        Threads::One => gemm::Parallelism::None,
-        Threads::All => gemm::Parallelism::Rayon(crate::cpu::threads()),
-    };
-    // SAFETY: the checks above keep every element the product reads or writes inside the
-    // three slices; `dst_data` is borrowed mutably, so nothing else aliases it, and the rows
-    // of `dst` do not overlap (dst_rs >= n). The element type is f32 or f64, both of which
-    // `gemm` supports.
+    // SAFETY: the checks above keep every element the product reads inside `a` and `b`'s
+    // slices and every element it writes inside the destination's checked extent, whose
+    // elements are distinct memory and exclusively ours (`MatMut`'s contract). The element
+    // type is f32 or f64, both of which `gemm` supports.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst_data.as_mut_ptr(),
-            1,
-            dst_rs as isize,
+            dst.ptr,
+            dst.cs as isize,
+            dst.rs as isize,
             accumulate,
             a.data.as_ptr(),
             a.cs as isize,
@@ -106,7 +140,7 @@ pub(crate) fn gemm<T: Real>(
             false,
             false,
             false,
-            parallelism,
+            gemm::Parallelism::None,
         );
     }
     Ok(())
@@ -134,18 +168,26 @@ mod tests {
         for (am, bm) in
             [(Mat::rows(&a, 5, 7, 7), Mat::rows(&b, 7, 4, 5)), (Mat::rows(&a, 7, 5, 5).t(), Mat::rows(&b, 4, 7, 8).t())]
         {
-            for threads in [Threads::One, Threads::All] {
-                let mut dst = vec![1.0; 5 * 6];
-                gemm(&mut dst, 6, am, bm, true, threads).unwrap();
-                let want = naive(am, bm);
-                for r in 0..5 {
-                    for c in 0..4 {
-                        assert!((dst[r * 6 + c] - 1.0 - want[r * 4 + c]).abs() < 1e-12);
-                    }
-                    assert_eq!(&dst[r * 6 + 4..r * 6 + 6], &[1.0, 1.0], "padding columns untouched");
+            let mut dst = vec![1.0; 5 * 6];
+            gemm(MatMut::rows(&mut dst, 5, 4, 6).unwrap(), am, bm, true).unwrap();
+            let want = naive(am, bm);
+            for r in 0..5 {
+                for c in 0..4 {
+                    assert!((dst[r * 6 + c] - 1.0 - want[r * 4 + c]).abs() < 1e-12);
                 }
-                gemm(&mut dst, 6, am, bm, false, threads).unwrap();
-                assert!((dst[6 + 2] - want[4 + 2]).abs() < 1e-12);
+                assert_eq!(&dst[r * 6 + 4..r * 6 + 6], &[1.0, 1.0], "padding columns untouched");
+            }
+            gemm(MatMut::rows(&mut dst, 5, 4, 6).unwrap(), am, bm, false).unwrap();
+            assert!((dst[6 + 2] - want[4 + 2]).abs() < 1e-12);
+            // A column-major destination, written through a shared buffer.
+            let mut cm = vec![0.0; 4 * 5];
+            let shared = SharedMut::new(&mut cm);
+            // SAFETY: the only view of `cm` while it lives.
+            gemm(unsafe { MatMut::shared(&shared, 0, 5, 4, 1, 5) }.unwrap(), am, bm, false).unwrap();
+            for r in 0..5 {
+                for c in 0..4 {
+                    assert!((cm[c * 5 + r] - want[r * 4 + c]).abs() < 1e-12);
+                }
             }
         }
     }
@@ -154,7 +196,12 @@ mod tests {
     fn short_slices_are_refused() {
         let a = vec![0.0f32; 6];
         let mut dst = vec![0.0f32; 3];
-        assert!(gemm(&mut dst, 2, Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 3, 2, 2), false, Threads::One).is_err());
-        assert!(gemm(&mut dst, 2, Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 2, 2, 2), false, Threads::One).is_err());
+        assert!(MatMut::rows(&mut dst, 2, 2, 2).is_err(), "destination too short");
+        let mut dst = vec![0.0f32; 4];
+        assert!(MatMut::rows(&mut dst, 2, 2, 1).is_err(), "overlapping rows");
+        let d = MatMut::rows(&mut dst, 2, 2, 2).unwrap();
+        assert!(gemm(d, Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 2, 2, 2), false).is_err(), "inner dims");
+        let d = MatMut::rows(&mut dst, 2, 2, 2).unwrap();
+        assert!(gemm(d, Mat::rows(&a, 2, 3, 3), Mat::rows(&a, 3, 2, 3), false).is_err(), "short b");
     }
 }

@@ -1,0 +1,57 @@
+#!/usr/bin/env python3
+"""PyTorch counterpart of examples/conv_shapes.rs: the same convolutions, forward and
+forward + backward, median of N runs, 2 threads. A benchmarking aid only.
+
+Usage: python conv_shapes.py [runs]"""
+import statistics
+import sys
+import time
+
+import torch
+import torch.nn.functional as F
+
+torch.set_num_threads(2)
+SHAPES = [
+    ("stem7x7", 4, 3, 96, 320, 64, 7, 2, 3, False),
+    ("l1_3x3", 4, 64, 24, 80, 64, 3, 1, 1, True),
+    ("l2_3x3s2", 4, 64, 24, 80, 128, 3, 2, 1, True),
+    ("l2_1x1s2", 4, 64, 24, 80, 128, 1, 2, 0, True),
+    ("l2_3x3", 4, 128, 12, 40, 128, 3, 1, 1, True),
+    ("l3_3x3s2", 4, 128, 12, 40, 256, 3, 2, 1, True),
+    ("l3_3x3", 4, 256, 6, 20, 256, 3, 1, 1, True),
+    ("l4_3x3s2", 4, 256, 6, 20, 512, 3, 2, 1, True),
+    ("l4_3x3", 4, 512, 3, 10, 512, 3, 1, 1, True),
+    ("l4_1x1s2", 4, 256, 6, 20, 512, 1, 2, 0, True),
+]
+
+
+def median_ms(f, runs):
+    f()
+    t = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        f()
+        t.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(t)
+
+
+runs = int(sys.argv[1]) if len(sys.argv) > 1 else 20
+tf = tb = 0.0
+for label, b, c, h, w, co, k, s, p, track in SHAPES:
+    x = torch.rand(b, c, h, w) * 2 - 1
+    wt = (torch.rand(co, c, k, k) * 0.1 - 0.05).requires_grad_()
+    xin = x.clone().requires_grad_(track)
+    ho, wo = (h + 2 * p - k) // s + 1, (w + 2 * p - k) // s + 1
+    gf = 2.0 * b * co * c * k * k * ho * wo / 1e9
+    with torch.no_grad():
+        fwd = median_ms(lambda: F.conv2d(x, wt, None, s, p), runs)
+
+    def step():
+        F.conv2d(xin, wt, None, s, p).sum().backward()
+
+    bwd = median_ms(step, runs)
+    tf += fwd
+    tb += bwd
+    passes = 3.0 if track else 2.0
+    print(f"{label:10} fwd {fwd:7.3} ms {gf / fwd * 1e3:6.1f} GF/s | fwdbwd {bwd:7.3f} ms {passes * gf / bwd * 1e3:6.1f} GF/s")
+print(f"total fwd {tf:.2f} ms fwdbwd {tb:.2f} ms")

@@ -1,0 +1,89 @@
+//! Per-shape timing of the fused convolution: every convolution of the ResNet-18 encoder at
+//! [4,3,96,320] and of the decoder, forward and forward + backward, in ms and GFLOP/s
+//! (median of N runs). The PyTorch counterpart is `benches/pytorch/conv_shapes.py`; run
+//! them by turns. A profiling aid.
+//!
+//! `cargo run --release --example conv_shapes [runs] [label]`
+use allday::ops::{ConvSpec, SeededRng, conv2d};
+use candle_core::{DType, Device, Var};
+use std::time::Instant;
+
+fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
+    f();
+    let mut t: Vec<f64> = (0..runs)
+        .map(|_| {
+            let t0 = Instant::now();
+            f();
+            t0.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[runs / 2]
+}
+
+/// (label, batch, cin, h, w, cout, k, stride, padding, input needs a gradient)
+pub const SHAPES: &[(&str, usize, usize, usize, usize, usize, usize, usize, usize, bool)] = &[
+    ("stem7x7", 4, 3, 96, 320, 64, 7, 2, 3, false),
+    ("l1_3x3", 4, 64, 24, 80, 64, 3, 1, 1, true),
+    ("l2_3x3s2", 4, 64, 24, 80, 128, 3, 2, 1, true),
+    ("l2_1x1s2", 4, 64, 24, 80, 128, 1, 2, 0, true),
+    ("l2_3x3", 4, 128, 12, 40, 128, 3, 1, 1, true),
+    ("l3_3x3s2", 4, 128, 12, 40, 256, 3, 2, 1, true),
+    ("l3_3x3", 4, 256, 6, 20, 256, 3, 1, 1, true),
+    ("l4_3x3s2", 4, 256, 6, 20, 512, 3, 2, 1, true),
+    ("l4_3x3", 4, 512, 3, 10, 512, 3, 1, 1, true),
+    ("l4_1x1s2", 4, 256, 6, 20, 512, 1, 2, 0, true),
+];
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    allday::allocator::retain_freed_memory();
+    if let Ok(v) = std::env::var("CONV_TILING") {
+        // "elems,min_pixels": tiling experiments.
+        let (e, m) = v.split_once(',').ok_or("CONV_TILING=elems,min_pixels")?;
+        allday::ops::set_conv_tiling(e.parse()?, m.parse()?);
+    }
+    let runs: usize = std::env::args().nth(1).map_or(Ok(20), |s| s.parse())?;
+    let dev = Device::Cpu;
+    let mut rng = SeededRng::new(1);
+    let (mut tf, mut tb) = (0.0, 0.0);
+    let only = std::env::args().nth(2);
+    for &(label, b, c, h, w, co, k, s, p, track) in SHAPES {
+        if only.as_deref().is_some_and(|o| o != label) {
+            continue;
+        }
+        let x = rng.uniform((b, c, h, w), -1.0, 1.0, DType::F32, &dev)?;
+        let wt = rng.uniform((co, c, k, k), -0.05, 0.05, DType::F32, &dev)?;
+        let (xv, wv) = (Var::from_tensor(&x)?, Var::from_tensor(&wt)?);
+        let spec = ConvSpec::zeros(s, p);
+        let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+        let gf = 2.0 * (b * co * c * k * k * ho * wo) as f64 / 1e9;
+        let fwd = median_ms(|| drop(conv2d(&x, &wt, None, spec).unwrap()), runs);
+        let xin = if track { xv.as_tensor().clone() } else { x.clone() };
+        let bwd = median_ms(
+            || {
+                let y = conv2d(&xin, wv.as_tensor(), None, spec).unwrap();
+                drop(y.sum_all().unwrap().backward().unwrap())
+            },
+            runs,
+        );
+        let wgrad_only = median_ms(
+            || {
+                let y = conv2d(&x, wv.as_tensor(), None, spec).unwrap();
+                drop(y.sum_all().unwrap().backward().unwrap())
+            },
+            runs,
+        );
+        let passes = if track { 3.0 } else { 2.0 };
+        tf += fwd;
+        tb += bwd;
+        println!(
+            "{label:10} fwd {fwd:7.3} ms {:6.1} GF/s | wgrad {:7.3} ms | igrad {:7.3} ms | fwdbwd {bwd:7.3} ms {:6.1} GF/s",
+            gf / fwd * 1e3,
+            wgrad_only - fwd,
+            bwd - wgrad_only,
+            passes * gf / bwd * 1e3
+        );
+    }
+    println!("total fwd {tf:.2} ms fwdbwd {tb:.2} ms");
+    Ok(())
+}
