@@ -1,6 +1,6 @@
 //! Per-shape timing of the fused convolution: every convolution of the ResNet-18 encoder at
 //! [4,3,96,320] and of the decoder, forward and forward + backward, in ms and GFLOP/s
-//! (median of N runs). The PyTorch counterpart is `benches/pytorch/conv_shapes.py`; run
+//! (fastest of N runs, or the median with CONV_MEDIAN set). The PyTorch counterpart is `benches/pytorch/conv_shapes.py`; run
 //! them by turns. A profiling aid.
 //!
 //! `cargo run --release --example conv_shapes [runs] [label]`
@@ -18,11 +18,13 @@ fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
         })
         .collect();
     t.sort_by(f64::total_cmp);
-    t[runs / 2]
+    // The fastest run: this VM's interference only ever adds time.
+    if std::env::var_os("CONV_MEDIAN").is_some() { t[runs / 2] } else { t[0] }
 }
 
 /// (label, batch, cin, h, w, cout, k, stride, padding, input needs a gradient)
 pub const SHAPES: &[(&str, usize, usize, usize, usize, usize, usize, usize, usize, bool)] = &[
+    ("bench3x3", 4, 64, 48, 160, 64, 3, 1, 1, true),
     ("stem7x7", 4, 3, 96, 320, 64, 7, 2, 3, false),
     ("l1_3x3", 4, 64, 24, 80, 64, 3, 1, 1, true),
     ("l2_3x3s2", 4, 64, 24, 80, 128, 3, 2, 1, true),

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """PyTorch counterpart of examples/conv_shapes.rs: the same convolutions, forward and
-forward + backward, median of N runs, 2 threads. A benchmarking aid only.
+forward + backward, fastest of N runs, 2 threads. A benchmarking aid only.
 
 Usage: python conv_shapes.py [runs]"""
+import os
 import statistics
 import sys
 import time
@@ -12,6 +13,7 @@ import torch.nn.functional as F
 
 torch.set_num_threads(2)
 SHAPES = [
+    ("bench3x3", 4, 64, 48, 160, 64, 3, 1, 1, True),
     ("stem7x7", 4, 3, 96, 320, 64, 7, 2, 3, False),
     ("l1_3x3", 4, 64, 24, 80, 64, 3, 1, 1, True),
     ("l2_3x3s2", 4, 64, 24, 80, 128, 3, 2, 1, True),
@@ -32,7 +34,9 @@ def median_ms(f, runs):
         t0 = time.perf_counter()
         f()
         t.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(t)
+    # The fastest run (this VM's interference only ever adds time), or the median with
+    # CONV_MEDIAN set, as examples/conv_shapes.rs.
+    return statistics.median(t) if os.environ.get("CONV_MEDIAN") else min(t)
 
 
 runs = int(sys.argv[1]) if len(sys.argv) > 1 else 20

@@ -2,7 +2,7 @@
 
 use crate::error::Result;
 use crate::params::{Builder, InitKind};
-use allday_ops::{ConvSpec, NormStats, batch_norm2d, conv2d};
+use allday_ops::{BatchNormOutput, ConvSpec, NormStats, batch_norm2d, batch_norm2d_add_relu, conv2d};
 use candle_core::{Tensor, Var};
 
 /// `nn.Conv2d` with its init rule, run by `allday_ops::conv2d` (the fast CPU path unless
@@ -107,13 +107,25 @@ impl Norm {
         self.run(x, train, true)
     }
 
-    fn run(&self, x: &Tensor, train: bool, relu: bool) -> Result<Tensor> {
-        let stats = if train {
+    /// `max(0, self(x) + residual)`, fused (a ResNet block's tail).
+    pub fn forward_add_relu(&self, x: &Tensor, residual: &Tensor, train: bool) -> Result<Tensor> {
+        self.update(batch_norm2d_add_relu(x, residual, &self.weight, &self.bias, self.stats(train), BN_EPS)?)
+    }
+
+    fn stats(&self, train: bool) -> NormStats<'_> {
+        if train {
             NormStats::Batch
         } else {
             NormStats::Running { mean: self.running_mean.as_tensor(), var: self.running_var.as_tensor() }
-        };
-        let out = batch_norm2d(x, &self.weight, &self.bias, stats, BN_EPS, relu)?;
+        }
+    }
+
+    fn run(&self, x: &Tensor, train: bool, relu: bool) -> Result<Tensor> {
+        self.update(batch_norm2d(x, &self.weight, &self.bias, self.stats(train), BN_EPS, relu)?)
+    }
+
+    /// The output, after blending the batch statistics (if any) into the running ones.
+    fn update(&self, out: BatchNormOutput) -> Result<Tensor> {
         if let Some((mean, var)) = out.batch_stats {
             for (running, batch) in [(&self.running_mean, mean), (&self.running_var, var)] {
                 let blended = ((running.as_tensor() * (1.0 - BN_MOMENTUM))? + (batch * BN_MOMENTUM)?)?;

@@ -88,17 +88,18 @@ impl Block {
     }
 
     fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let mut y = x.clone();
-        let last = self.convs.len() - 1;
-        for (i, (conv, bn)) in self.convs.iter().enumerate() {
-            let z = conv.forward(&y)?;
-            y = if i != last { bn.forward_relu(&z, train)? } else { bn.forward(&z, train)? };
-        }
         let skip = match &self.downsample {
             Some((conv, bn)) => bn.forward(&conv.forward(x)?, train)?,
             None => x.clone(),
         };
-        Ok((y + skip)?.relu()?)
+        let mut y = x.clone();
+        let last = self.convs.len() - 1;
+        for (i, (conv, bn)) in self.convs.iter().enumerate() {
+            let z = conv.forward(&y)?;
+            // The last batch norm, the skip connection and the ReLU are one fused op.
+            y = if i != last { bn.forward_relu(&z, train)? } else { bn.forward_add_relu(&z, &skip, train)? };
+        }
+        Ok(y)
     }
 }
 

@@ -102,15 +102,90 @@ pub fn batch_norm2d(
     if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
         return batch_norm2d_composed(x, weight, bias, stats, eps, relu);
     }
+    fused(x, None, weight, bias, stats, eps, relu)
+}
+
+/// `max(0, batch_norm(x) + residual)`: a ResNet block's tail (its last batch norm, the skip
+/// connection and the ReLU) as one op, so that neither the normalised tensor nor the sum
+/// is a separate node whose gradient candle would allocate, zero and accumulate.
+/// `residual` has the shape of `x`; otherwise as [`batch_norm2d`].
+///
+/// ```
+/// use allday_ops::{batch_norm2d_add_relu, NormStats};
+/// use candle_core::{Device, Tensor};
+/// let x = Tensor::new(&[1f32, 3.0, 5.0, 7.0], &Device::Cpu)?.reshape((1, 1, 2, 2))?;
+/// let skip = Tensor::new(&[2f32, 0.0, 0.0, -9.0], &Device::Cpu)?.reshape((1, 1, 2, 2))?;
+/// let (g, b) = (Tensor::new(&[1f32], &Device::Cpu)?, Tensor::new(&[0f32], &Device::Cpu)?);
+/// let y = batch_norm2d_add_relu(&x, &skip, &g, &b, NormStats::Batch, 1e-5)?.y;
+/// let y = y.flatten_all()?.to_vec1::<f32>()?;
+/// assert!((y[0] - (2.0 - 3.0 / 5f32.sqrt())).abs() < 1e-4); // x̂ = -3 / sqrt(5), plus 2
+/// assert_eq!(y[3], 0.0); // 3 / sqrt(5) - 9: rectified
+/// # Ok::<(), allday_ops::OpsError>(())
+/// ```
+pub fn batch_norm2d_add_relu(
+    x: &Tensor,
+    residual: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    stats: NormStats<'_>,
+    eps: f64,
+) -> Result<BatchNormOutput> {
+    validate(x, weight, bias, stats, eps)?;
+    check_residual(x, residual)?;
+    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+        return batch_norm2d_add_relu_composed(x, residual, weight, bias, stats, eps);
+    }
+    fused(x, Some(residual), weight, bias, stats, eps, true)
+}
+
+/// Reference for [`batch_norm2d_add_relu`] from candle's own ops (any device).
+pub fn batch_norm2d_add_relu_composed(
+    x: &Tensor,
+    residual: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    stats: NormStats<'_>,
+    eps: f64,
+) -> Result<BatchNormOutput> {
+    check_residual(x, residual)?;
+    let out = batch_norm2d_composed(x, weight, bias, stats, eps, false)?;
+    Ok(BatchNormOutput { y: (out.y + residual)?.relu()?, batch_stats: out.batch_stats })
+}
+
+fn check_residual(x: &Tensor, residual: &Tensor) -> Result<()> {
+    if residual.dims() != x.dims() {
+        return Err(OpsError::Shape {
+            arg: "residual",
+            expected: format!("{:?} (the shape of `x`)", x.dims()),
+            got: residual.dims().to_vec(),
+        });
+    }
+    check::same_dtype(x, residual, "residual")
+}
+
+/// The fused op on validated arguments.
+fn fused(
+    x: &Tensor,
+    residual: Option<&Tensor>,
+    weight: &Tensor,
+    bias: &Tensor,
+    stats: NormStats<'_>,
+    eps: f64,
+    relu: bool,
+) -> Result<BatchNormOutput> {
     let given = match stats {
         NormStats::Batch => None,
         NormStats::Running { mean, var } => Some((host_vec(mean)?, host_vec(var)?)),
     };
     let computed = Arc::new(OnceLock::new());
     let batch = given.is_none();
-    let op = BatchNormOp { eps, relu, given, stats: computed.clone() };
-    let (x, weight, bias) = (x.contiguous()?, weight.contiguous()?, bias.contiguous()?);
-    let y = x.apply_op3(&weight, &bias, op)?;
+    let op = BatchNormOp { eps, relu, residual: residual.is_some(), given, stats: computed.clone() };
+    let x = x.contiguous()?;
+    let y = match residual {
+        // (x, residual, [weight | bias]): a custom op takes at most three inputs.
+        Some(r) => x.apply_op3(&r.contiguous()?, &Tensor::cat(&[weight, bias], 0)?, op)?,
+        None => x.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op)?,
+    };
     let batch_stats = match (batch, computed.get()) {
         (true, Some(s)) => {
             let n = (x.elem_count() / s.mean.len()) as f64;
@@ -182,19 +257,23 @@ struct Stats {
     inv_std: Vec<f64>,
 }
 
-/// `(x, weight, bias) -> y`; the statistics it normalised with are kept for the backward.
+/// `(x, weight, bias) -> y`, or `(x, residual, [weight | bias]) -> y` when `residual`; the
+/// statistics it normalised with are kept for the backward.
 struct BatchNormOp {
     eps: f64,
     relu: bool,
+    residual: bool,
     /// Given (mean, var), or None for batch statistics.
     given: Option<(Vec<f64>, Vec<f64>)>,
     /// Set by the forward pass (shared with the caller, who reads the batch statistics).
     stats: Arc<OnceLock<Stats>>,
 }
 
-/// `(x, y, dy) -> [dx (B C H W), dweight (C), dbias (C)]`, flattened into one tensor.
+/// `(x, y, dy) -> [dx (B C H W), dresidual (B C H W, when `residual`), dweight (C),
+/// dbias (C)]`, flattened into one tensor.
 struct BatchNormBwd {
     relu: bool,
+    residual: bool,
     batch: bool,
     weight: Vec<f64>,
     mean: Vec<f64>,
@@ -229,8 +308,15 @@ impl CustomOp3 for BatchNormOp {
         let (b, c, hw) = planes_of(l_x, self.name())?;
         with_real!(s_x, self.name(), |T| {
             let x = slice::<T>(s_x, l_x, self.name())?;
-            let gamma = slice::<T>(s_w, l_w, self.name())?;
-            let beta = slice::<T>(s_b, l_b, self.name())?;
+            let (residual, gamma, beta) = if self.residual {
+                let params = slice::<T>(s_b, l_b, self.name())?;
+                if l_w.dims() != l_x.dims() || params.len() != 2 * c {
+                    bail!("{}: residual {:?} or parameters {:?} do not fit {:?}", self.name(), l_w.dims(), l_b.dims(), l_x.dims())
+                }
+                (Some(slice::<T>(s_w, l_w, self.name())?), &params[..c], &params[c..])
+            } else {
+                (None, slice::<T>(s_w, l_w, self.name())?, slice::<T>(s_b, l_b, self.name())?)
+            };
             let stats = match &self.given {
                 Some((mean, var)) => {
                     Stats { mean: mean.clone(), inv_std: var.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect() }
@@ -266,9 +352,19 @@ impl CustomOp3 for BatchNormOp {
                 #[allow(unsafe_code)]
                 let out = unsafe { shared.segment(p * hw, hw)? };
                 let zero = T::zero();
-                for (o, &v) in out.iter_mut().zip(&x[p * hw..][..hw]) {
-                    let t = v * scale + shift;
-                    *o = if self.relu && t < zero { zero } else { t };
+                let rect = |t: T| if self.relu && t < zero { zero } else { t };
+                let xs = &x[p * hw..][..hw];
+                match residual {
+                    Some(r) => {
+                        for ((o, &v), &rv) in out.iter_mut().zip(xs).zip(&r[p * hw..][..hw]) {
+                            *o = rect(v * scale + shift + rv);
+                        }
+                    }
+                    None => {
+                        for (o, &v) in out.iter_mut().zip(xs) {
+                            *o = rect(v * scale + shift);
+                        }
+                    }
                 }
                 Ok(())
             })?;
@@ -281,15 +377,18 @@ impl CustomOp3 for BatchNormOp {
     fn bwd(
         &self,
         x: &Tensor,
-        weight: &Tensor,
-        _bias: &Tensor,
+        second: &Tensor,
+        third: &Tensor,
         res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let Some(stats) = self.stats.get() else { bail!("{}: backward before forward", self.name()) };
-        let c = weight.dim(0)?;
+        let c = stats.mean.len();
+        // The weight: the second input, or the first half of the packed parameters.
+        let weight = if self.residual { third.narrow(0, 0, c)? } else { second.clone() };
         let bwd = BatchNormBwd {
             relu: self.relu,
+            residual: self.residual,
             batch: self.given.is_none(),
             weight: weight.to_dtype(DType::F64)?.to_vec1::<f64>()?,
             mean: stats.mean.clone(),
@@ -298,6 +397,10 @@ impl CustomOp3 for BatchNormOp {
         let all = x.apply_op3_no_bwd(res, &grad.contiguous()?, &bwd)?;
         let n = x.elem_count();
         let dx = all.narrow(0, 0, n)?.reshape(x.shape())?;
+        if self.residual {
+            let dres = all.narrow(0, n, n)?.reshape(x.shape())?;
+            return Ok((Some(dx), Some(dres), Some(all.narrow(0, 2 * n, 2 * c)?)));
+        }
         Ok((Some(dx), Some(all.narrow(0, n, c)?), Some(all.narrow(0, n + c, c)?)))
     }
 }
@@ -343,8 +446,18 @@ impl CustomOp3 for BatchNormBwd {
                     (sd, sdx * self.inv_std[ci])
                 })
                 .collect();
-            let mut out = zeroed::<T>(n + 2 * c);
+            let extra = if self.residual { n } else { 0 };
+            let mut out = zeroed::<T>(n + extra + 2 * c);
             let (dx, rest) = out.split_at_mut(n);
+            let (dres, rest) = rest.split_at_mut(extra);
+            if self.residual {
+                // The skip connection's gradient: the upstream gradient through the ReLU.
+                dres.par_chunks_mut(hw).enumerate().for_each(|(p, d)| {
+                    for ((dv, &yv), &gv) in d.iter_mut().zip(&y[p * hw..][..hw]).zip(&dy[p * hw..][..hw]) {
+                        *dv = pass(yv, gv);
+                    }
+                });
+            }
             let count = (b * hw) as f64;
             dx.par_chunks_mut(hw).enumerate().for_each(|(p, dxp)| {
                 let ci = p % c;
@@ -367,7 +480,7 @@ impl CustomOp3 for BatchNormBwd {
                 rest[ci] = T::from_f64(sdx);
                 rest[c + ci] = T::from_f64(sd);
             }
-            Ok((T::to_cpu_storage_owned(out), Shape::from(n + 2 * c)))
+            Ok((T::to_cpu_storage_owned(out), Shape::from(n + extra + 2 * c)))
         })
     }
 }

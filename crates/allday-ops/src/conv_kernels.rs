@@ -25,7 +25,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 static TILE_ELEMS: AtomicUsize = AtomicUsize::new(128 * 1024);
 
 /// Tiles narrower than this many pixels make the GEMM inefficient; tiles grow to reach it.
-static MIN_TILE_PIXELS: AtomicUsize = AtomicUsize::new(64);
+static MIN_TILE_PIXELS: AtomicUsize = AtomicUsize::new(128);
 
 /// Sets the tile-size target (elements of a tile's patch matrix) and the least pixels of a
 /// tile. Results do not depend on them; tests shrink them to exercise many-tile schedules
@@ -432,21 +432,56 @@ fn disjoint_parities(tiles: &[Tile], g: &Geometry, k: usize) -> bool {
 /// `[B,C,H,W]`, `dy` `[B,Cout,Ho,Wo]` -> `[Cout · C k k]` (`dW`, row-major) followed by
 /// `[Cout]` (`db`) when `with_bias`.
 ///
-/// Tiles in turn, each tile's patch rows split in blocks across threads: a thread gathers
-/// only its rows and owns the matching columns of `dW`, so there are no partial sums to
-/// reduce. It computes them as `dWᵀ = patches · dyᵀ` (the operand layout measured fastest)
-/// written straight into `dW`'s column-major view, so there is no transpose either.
+/// Computed transposed, `dWᵀ [C k k, Cout] += patches · dyᵀ`. Many tiles: each thread
+/// accumulates its share of the tiles into its own row-major `dWᵀ` (the operand layout
+/// measured fastest), and one pass adds the partial sums and transposes them (cheap while
+/// `dW` is small, as it is where there are many tiles). Few tiles: tiles in turn, each
+/// tile's patch rows split in blocks across threads; a thread gathers only its rows and
+/// owns the matching rows of `dWᵀ`, written straight into `dW`'s column-major view, so
+/// nothing is reduced or transposed.
 pub(crate) fn weight_grad<T: Real>(x: &[T], dy: &[T], s: &ConvShape, with_bias: bool) -> Result<Vec<T>> {
     let g = Geometry::new(s);
     let kf = s.kf();
-    // Each thread holds a `threads()`-th of a tile's patches: tiles may be that much wider.
-    let plan = Plan::with_target(s, &g, 1, threads());
-    let mut out = zeroed::<T>(s.cout * kf + if with_bias { s.cout } else { 0 });
+    let plan = Plan::new(s, &g, 1);
+    let nb = if with_bias { s.cout } else { 0 };
+    if plan.parallel {
+        let per_thread = plan.tiles.len().div_ceil(threads());
+        let partials = plan
+            .tiles
+            .par_chunks(per_thread)
+            .map(|tiles| -> Result<(Vec<T>, Vec<T>)> {
+                let (mut dwt, mut db) = (zeroed::<T>(kf * s.cout), zeroed::<T>(nb));
+                let (mut patches, mut dy_buf) = (Vec::new(), Vec::new());
+                for t in tiles {
+                    let pt = t.pixels(g.wo);
+                    patches.resize(kf * pt, T::zero());
+                    gather_rows(x, s, &g, *t, 0, &mut patches);
+                    let dyt = dy_tile(dy, s, &g, t, &mut dy_buf);
+                    bias_grad(&mut db, dyt, pt);
+                    let dst = MatMut::rows(&mut dwt, kf, s.cout, s.cout)?;
+                    gemm(dst, Mat::rows(&patches, kf, pt, pt), dyt.t(), true)?;
+                }
+                Ok((dwt, db))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let mut out = zeroed::<T>(s.cout * kf + nb);
+        let (dw, db) = out.split_at_mut(s.cout * kf);
+        let parts: Vec<&[T]> = partials.iter().map(|(w, _)| w.as_slice()).collect();
+        transpose_sum(&parts, kf, s.cout, dw);
+        for (_, pb) in &partials {
+            for (a, b) in db.iter_mut().zip(pb) {
+                *a += *b;
+            }
+        }
+        return Ok(out);
+    }
+    let mut out = zeroed::<T>(s.cout * kf + nb);
     let (dw, db) = out.split_at_mut(s.cout * kf);
     let shared = SharedMut::new(dw);
     let rows = blocks(kf, 1);
     let mut dy_buf = Vec::new();
-    for t in &plan.tiles {
+    // Each thread holds a `threads()`-th of a tile's patches: tiles may be that much wider.
+    for t in &Plan::with_target(s, &g, 1, threads()).tiles {
         let pt = t.pixels(g.wo);
         let dyt = dy_tile(dy, s, &g, t, &mut dy_buf);
         rows.par_iter().try_for_each_init(Vec::new, |patches, r| {
@@ -458,9 +493,31 @@ pub(crate) fn weight_grad<T: Real>(x: &[T], dy: &[T], s: &ConvShape, with_bias: 
             let dst = unsafe { MatMut::shared(&shared, r.start, r.len(), s.cout, 1, kf)? };
             gemm(dst, Mat::rows(patches, r.len(), pt, pt), dyt.t(), true)
         })?;
-        for (co, acc) in db.iter_mut().enumerate() {
-            *acc += dyt.data[co * dyt.rs..][..pt].iter().copied().sum::<T>();
-        }
+        bias_grad(db, dyt, pt);
     }
     Ok(out)
+}
+
+/// `db[co] += Σ_pixels dyt[co, ·]` (nothing when `db` is empty: no bias).
+fn bias_grad<T: Real>(db: &mut [T], dyt: Mat<'_, T>, pt: usize) {
+    for (co, acc) in db.iter_mut().enumerate() {
+        *acc += dyt.data[co * dyt.rs..][..pt].iter().copied().sum::<T>();
+    }
+}
+
+/// `dst[c][r] = Σ_p parts[p][r][c]` for `rows x cols` row-major parts, in cache-sized
+/// blocks, bands of `dst` rows in parallel.
+fn transpose_sum<T: Real>(parts: &[&[T]], rows: usize, cols: usize, dst: &mut [T]) {
+    const B: usize = 32;
+    dst.par_chunks_mut(B * rows).enumerate().for_each(|(band, d)| {
+        let c0 = band * B;
+        let c1 = (c0 + B).min(cols);
+        for r0 in (0..rows).step_by(B) {
+            for r in r0..(r0 + B).min(rows) {
+                for c in c0..c1 {
+                    d[(c - c0) * rows + r] = parts.iter().map(|p| p[r * cols + c]).fold(T::zero(), |a, v| a + v);
+                }
+            }
+        }
+    });
 }
