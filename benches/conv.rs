@@ -11,7 +11,12 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 fn conv(c: &mut Criterion) {
-    allday::allocator::retain_freed_memory();
+    // SAFETY: before this process's own threads (criterion's, if any, do not touch the
+    // environment).
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let dev = Device::Cpu;
     let mut rng = SeededRng::new(1);
     let x = rng.uniform((4, 64, 48, 160), -1.0, 1.0, DType::F32, &dev).unwrap();
@@ -32,6 +37,12 @@ fn conv(c: &mut Criterion) {
 }
 
 fn encoder(c: &mut Criterion) {
+    // SAFETY: before this process's own threads (criterion's, if any, do not touch the
+    // environment).
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let dev = Device::Cpu;
     let (params, b) = Params::new(&dev, DType::F32);
     let enc = ResnetEncoder::new(&b, ResnetDepth::R18, 1).unwrap();

@@ -14,6 +14,12 @@ fn input(b: usize, h: usize, w: usize, seed: u64) -> Tensor {
 }
 
 fn inference(c: &mut Criterion) {
+    // SAFETY: before this process's own threads (criterion's, if any, do not touch the
+    // environment).
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let mut group = c.benchmark_group("depthnet_infer");
     group.sample_size(10);
     let net = DepthNet::new(ResnetDepth::R18, &Device::Cpu, 0).unwrap();
@@ -44,6 +50,12 @@ fn train_step(depth: &DepthNet, motion: &MotionNet, frames: &[Tensor; 3]) -> can
 }
 
 fn training(c: &mut Criterion) {
+    // SAFETY: before this process's own threads (criterion's, if any, do not touch the
+    // environment).
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let mut group = c.benchmark_group("depth_motion_fwdbwd");
     group.sample_size(10);
     let dev = Device::Cpu;

@@ -103,7 +103,12 @@ type Prepare = fn(&BayerImage, &Lut, &PrepareConfig) -> allday::robotcar_data::R
 
 fn bench(c: &mut Criterion) {
     // As the `allday` binary does (src/allocator.rs): freed buffers are reused, not unmapped.
-    allday::allocator::retain_freed_memory();
+    // SAFETY: before this process's own threads (criterion's, if any, do not touch the
+    // environment).
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let (traversal, lut, model, dir) = setup();
     eprintln!("bench recording: {}", dir.display());
     let frames = traversal.camera_timestamps(Camera::StereoLeft).unwrap();

@@ -27,6 +27,12 @@ fn coords(rng: &mut SeededRng, b: usize, h: usize, w: usize) -> Tensor {
 }
 
 fn sampler(c: &mut Criterion) {
+    // SAFETY: before this process's own threads (criterion's, if any, do not touch the
+    // environment).
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let mut group = c.benchmark_group("grid_sample");
     group.sample_size(30);
     for shape in SHAPES {

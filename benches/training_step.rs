@@ -23,7 +23,12 @@ const CASES: [(&str, &str, usize, usize, usize); 4] = [
 ];
 
 fn steps(c: &mut Criterion) {
-    allday::allocator::retain_freed_memory();
+    // SAFETY: before this process's own threads (criterion's, if any, do not touch the
+    // environment).
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let mut group = c.benchmark_group("train_step");
     group.sample_size(10);
     let dev = Device::Cpu;

@@ -38,7 +38,11 @@ pub const SHAPES: &[(&str, usize, usize, usize, usize, usize, usize, usize, usiz
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    allday::allocator::retain_freed_memory();
+    // SAFETY: first thing in the process, before any thread exists.
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     if let Ok(v) = std::env::var("CONV_TILING") {
         // "elems,min_pixels": tiling experiments.
         let (e, m) = v.split_once(',').ok_or("CONV_TILING=elems,min_pixels")?;

@@ -7,7 +7,11 @@ use std::path::Path;
 use std::time::Instant;
 
 fn main() {
-    allday::allocator::retain_freed_memory();
+    // SAFETY: first thing in the process, before any thread exists.
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/robotcar-bench");
     let (lut, _) = Lut::read(&dir.join("synthetic_distortion_lut.bin"), "synthetic", 1280, 960).unwrap();
     let first = std::fs::read_dir(dir.join("traversal/stereo/left")).unwrap().next().unwrap().unwrap().path();

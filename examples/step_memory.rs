@@ -23,7 +23,11 @@ fn status_mb(key: &str) -> Result<f64, Box<dyn std::error::Error>> {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    allday::allocator::retain_freed_memory();
+    // SAFETY: first thing in the process, before any thread exists.
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, default: &str| args.get(i).cloned().unwrap_or_else(|| default.to_string());
     let preset = arg(0, "baseline");

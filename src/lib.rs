@@ -54,6 +54,7 @@ pub mod robotcar;
 pub mod run;
 pub mod session;
 pub mod study;
+pub mod threads;
 pub mod train;
 
 pub use error::{AlldayError, Result};

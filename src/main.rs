@@ -711,7 +711,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() {
-    allday::allocator::retain_freed_memory();
+    // SAFETY: first thing in the process, before any thread exists.
+    #[allow(unsafe_code)]
+    unsafe {
+        allday::threads::configure_cpu_process()
+    };
     let cli = Cli::parse();
     if let Err(e) = ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
