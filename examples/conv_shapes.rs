@@ -35,6 +35,18 @@ pub const SHAPES: &[(&str, usize, usize, usize, usize, usize, usize, usize, usiz
     ("l4_3x3s2", 4, 256, 6, 20, 512, 3, 2, 1, true),
     ("l4_3x3", 4, 512, 3, 10, 512, 3, 1, 1, true),
     ("l4_1x1s2", 4, 256, 6, 20, 512, 1, 2, 0, true),
+    // The depth decoder at [1,3,192,640] (reflection padding, bias): level, block.
+    ("d4_0", 1, 512, 6, 20, 256, 3, 1, 1, true),
+    ("d4_1", 1, 512, 12, 40, 256, 3, 1, 1, true),
+    ("d3_0", 1, 256, 12, 40, 128, 3, 1, 1, true),
+    ("d3_1", 1, 256, 24, 80, 128, 3, 1, 1, true),
+    ("d2_0", 1, 128, 24, 80, 64, 3, 1, 1, true),
+    ("d2_1", 1, 128, 48, 160, 64, 3, 1, 1, true),
+    ("d1_0", 1, 64, 48, 160, 32, 3, 1, 1, true),
+    ("d1_1", 1, 96, 96, 320, 32, 3, 1, 1, true),
+    ("d0_0", 1, 32, 96, 320, 16, 3, 1, 1, true),
+    ("d0_1", 1, 16, 192, 640, 16, 3, 1, 1, true),
+    ("disp0", 1, 16, 192, 640, 1, 3, 1, 1, true),
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -60,21 +72,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let x = rng.uniform((b, c, h, w), -1.0, 1.0, DType::F32, &dev)?;
         let wt = rng.uniform((co, c, k, k), -0.05, 0.05, DType::F32, &dev)?;
         let (xv, wv) = (Var::from_tensor(&x)?, Var::from_tensor(&wt)?);
-        let spec = ConvSpec::zeros(s, p);
+        let bv = Var::from_tensor(&rng.uniform(co, 0.0, 0.1, DType::F32, &dev)?)?;
+        let bias = label.starts_with('d').then(|| bv.as_tensor());
+        // The decoder's convolutions (labels "d..."/"disp...") pad by reflection.
+        let spec = if label.starts_with('d') { ConvSpec::reflect(p) } else { ConvSpec::zeros(s, p) };
         let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
         let gf = 2.0 * (b * co * c * k * k * ho * wo) as f64 / 1e9;
-        let fwd = median_ms(|| drop(conv2d(&x, &wt, None, spec).unwrap()), runs);
+        let fwd = median_ms(|| drop(conv2d(&x, &wt, bias, spec).unwrap()), runs);
         let xin = if track { xv.as_tensor().clone() } else { x.clone() };
         let bwd = median_ms(
             || {
-                let y = conv2d(&xin, wv.as_tensor(), None, spec).unwrap();
+                let y = conv2d(&xin, wv.as_tensor(), bias, spec).unwrap();
                 drop(y.sum_all().unwrap().backward().unwrap())
             },
             runs,
         );
         let wgrad_only = median_ms(
             || {
-                let y = conv2d(&x, wv.as_tensor(), None, spec).unwrap();
+                let y = conv2d(&x, wv.as_tensor(), bias, spec).unwrap();
                 drop(y.sum_all().unwrap().backward().unwrap())
             },
             runs,

@@ -24,6 +24,17 @@ SHAPES = [
     ("l4_3x3s2", 4, 256, 6, 20, 512, 3, 2, 1, True),
     ("l4_3x3", 4, 512, 3, 10, 512, 3, 1, 1, True),
     ("l4_1x1s2", 4, 256, 6, 20, 512, 1, 2, 0, True),
+    ("d4_0", 1, 512, 6, 20, 256, 3, 1, 1, True),
+    ("d4_1", 1, 512, 12, 40, 256, 3, 1, 1, True),
+    ("d3_0", 1, 256, 12, 40, 128, 3, 1, 1, True),
+    ("d3_1", 1, 256, 24, 80, 128, 3, 1, 1, True),
+    ("d2_0", 1, 128, 24, 80, 64, 3, 1, 1, True),
+    ("d2_1", 1, 128, 48, 160, 64, 3, 1, 1, True),
+    ("d1_0", 1, 64, 48, 160, 32, 3, 1, 1, True),
+    ("d1_1", 1, 96, 96, 320, 32, 3, 1, 1, True),
+    ("d0_0", 1, 32, 96, 320, 16, 3, 1, 1, True),
+    ("d0_1", 1, 16, 192, 640, 16, 3, 1, 1, True),
+    ("disp0", 1, 16, 192, 640, 1, 3, 1, 1, True),
 ]
 
 
@@ -47,11 +58,19 @@ for label, b, c, h, w, co, k, s, p, track in SHAPES:
     xin = x.clone().requires_grad_(track)
     ho, wo = (h + 2 * p - k) // s + 1, (w + 2 * p - k) // s + 1
     gf = 2.0 * b * co * c * k * k * ho * wo / 1e9
+    decoder = label.startswith("d")  # reflection padding (Monodepth2's Conv3x3), bias
+
+    def conv(inp):
+        if decoder:
+            return F.conv2d(F.pad(inp, (p, p, p, p), mode="reflect"), wt, bias)
+        return F.conv2d(inp, wt, None, s, p)
+
+    bias = (torch.rand(co) * 0.1).requires_grad_()
     with torch.no_grad():
-        fwd = median_ms(lambda: F.conv2d(x, wt, None, s, p), runs)
+        fwd = median_ms(lambda: conv(x), runs)
 
     def step():
-        F.conv2d(xin, wt, None, s, p).sum().backward()
+        conv(xin).sum().backward()
 
     bwd = median_ms(step, runs)
     tf += fwd

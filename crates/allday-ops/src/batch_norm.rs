@@ -14,11 +14,10 @@
 //! reference from candle's own ops (and what other devices run).
 
 use crate::check;
-use crate::cpu::{SharedMut, dims4, slice, with_real, zeroed};
+use crate::cpu::{SharedMut, dims4, simd_dispatch, slice, with_real, zeroed};
 use crate::error::{OpsError, Result};
 use crate::real::Real;
 use candle_core::{CpuStorage, CustomOp3, DType, Layout, Shape, Tensor, WithDType, bail};
-use num_traits::Zero;
 use rayon::prelude::*;
 use std::sync::{Arc, OnceLock};
 
@@ -205,19 +204,126 @@ fn wide<T: Real>(v: T) -> f64 {
     num_traits::AsPrimitive::<f64>::as_(v)
 }
 
-/// `Σ_{i<n} f(i)` in eight independent f64 lanes, so that it vectorises (a single running
-/// float sum cannot be reordered by the compiler). Callers index slices of length `n`.
-#[inline]
-fn lane_sum(n: usize, f: impl Fn(usize) -> f64) -> f64 {
-    let mut acc = [0.0f64; 8];
-    let full = n / 8 * 8;
-    for i in (0..full).step_by(8) {
-        for (l, a) in acc.iter_mut().enumerate() {
-            *a += f(i + l);
+/// Independent accumulators of a plane reduction, in the element type, so that it
+/// vectorises; flushed into f64 every `BLOCK` elements, so that f32 rounding stays at the
+/// level of a `BLOCK / LANES`-term sum.
+const LANES: usize = 16;
+const BLOCK: usize = 1024;
+
+/// `(Σ_i f(x_i, y_i, g_i).0, Σ_i f(x_i, y_i, g_i).1)` over three equal-length slices, in
+/// f64. One pass for both sums; callers that need fewer inputs pass one slice twice.
+#[inline(always)]
+fn plane_sums<T: Real>(x: &[T], y: &[T], g: &[T], f: impl Fn(T, T, T) -> (T, T)) -> (f64, f64) {
+    let (mut s0, mut s1) = (0.0, 0.0);
+    for ((xb, yb), gb) in x.chunks(BLOCK).zip(y.chunks(BLOCK)).zip(g.chunks(BLOCK)) {
+        let (mut a0, mut a1) = ([T::zero(); LANES], [T::zero(); LANES]);
+        let ((xc, xr), (yc, yr), (gc, gr)) = (xb.as_chunks::<LANES>(), yb.as_chunks::<LANES>(), gb.as_chunks::<LANES>());
+        for ((xv, yv), gv) in xc.iter().zip(yc).zip(gc) {
+            for l in 0..LANES {
+                let (u, v) = f(xv[l], yv[l], gv[l]);
+                a0[l] += u;
+                a1[l] += v;
+            }
+        }
+        for ((&xv, &yv), &gv) in xr.iter().zip(yr).zip(gr) {
+            let (u, v) = f(xv, yv, gv);
+            a0[0] += u;
+            a1[0] += v;
+        }
+        s0 += a0.iter().map(|&v| wide(v)).sum::<f64>();
+        s1 += a1.iter().map(|&v| wide(v)).sum::<f64>();
+    }
+    (s0, s1)
+}
+
+/// `Σ x` over one plane.
+#[inline(always)]
+fn sum_impl<T: Real>(p: &[T]) -> f64 {
+    plane_sums(p, p, p, |v, _, _| (v, T::zero())).0
+}
+
+/// `Σ (x - m)²` over one plane.
+#[inline(always)]
+fn squared_deviation_impl<T: Real>(p: &[T], m: T) -> f64 {
+    plane_sums(p, p, p, |v, _, _| {
+        let d = v - m;
+        (d * d, T::zero())
+    })
+    .0
+}
+
+/// `out = rect(x · scale + shift (+ residual))` over one plane.
+#[inline(always)]
+fn normalise_impl<T: Real>(x: &[T], residual: Option<&[T]>, out: &mut [T], scale: T, shift: T, relu: bool) {
+    let zero = T::zero();
+    let rect = |t: T| if relu && t < zero { zero } else { t };
+    match residual {
+        Some(r) => {
+            for ((o, &v), &rv) in out.iter_mut().zip(x).zip(r) {
+                *o = rect(v * scale + shift + rv);
+            }
+        }
+        None => {
+            for (o, &v) in out.iter_mut().zip(x) {
+                *o = rect(v * scale + shift);
+            }
         }
     }
-    acc.iter().sum::<f64>() + (full..n).map(f).sum::<f64>()
 }
+
+/// The upstream gradient through the ReLU: zero where the output was clamped.
+#[inline(always)]
+fn through_relu<T: Real>(relu: bool, y: T, g: T) -> T {
+    if relu && y <= T::zero() { T::zero() } else { g }
+}
+
+/// `(Σ g', Σ g' (x - m))` over one plane, `g'` the gradient through the ReLU.
+#[inline(always)]
+fn grad_sums_impl<T: Real>(x: &[T], y: &[T], g: &[T], m: T, relu: bool) -> (f64, f64) {
+    plane_sums(x, y, g, |xv, yv, gv| {
+        let d = through_relu(relu, yv, gv);
+        (d, d * (xv - m))
+    })
+}
+
+/// `dx = a g' + bx x + c0` over one plane, and `dres = g'` when given (the skip
+/// connection's gradient), in one pass.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn input_grad_impl<T: Real>(
+    x: &[T],
+    y: &[T],
+    g: &[T],
+    dx: &mut [T],
+    dres: Option<&mut [T]>,
+    (a, bx, c0): (T, T, T),
+    relu: bool,
+) {
+    match dres {
+        Some(dr) => {
+            for ((((d, r), &xv), &yv), &gv) in dx.iter_mut().zip(dr).zip(x).zip(y).zip(g) {
+                let gp = through_relu(relu, yv, gv);
+                *r = gp;
+                *d = a * gp + bx * xv + c0;
+            }
+        }
+        None => {
+            for (((d, &xv), &yv), &gv) in dx.iter_mut().zip(x).zip(y).zip(g) {
+                *d = a * through_relu(relu, yv, gv) + bx * xv + c0;
+            }
+        }
+    }
+}
+
+simd_dispatch!(fn plane_sum<T>(p: &[T]) -> f64 => sum_impl);
+simd_dispatch!(fn squared_deviation<T>(p: &[T], m: T) -> f64 => squared_deviation_impl);
+simd_dispatch!(fn normalise<T>(x: &[T], residual: Option<&[T]>, out: &mut [T], scale: T, shift: T, relu: bool) => normalise_impl);
+simd_dispatch!(fn grad_sums<T>(x: &[T], y: &[T], g: &[T], m: T, relu: bool) -> (f64, f64) => grad_sums_impl);
+simd_dispatch!(
+    #[allow(clippy::too_many_arguments)]
+    fn input_grad<T>(x: &[T], y: &[T], g: &[T], dx: &mut [T], dres: Option<&mut [T]>, coef: (T, T, T), relu: bool)
+        => input_grad_impl
+);
 
 fn host_vec(t: &Tensor) -> Result<Vec<f64>> {
     Ok(t.to_dtype(DType::F64)?.to_vec1::<f64>()?)
@@ -326,16 +432,11 @@ impl CustomOp3 for BatchNormOp {
                     let (mean, inv_std) = (0..c)
                         .into_par_iter()
                         .map(|ci| {
-                            let sum: f64 = planes(x, b, c, hw, ci).map(|p| lane_sum(p.len(), |i| wide(p[i]))).sum();
-                            let mean = sum / n;
-                            let ss: f64 = planes(x, b, c, hw, ci)
-                                .map(|p| {
-                                    lane_sum(p.len(), |i| {
-                                        let d = wide(p[i]) - mean;
-                                        d * d
-                                    })
-                                })
-                                .sum();
+                            let mean = planes(x, b, c, hw, ci).map(plane_sum).sum::<f64>() / n;
+                            // Two passes (deviations from the mean), as a one-pass Σx² loses
+                            // the variance of large-mean channels to cancellation.
+                            let m = T::from_f64(mean);
+                            let ss: f64 = planes(x, b, c, hw, ci).map(|p| squared_deviation(p, m)).sum();
                             (mean, 1.0 / (ss / n + self.eps).sqrt())
                         })
                         .unzip();
@@ -351,21 +452,7 @@ impl CustomOp3 for BatchNormOp {
                 // SAFETY: one task per (item, channel) plane; planes are disjoint.
                 #[allow(unsafe_code)]
                 let out = unsafe { shared.segment(p * hw, hw)? };
-                let zero = T::zero();
-                let rect = |t: T| if self.relu && t < zero { zero } else { t };
-                let xs = &x[p * hw..][..hw];
-                match residual {
-                    Some(r) => {
-                        for ((o, &v), &rv) in out.iter_mut().zip(xs).zip(&r[p * hw..][..hw]) {
-                            *o = rect(v * scale + shift + rv);
-                        }
-                    }
-                    None => {
-                        for (o, &v) in out.iter_mut().zip(xs) {
-                            *o = rect(v * scale + shift);
-                        }
-                    }
-                }
+                normalise(&x[p * hw..][..hw], residual.map(|r| &r[p * hw..][..hw]), out, scale, shift, self.relu);
                 Ok(())
             })?;
             // The first forward of this op value sets the statistics; an op is applied once.
@@ -428,9 +515,6 @@ impl CustomOp3 for BatchNormBwd {
             let y = slice::<T>(s_y, l_y, self.name())?;
             let dy = slice::<T>(s_g, l_g, self.name())?;
             let n = x.len();
-            let zero = T::zero();
-            // Upstream gradient through the ReLU: zero where the output was clamped.
-            let pass = |yv: T, gv: T| if self.relu && yv <= zero { zero } else { gv };
             // Per channel: Σ dy' and Σ dy' (x - mean) (then x̂ = (x - mean) inv_std).
             let sums: Vec<(f64, f64)> = (0..c)
                 .into_par_iter()
@@ -439,9 +523,9 @@ impl CustomOp3 for BatchNormBwd {
                     let (mut sd, mut sdx) = (0.0, 0.0);
                     for bi in 0..b {
                         let o = (bi * c + ci) * hw;
-                        let (xs, ys, gs) = (&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw]);
-                        sd += lane_sum(hw, |i| wide(pass(ys[i], gs[i])));
-                        sdx += lane_sum(hw, |i| wide(pass(ys[i], gs[i]) * (xs[i] - m)));
+                        let (u, v) = grad_sums(&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw], m, self.relu);
+                        sd += u;
+                        sdx += v;
                     }
                     (sd, sdx * self.inv_std[ci])
                 })
@@ -450,16 +534,9 @@ impl CustomOp3 for BatchNormBwd {
             let mut out = zeroed::<T>(n + extra + 2 * c);
             let (dx, rest) = out.split_at_mut(n);
             let (dres, rest) = rest.split_at_mut(extra);
-            if self.residual {
-                // The skip connection's gradient: the upstream gradient through the ReLU.
-                dres.par_chunks_mut(hw).enumerate().for_each(|(p, d)| {
-                    for ((dv, &yv), &gv) in d.iter_mut().zip(&y[p * hw..][..hw]).zip(&dy[p * hw..][..hw]) {
-                        *dv = pass(yv, gv);
-                    }
-                });
-            }
             let count = (b * hw) as f64;
-            dx.par_chunks_mut(hw).enumerate().for_each(|(p, dxp)| {
+            let dres = SharedMut::new(dres);
+            dx.par_chunks_mut(hw).enumerate().try_for_each(|(p, dxp)| -> candle_core::Result<()> {
                 let ci = p % c;
                 let (m, is, (sd, sdx)) = (self.mean[ci], self.inv_std[ci], sums[ci]);
                 let k = self.weight[ci] * is;
@@ -472,10 +549,16 @@ impl CustomOp3 for BatchNormBwd {
                 };
                 let (a, bx, c0) = (T::from_f64(a), T::from_f64(bx), T::from_f64(c0));
                 let o = p * hw;
-                for (((d, &xv), &yv), &gv) in dxp.iter_mut().zip(&x[o..o + hw]).zip(&y[o..o + hw]).zip(&dy[o..o + hw]) {
-                    *d = a * pass(yv, gv) + bx * xv + c0;
-                }
-            });
+                let dr = if self.residual {
+                    // SAFETY: one task per (item, channel) plane; planes are disjoint.
+                    #[allow(unsafe_code)]
+                    Some(unsafe { dres.segment(o, hw)? })
+                } else {
+                    None
+                };
+                input_grad(&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw], dxp, dr, (a, bx, c0), self.relu);
+                Ok(())
+            })?;
             for (ci, &(sd, sdx)) in sums.iter().enumerate() {
                 rest[ci] = T::from_f64(sdx);
                 rest[c + ci] = T::from_f64(sd);

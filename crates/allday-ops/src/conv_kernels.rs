@@ -13,7 +13,7 @@
 //! gradient (`docs/benchmarks.md`).
 
 use crate::conv::{ConvPadding, ConvSpec};
-use crate::cpu::{SharedMut, threads, zeroed};
+use crate::cpu::{SharedMut, simd_dispatch, threads, zeroed};
 use crate::matmul::{Mat, MatMut, gemm};
 use crate::pad::reflect_signed;
 use crate::real::Real;
@@ -215,7 +215,8 @@ fn dy_tile<'a, T: Real>(dy: &'a [T], s: &ConvShape, g: &Geometry, t: &Tile, buf:
 /// column `(item, oh - r0, ow)` = `x[item, ci, rows(i, oh), cols(j, ow)]`; `x` is
 /// `[B,C,H,W]`, the whole matrix `[C k k, pixels]`. Rows are independent, so threads can
 /// gather disjoint row blocks of one tile.
-fn gather_rows<T: Real>(x: &[T], s: &ConvShape, g: &Geometry, t: Tile, first: usize, dst: &mut [T]) {
+#[inline(always)]
+fn gather_rows_impl<T: Real>(x: &[T], s: &ConvShape, g: &Geometry, t: Tile, first: usize, dst: &mut [T]) {
     let (k, wo, pt, seg) = (s.k, g.wo, t.pixels(g.wo), t.item_pixels(g.wo));
     let read = |src: &[T], d: &mut [T], cols: &[Option<usize>]| {
         for (dv, cv) in d.iter_mut().zip(cols) {
@@ -252,7 +253,8 @@ fn gather_rows<T: Real>(x: &[T], s: &ConvShape, g: &Geometry, t: Tile, first: us
 /// The adjoint of [`gather_rows`] for one channel of one item: adds `rows_of_channel`, the
 /// `k k` rows of a tile's patch gradient belonging to one channel, from the item's first
 /// column `col0`, into `dst`, input rows `lo..` of that channel's gradient plane.
-fn scatter_channel<T: Real>(
+#[inline(always)]
+fn scatter_channel_impl<T: Real>(
     rows_of_channel: &[T],
     col0: usize,
     s: &ConvShape,
@@ -294,6 +296,12 @@ fn scatter_channel<T: Real>(
         }
     }
 }
+
+simd_dispatch!(fn gather_rows<T>(x: &[T], s: &ConvShape, g: &Geometry, t: Tile, first: usize, dst: &mut [T]) => gather_rows_impl);
+simd_dispatch!(
+    fn scatter_channel<T>(rows: &[T], col0: usize, s: &ConvShape, g: &Geometry, t: Tile, lo: usize, dst: &mut [T])
+        => scatter_channel_impl
+);
 
 /// Splits `0..n` into `threads()` near-equal contiguous blocks of whole `unit`s (at least one
 /// unit each): the work split of a tile across threads.

@@ -45,6 +45,40 @@ macro_rules! with_real {
 }
 pub(crate) use with_real;
 
+/// Defines `fn $name<T: Real>(args)` that runs the `#[inline(always)]` function `$body`
+/// compiled for AVX-512 (or else AVX2 + FMA) where the CPU has it, and as built otherwise:
+/// the crate targets baseline x86-64, whose auto-vectorisation is SSE2, four f32 lanes.
+macro_rules! simd_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident<T>($($a:ident: $t:ty),* $(,)?) $(-> $r:ty)? => $body:ident) => {
+        $(#[$m])*
+        $vis fn $name<T: $crate::real::Real>($($a: $t),*) $(-> $r)? {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+                fn avx512<T: $crate::real::Real>($($a: $t),*) $(-> $r)? {
+                    $body($($a),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                fn avx2<T: $crate::real::Real>($($a: $t),*) $(-> $r)? {
+                    $body($($a),*)
+                }
+                if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
+                    // SAFETY: the CPU has the features `avx512` was compiled for.
+                    #[allow(unsafe_code)]
+                    return unsafe { avx512($($a),*) };
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    // SAFETY: the CPU has the features `avx2` was compiled for.
+                    #[allow(unsafe_code)]
+                    return unsafe { avx2($($a),*) };
+                }
+            }
+            $body($($a),*)
+        }
+    };
+}
+pub(crate) use simd_dispatch;
+
 /// Number of rayon threads, at least 1.
 pub(crate) fn threads() -> usize {
     rayon::current_num_threads().max(1)
