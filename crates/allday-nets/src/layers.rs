@@ -2,7 +2,7 @@
 
 use crate::error::Result;
 use crate::params::{Builder, InitKind};
-use allday_ops::{BatchNormOutput, ConvSpec, NormStats, batch_norm2d, batch_norm2d_add_relu, conv2d};
+use allday_ops::{BatchNormOutput, ConvSpec, NormStats, batch_norm2d, batch_norm2d_add_relu, conv2d, conv2d_elu};
 use candle_core::{Tensor, Var};
 
 /// `nn.Conv2d` with its init rule, run by `allday_ops::conv2d` (the fast CPU path unless
@@ -68,6 +68,11 @@ impl Conv {
     /// Applies the convolution.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         Ok(conv2d(x, &self.weight, self.bias.as_ref(), self.spec)?)
+    }
+
+    /// The convolution, then ELU(alpha), as one fused op.
+    pub fn forward_elu(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
+        Ok(conv2d_elu(x, &self.weight, self.bias.as_ref(), self.spec, alpha)?)
     }
 }
 
@@ -176,9 +181,9 @@ impl ConvBlock {
         Ok(ConvBlock { conv: Conv3x3::new(&b.pp("conv"), cin, cout, ConvInit::Default)? })
     }
 
-    /// Conv, then ELU(1).
+    /// Conv, then ELU(1), fused.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(allday_ops::elu(&self.conv.forward(x)?, 1.0)?)
+        self.conv.conv.forward_elu(x, 1.0)
     }
 }
 

@@ -28,13 +28,24 @@ const CHUNK: usize = 1 << 14;
 /// ```
 pub fn elu(x: &Tensor, alpha: f64) -> Result<Tensor> {
     check::float(x, "x")?;
-    if !(alpha.is_finite() && alpha >= 0.0) {
-        return Err(OpsError::invalid("alpha", format!("must be finite and non-negative, got {alpha}")));
-    }
+    check_alpha(alpha)?;
     if !(x.device().is_cpu() && crate::fast_kernels_enabled()) || x.elem_count() == 0 {
         return elu_composed(x, alpha);
     }
     Ok(x.contiguous()?.apply_op1(Elu { alpha })?)
+}
+
+/// ELU's `alpha` must be finite and non-negative.
+pub(crate) fn check_alpha(alpha: f64) -> Result<()> {
+    if !(alpha.is_finite() && alpha >= 0.0) {
+        return Err(OpsError::invalid("alpha", format!("must be finite and non-negative, got {alpha}")));
+    }
+    Ok(())
+}
+
+/// `dx` of an ELU from its output `y` and upstream gradient `dy` (CPU).
+pub(crate) fn elu_grad(y: &Tensor, dy: &Tensor, alpha: f64) -> candle_core::Result<Tensor> {
+    y.apply_op2_no_bwd(&dy.contiguous()?, &EluBwd { alpha })
 }
 
 /// Reference: candle's own `elu` (any device).
@@ -73,7 +84,7 @@ impl CustomOp1 for Elu {
     }
 
     fn bwd(&self, _arg: &Tensor, res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        Ok(Some(res.apply_op2_no_bwd(&grad.contiguous()?, &EluBwd { alpha: self.alpha })?))
+        Ok(Some(elu_grad(res, grad, self.alpha)?))
     }
 }
 

@@ -217,7 +217,8 @@ fn plane_sums<T: Real>(x: &[T], y: &[T], g: &[T], f: impl Fn(T, T, T) -> (T, T))
     let (mut s0, mut s1) = (0.0, 0.0);
     for ((xb, yb), gb) in x.chunks(BLOCK).zip(y.chunks(BLOCK)).zip(g.chunks(BLOCK)) {
         let (mut a0, mut a1) = ([T::zero(); LANES], [T::zero(); LANES]);
-        let ((xc, xr), (yc, yr), (gc, gr)) = (xb.as_chunks::<LANES>(), yb.as_chunks::<LANES>(), gb.as_chunks::<LANES>());
+        let ((xc, xr), (yc, yr), (gc, gr)) =
+            (xb.as_chunks::<LANES>(), yb.as_chunks::<LANES>(), gb.as_chunks::<LANES>());
         for ((xv, yv), gv) in xc.iter().zip(yc).zip(gc) {
             for l in 0..LANES {
                 let (u, v) = f(xv[l], yv[l], gv[l]);
@@ -417,7 +418,13 @@ impl CustomOp3 for BatchNormOp {
             let (residual, gamma, beta) = if self.residual {
                 let params = slice::<T>(s_b, l_b, self.name())?;
                 if l_w.dims() != l_x.dims() || params.len() != 2 * c {
-                    bail!("{}: residual {:?} or parameters {:?} do not fit {:?}", self.name(), l_w.dims(), l_b.dims(), l_x.dims())
+                    bail!(
+                        "{}: residual {:?} or parameters {:?} do not fit {:?}",
+                        self.name(),
+                        l_w.dims(),
+                        l_b.dims(),
+                        l_x.dims()
+                    )
                 }
                 (Some(slice::<T>(s_w, l_w, self.name())?), &params[..c], &params[c..])
             } else {

@@ -112,7 +112,45 @@ pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec
     if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
         return conv2d_composed(x, weight, bias, spec);
     }
-    let op = ConvOp { k: weight.dim(2)?, spec };
+    fused(x, weight, bias, ConvOp { k: weight.dim(2)?, spec, elu: None })
+}
+
+/// `elu(conv2d(x, weight, bias), alpha)` (Monodepth2's `ConvBlock`) as one op: the ELU is
+/// applied to each output tile while it is in cache and is no separate graph node (whose
+/// gradient candle would allocate, zero and accumulate); the backward reads the output
+/// only. Otherwise as [`conv2d`].
+///
+/// ```
+/// use allday_ops::{conv2d_elu, ConvSpec};
+/// use candle_core::{DType, Device, Tensor};
+/// let x = Tensor::ones((1, 1, 3, 3), DType::F32, &Device::Cpu)?;
+/// let w = (Tensor::ones((1, 1, 1, 1), DType::F32, &Device::Cpu)? * -1.0)?;
+/// let y = conv2d_elu(&x, &w, None, ConvSpec::zeros(1, 0), 1.0)?;
+/// assert!((y.flatten_all()?.to_vec1::<f32>()?[0] - (-1f32).exp_m1()).abs() < 1e-6);
+/// # Ok::<(), allday_ops::OpsError>(())
+/// ```
+pub fn conv2d_elu(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec, alpha: f64) -> Result<Tensor> {
+    validate(x, weight, bias, spec)?;
+    crate::activation::check_alpha(alpha)?;
+    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+        return conv2d_elu_composed(x, weight, bias, spec, alpha);
+    }
+    fused(x, weight, bias, ConvOp { k: weight.dim(2)?, spec, elu: Some(alpha) })
+}
+
+/// Reference for [`conv2d_elu`]: [`conv2d_composed`] then candle's `elu` (any device).
+pub fn conv2d_elu_composed(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    spec: ConvSpec,
+    alpha: f64,
+) -> Result<Tensor> {
+    crate::activation::check_alpha(alpha)?;
+    crate::activation::elu_composed(&conv2d_composed(x, weight, bias, spec)?, alpha)
+}
+
+fn fused(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, op: ConvOp) -> Result<Tensor> {
     let (x, weight) = (x.contiguous()?, weight.contiguous()?);
     Ok(match bias {
         Some(b) => x.apply_op3(&weight, &b.contiguous()?, ConvWithBias(op))?,
@@ -135,11 +173,12 @@ pub fn conv2d_composed(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec:
     })
 }
 
-/// The fused convolution without bias: `(x, weight) -> y`.
+/// The fused convolution without bias: `(x, weight) -> y`, then ELU(alpha) when `elu`.
 #[derive(Clone, Copy)]
 struct ConvOp {
     k: usize,
     spec: ConvSpec,
+    elu: Option<f64>,
 }
 
 /// The fused convolution with bias: `(x, weight, bias) -> y`.
@@ -183,7 +222,7 @@ impl ConvOp {
             let x = slice::<T>(s_x, l_x, name)?;
             let w = slice::<T>(s_w, l_w, name)?;
             let b = bias.map(|(sb, lb)| slice::<T>(sb, lb, name)).transpose()?;
-            let y = conv_kernels::forward(x, w, b, &s)?;
+            let y = conv_kernels::forward(x, w, b, self.elu.map(T::from_f64), &s)?;
             Ok((T::to_cpu_storage_owned(y), self.out_shape(&s)))
         })
     }
@@ -194,10 +233,15 @@ impl ConvOp {
         &self,
         x: &Tensor,
         weight: &Tensor,
+        y: &Tensor,
         grad: &Tensor,
         bias: bool,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
+        let grad = match self.elu {
+            // Through the ELU first, from the output alone.
+            Some(alpha) => crate::activation::elu_grad(y, grad, alpha)?,
+            None => grad.contiguous()?,
+        };
         let (cout, cin, k, _) = weight.dims4()?;
         let dx = if x.track_op() {
             let (b, c, h, w) = x.dims4()?;
@@ -220,7 +264,7 @@ impl ConvOp {
 
 impl CustomOp2 for ConvOp {
     fn name(&self) -> &'static str {
-        "conv2d"
+        if self.elu.is_some() { "conv2d-elu" } else { "conv2d" }
     }
 
     fn cpu_fwd(
@@ -237,17 +281,17 @@ impl CustomOp2 for ConvOp {
         &self,
         x: &Tensor,
         weight: &Tensor,
-        _res: &Tensor,
+        res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let (dx, dw, _) = self.grads(x, weight, grad, false)?;
+        let (dx, dw, _) = self.grads(x, weight, res, grad, false)?;
         Ok((dx, dw))
     }
 }
 
 impl CustomOp3 for ConvWithBias {
     fn name(&self) -> &'static str {
-        "conv2d-bias"
+        if self.0.elu.is_some() { "conv2d-bias-elu" } else { "conv2d-bias" }
     }
 
     fn cpu_fwd(
@@ -267,10 +311,10 @@ impl CustomOp3 for ConvWithBias {
         x: &Tensor,
         weight: &Tensor,
         _bias: &Tensor,
-        _res: &Tensor,
+        res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        self.0.grads(x, weight, grad, true)
+        self.0.grads(x, weight, res, grad, true)
     }
 }
 

@@ -312,7 +312,14 @@ fn blocks(n: usize, unit: usize) -> Vec<std::ops::Range<usize>> {
 }
 
 /// Copies the `[Cout, pixels]` output rows `co0..` of a tile into `out` `[B, Cout, P]`.
-fn write_tile<T: Real>(y: &[T], co0: usize, s: &ConvShape, g: &Geometry, t: &Tile, out: &SharedMut<'_, T>) -> Result<()> {
+fn write_tile<T: Real>(
+    y: &[T],
+    co0: usize,
+    s: &ConvShape,
+    g: &Geometry,
+    t: &Tile,
+    out: &SharedMut<'_, T>,
+) -> Result<()> {
     let (p, pt, seg) = (g.ho * g.wo, t.pixels(g.wo), t.item_pixels(g.wo));
     for (n, row) in y.chunks(pt).enumerate() {
         for (item, col0) in t.items(g.wo) {
@@ -331,7 +338,14 @@ fn write_tile<T: Real>(y: &[T], co0: usize, s: &ConvShape, g: &Geometry, t: &Til
 /// Many tiles: tiles in parallel. Few: tiles in turn, each gathered by row blocks in
 /// parallel and multiplied by output-channel blocks in parallel (single-threaded GEMMs:
 /// `gemm`'s own threading measured slower on these shapes).
-pub(crate) fn forward<T: Real>(x: &[T], weight: &[T], bias: Option<&[T]>, s: &ConvShape) -> Result<Vec<T>> {
+/// With `elu = Some(alpha)`, ELU(alpha) is applied to each output tile before it is written.
+pub(crate) fn forward<T: Real>(
+    x: &[T],
+    weight: &[T],
+    bias: Option<&[T]>,
+    elu: Option<T>,
+    s: &ConvShape,
+) -> Result<Vec<T>> {
     let g = Geometry::new(s);
     let plan = Plan::new(s, &g, 1);
     let (kf, p) = (s.kf(), g.ho * g.wo);
@@ -349,6 +363,13 @@ pub(crate) fn forward<T: Real>(x: &[T], weight: &[T], bias: Option<&[T]>, s: &Co
         }
         let dst = MatMut::rows(y, co.len(), pt, pt)?;
         gemm(dst, w.row_block(co.start, co.len()), Mat::rows(patches, kf, pt, pt), bias.is_some())?;
+        if let Some(alpha) = elu {
+            for v in y.iter_mut() {
+                if *v <= T::zero() {
+                    *v = alpha * v.exp_m1();
+                }
+            }
+        }
         write_tile(y, co.start, s, &g, t, &shared)
     };
     if plan.parallel {

@@ -21,9 +21,10 @@ mod switch;
 
 pub use activation::{elu, elu_composed};
 pub use batch_norm::{
-    BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_add_relu, batch_norm2d_add_relu_composed, batch_norm2d_composed,
+    BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_add_relu, batch_norm2d_add_relu_composed,
+    batch_norm2d_composed,
 };
-pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed};
+pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
 #[doc(hidden)]
 pub use conv_kernels::set_conv_tiling;
 pub use error::{OpsError, Result};

@@ -5,8 +5,8 @@
 //! wants contiguous, batched operands and a full-size patch matrix).
 #![allow(unsafe_code)]
 
-use crate::real::Real;
 use crate::cpu::SharedMut;
+use crate::real::Real;
 use candle_core::{Result, bail};
 
 /// A read-only `rows x cols` matrix inside `data`: element (r, c) at `r * rs + c * cs`.

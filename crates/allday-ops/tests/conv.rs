@@ -2,7 +2,7 @@
 //! bias) over random shapes — 1x1, 3x3, 7x7 kernels, stride 1 and 2, zero and reflection
 //! padding, odd sizes, batch 1 and 3 — and finite differences in f64.
 
-use allday_ops::{ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed};
+use allday_ops::{ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
 use allday_testkit::{assert_close, check_gradient};
 use candle_core::{DType, Device, Tensor, Var};
 use proptest::prelude::*;
@@ -58,6 +58,49 @@ proptest! {
             assert_close(gf.get(bv.as_tensor()).unwrap(), gc.get(bv.as_tensor()).unwrap(), 1e-4, "bias").map_err(TestCaseError::fail)?;
         }
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(25))]
+
+    /// The conv + ELU op (Monodepth2's ConvBlock) equals conv then candle's ELU.
+    #[test]
+    fn fused_elu_equals_composed(seed in 0u64..1000, b in prop::sample::select(vec![1usize, 3]), cin in 1usize..5,
+                                 cout in 1usize..6, h in 5usize..14, w in 5usize..15, with_bias in proptest::bool::ANY,
+                                 alpha in prop::sample::select(vec![0.5f64, 1.0])) {
+        let spec = ConvSpec::reflect(1);
+        let (x, wt, bias) = case(seed, b, cin, cout, h, w, 3, DType::F32);
+        let (xv, wv, bv) = (Var::from_tensor(&x).unwrap(), Var::from_tensor(&wt).unwrap(), Var::from_tensor(&bias).unwrap());
+        let bias_arg = with_bias.then(|| bv.as_tensor());
+        let yf = conv2d_elu(xv.as_tensor(), wv.as_tensor(), bias_arg, spec, alpha).unwrap();
+        let yc = conv2d_elu_composed(xv.as_tensor(), wv.as_tensor(), bias_arg, spec, alpha).unwrap();
+        assert_close(&yf, &yc, 1e-4, "output").map_err(TestCaseError::fail)?;
+        let up = SeededRng::new(seed + 1).uniform(yf.dims(), -1.0, 1.0, DType::F32, &DEV).unwrap();
+        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let mut vars = vec![("x", &xv), ("weight", &wv)];
+        if with_bias {
+            vars.push(("bias", &bv));
+        }
+        for (name, v) in vars {
+            assert_close(gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap(), 1e-4, name).map_err(TestCaseError::fail)?;
+        }
+    }
+}
+
+#[test]
+fn fused_elu_gradients_match_finite_differences() {
+    let (x, wt, bias) = case(9, 2, 3, 4, 6, 7, 3, DType::F64);
+    let up = SeededRng::new(10).uniform((2, 4, 6, 7), -1.0, 1.0, DType::F64, &DEV).unwrap();
+    let e = |e: allday_ops::OpsError| candle_core::Error::Msg(e.to_string());
+    let (w1, b1, u1) = (wt.clone(), bias.clone(), up.clone());
+    let loss =
+        move |x: &Tensor| conv2d_elu(x, &w1, Some(&b1), ConvSpec::reflect(1), 1.0).map_err(e)?.mul(&u1)?.sum_all();
+    check_gradient(&x, loss, 1e-6, 1e-5, "x").unwrap();
+    let (x2, b2, u2) = (x.clone(), bias.clone(), up.clone());
+    let loss =
+        move |w: &Tensor| conv2d_elu(&x2, w, Some(&b2), ConvSpec::reflect(1), 1.0).map_err(e)?.mul(&u2)?.sum_all();
+    check_gradient(&wt, loss, 1e-6, 1e-5, "weight").unwrap();
 }
 
 #[test]
