@@ -1,16 +1,17 @@
 //! The CPU kernels of the fused convolution: tiled im2col + GEMM for the forward pass,
-//! GEMM + col2im for the input gradient, and one GEMM-accumulation over the batch for the
+//! GEMM + col2im for the input gradient, and GEMM accumulation over the batch for the
 //! weight (and bias) gradient.
 //!
-//! Work is cut into tiles — bands of whole output rows of one batch item — small enough
-//! that a tile's patch matrix stays in the core's L2 cache. The patch matrix is never
-//! built at full size (it was up to 140 MB per decoder layer), nothing but the input is
-//! kept for the backward pass, and each tile's GEMM runs single-threaded while rayon runs
-//! tiles in parallel; when there are too few tiles for the threads, tiles run in turn and
-//! the GEMM itself is split. Operand layouts are the ones measured fastest here with
-//! `gemm` 0.19 + AVX-512 on single-threaded tiles: patches `[C k k, pixels]` for the
-//! forward and input gradient, patches transposed to `[pixels, C k k]` for the weight
-//! gradient (`docs/benchmarks.md`).
+//! Work is cut into tiles — bands of whole output rows of one batch item, or several whole
+//! items when one item's output is too small for an efficient GEMM — small enough that a
+//! tile's patch matrix stays in the core's L2 cache. The patch matrix is never built at
+//! full size (it was up to 140 MB per decoder layer) and nothing but the input is kept for
+//! the backward pass. With many tiles, each tile's GEMM runs single-threaded while rayon
+//! runs tiles in parallel; with few, tiles run in turn and each is split across the
+//! threads by channel or row blocks (`gemm`'s own threading measured slower). Operand
+//! layouts are the ones measured fastest here with `gemm` 0.19 + AVX-512 on
+//! single-threaded tiles: patches `[C k k, pixels]` for the forward and input gradient,
+//! `dWᵀ = patches · dyᵀ` for the weight gradient (`docs/benchmarks.md`).
 
 use crate::conv::{ConvPadding, ConvSpec};
 use crate::cpu::{SharedMut, simd_dispatch, threads, zeroed};
