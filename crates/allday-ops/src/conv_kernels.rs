@@ -312,6 +312,15 @@ fn blocks(n: usize, unit: usize) -> Vec<std::ops::Range<usize>> {
     (0..n).step_by(per.max(1)).map(|a| a..(a + per).min(n)).collect()
 }
 
+/// ELU(alpha) in place.
+fn apply_elu<T: Real>(v: &mut [T], alpha: T) {
+    for x in v.iter_mut() {
+        if *x <= T::zero() {
+            *x = alpha * x.exp_m1();
+        }
+    }
+}
+
 /// Copies the `[Cout, pixels]` output rows `co0..` of a tile into `out` `[B, Cout, P]`.
 fn write_tile<T: Real>(
     y: &[T],
@@ -354,8 +363,34 @@ pub(crate) fn forward<T: Real>(
     let shared = SharedMut::new(&mut out);
     let w = Mat::rows(weight, s.cout, kf, kf);
     // Output channels `co` of a tile whose patches are gathered, into `y` `[co.len(), pt]`.
+    // Output channels `co` of a tile whose patches are gathered. A one-item tile's product
+    // is written straight into the output rows (row stride P); a several-item tile's goes
+    // through `y` `[co.len(), pt]` and is copied out item by item.
     let multiply = |y: &mut Vec<T>, patches: &[T], t: &Tile, co: std::ops::Range<usize>| -> Result<()> {
         let pt = t.pixels(g.wo);
+        if t.i1 - t.i0 == 1 {
+            let start = (t.i0 * s.cout + co.start) * p + t.r0 * g.wo;
+            // SAFETY: tiles cover disjoint (item, output row) ranges and, within a tile,
+            // callers write disjoint channel blocks; here one row segment is alive at a
+            // time, and none while the product runs.
+            #[allow(unsafe_code)]
+            let row = |n: usize| unsafe { shared.segment(start + n * p, pt) };
+            if let Some(bias) = bias {
+                for n in 0..co.len() {
+                    row(n)?.fill(bias[co.start + n]);
+                }
+            }
+            // SAFETY: as above.
+            #[allow(unsafe_code)]
+            let dst = unsafe { MatMut::shared(&shared, start, co.len(), pt, p, 1)? };
+            gemm(dst, w.row_block(co.start, co.len()), Mat::rows(patches, kf, pt, pt), bias.is_some())?;
+            if let Some(alpha) = elu {
+                for n in 0..co.len() {
+                    apply_elu(row(n)?, alpha);
+                }
+            }
+            return Ok(());
+        }
         y.resize(co.len() * pt, T::zero());
         if let Some(bias) = bias {
             for (row, &bv) in y.chunks_mut(pt).zip(&bias[co.clone()]) {
@@ -365,11 +400,7 @@ pub(crate) fn forward<T: Real>(
         let dst = MatMut::rows(y, co.len(), pt, pt)?;
         gemm(dst, w.row_block(co.start, co.len()), Mat::rows(patches, kf, pt, pt), bias.is_some())?;
         if let Some(alpha) = elu {
-            for v in y.iter_mut() {
-                if *v <= T::zero() {
-                    *v = alpha * v.exp_m1();
-                }
-            }
+            apply_elu(y, alpha);
         }
         write_tile(y, co.start, s, &g, t, &shared)
     };
