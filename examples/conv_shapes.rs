@@ -23,7 +23,9 @@ fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
 }
 
 /// (label, batch, cin, h, w, cout, k, stride, padding, input needs a gradient)
-pub const SHAPES: &[(&str, usize, usize, usize, usize, usize, usize, usize, usize, bool)] = &[
+type ConvCase = (&'static str, usize, usize, usize, usize, usize, usize, usize, usize, bool);
+
+const SHAPES: &[ConvCase] = &[
     ("bench3x3", 4, 64, 48, 160, 64, 3, 1, 1, true),
     ("stem7x7", 4, 3, 96, 320, 64, 7, 2, 3, false),
     ("l1_3x3", 4, 64, 24, 80, 64, 3, 1, 1, true),

@@ -419,7 +419,7 @@ pub(crate) fn forward<T: Real>(
             let pt = t.pixels(g.wo);
             patches.resize(kf * pt, T::zero());
             let rows = blocks(kf, 1);
-            let per = rows[0].len() * pt;
+            let per = rows.first().map_or(1, |r| r.len()) * pt;
             patches.par_chunks_mut(per).zip(&rows).for_each(|(d, r)| gather_rows(x, s, &g, *t, r.start, d));
             blocks(s.cout, 1).into_par_iter().try_for_each_init(Vec::new, |y, co| multiply(y, &patches, t, co))?;
         }

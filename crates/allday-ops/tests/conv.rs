@@ -146,4 +146,20 @@ fn bad_arguments_are_named() {
     assert!(e.contains("`spec`"), "{e}");
     let e = conv2d(&x, &w, None, ConvSpec::reflect(8)).unwrap_err().to_string();
     assert!(e.contains("`spec`"), "{e}");
+    let e = conv2d_elu(&x, &w, None, ConvSpec::zeros(1, 1), f64::NAN).unwrap_err().to_string();
+    assert!(e.contains("`alpha`"), "{e}");
+}
+
+#[test]
+fn empty_inputs_are_named_errors() {
+    // Zero input channels or zero batch items: refused with the argument named, by both
+    // the plain and the ELU-fused convolution (never a panic in the tiling).
+    let w = Tensor::zeros((4, 0, 3, 3), DType::F32, &DEV).unwrap();
+    let x = Tensor::zeros((2, 0, 5, 6), DType::F32, &DEV).unwrap();
+    let e = conv2d(&x, &w, None, ConvSpec::zeros(1, 1)).unwrap_err().to_string();
+    assert!(e.contains("`x`") && e.contains("empty"), "{e}");
+    let w = Tensor::ones((4, 3, 3, 3), DType::F32, &DEV).unwrap();
+    let x = Tensor::zeros((0, 3, 5, 6), DType::F32, &DEV).unwrap();
+    let e = conv2d_elu(&x, &w, None, ConvSpec::reflect(1), 1.0).unwrap_err().to_string();
+    assert!(e.contains("`x`") && e.contains("empty"), "{e}");
 }
