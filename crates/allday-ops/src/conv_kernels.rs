@@ -75,9 +75,11 @@ struct Geometry {
     rows: Vec<Option<usize>>,
     /// For kernel column j and output column ow: the source column, at `j * wo + ow`.
     cols: Vec<Option<usize>>,
-    /// Per kernel column j (stride 1 only): the run of output columns whose sources are
-    /// consecutive in-bounds columns, `(first output column, length, first source)`.
+    /// Per kernel column j: the run of output columns whose sources are in-bounds columns
+    /// `stride` apart, `(first output column, length, first source)`.
     runs: Vec<Option<(usize, usize, usize)>>,
+    /// Step between the sources of neighbouring output columns.
+    stride: usize,
 }
 
 impl Geometry {
@@ -101,8 +103,8 @@ impl Geometry {
             v
         };
         let cols = map(s.w, wo);
-        let runs = (0..k).map(|j| if stride == 1 { contiguous_run(&cols[j * wo..][..wo]) } else { None }).collect();
-        Geometry { h: s.h, w: s.w, ho, wo, rows: map(s.h, ho), cols, runs }
+        let runs = (0..k).map(|j| interior_run(j, stride, s.spec.padding, s.w, wo)).collect();
+        Geometry { h: s.h, w: s.w, ho, wo, rows: map(s.h, ho), cols, runs, stride }
     }
 
     /// The first and last input rows that output rows `r0..r1` read (None: only zeros).
@@ -112,11 +114,17 @@ impl Geometry {
     }
 }
 
-fn contiguous_run(cols: &[Option<usize>]) -> Option<(usize, usize, usize)> {
-    let f = cols.iter().position(Option::is_some)?;
-    let c0 = cols[f]?;
-    let len = cols[f..].iter().enumerate().take_while(|(t, c)| **c == Some(c0 + t)).count();
-    Some((f, len, c0))
+/// For kernel column `j`: the output columns whose source `ow * stride + j - padding` is
+/// inside the row, `(first output column, length, first source)` — the interior, where the
+/// gather is a (strided) copy instead of a per-column lookup of a padded position. Derived
+/// from the geometry, not from the lookup table, because reflection makes the padded
+/// columns' sources in-bounds too (a run found by scanning the table stopped after one
+/// column for every reflection-padded convolution's first kernel column).
+fn interior_run(j: usize, stride: usize, padding: usize, w: usize, wo: usize) -> Option<(usize, usize, usize)> {
+    let first = padding.saturating_sub(j).div_ceil(stride);
+    // The last output column whose source is below w: ow * stride + j - padding <= w - 1.
+    let last = ((w - 1 + padding).checked_sub(j)? / stride).min(wo.checked_sub(1)?);
+    (first <= last).then(|| (first, last + 1 - first, first * stride + j - padding))
 }
 
 /// One tile: output rows `r0..r1` of batch items `i0..i1` — a band of one item, or whole
@@ -241,7 +249,13 @@ fn gather_rows_impl<T: Real>(x: &[T], s: &ConvShape, g: &Geometry, t: Tile, firs
                 match g.runs[j] {
                     Some((f, len, c0)) => {
                         read(src, &mut d[..f], &cols[..f]);
-                        d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
+                        if g.stride == 1 {
+                            d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
+                        } else {
+                            for (dv, sv) in d[f..f + len].iter_mut().zip(src[c0..].iter().step_by(g.stride)) {
+                                *dv = *sv;
+                            }
+                        }
                         read(src, &mut d[f + len..], &cols[f + len..]);
                     }
                     None => read(src, d, cols),
@@ -275,7 +289,7 @@ fn scatter_channel_impl<T: Real>(
                 let sv = &src[(oh - t.r0) * wo..][..wo];
                 match g.runs[j] {
                     Some((f, len, c0)) => {
-                        for (dv, gv) in drow[c0..c0 + len].iter_mut().zip(&sv[f..f + len]) {
+                        for (dv, gv) in drow[c0..].iter_mut().step_by(g.stride).zip(&sv[f..f + len]) {
                             *dv += *gv;
                         }
                         for (gv, cv) in sv[..f].iter().zip(&cols[..f]).chain(sv[f + len..].iter().zip(&cols[f + len..]))
