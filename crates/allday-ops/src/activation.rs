@@ -35,6 +35,16 @@ pub fn elu(x: &Tensor, alpha: f64) -> Result<Tensor> {
     Ok(x.contiguous()?.apply_op1(Elu { alpha })?)
 }
 
+/// `v = elu(v)` in place: `v` for `v > 0`, `alpha (exp(v) - 1)` otherwise (shared by the
+/// ELU op and the convolution's fused epilogue).
+pub(crate) fn elu_in_place<T: crate::real::Real>(v: &mut [T], alpha: T) {
+    for x in v.iter_mut() {
+        if *x <= T::zero() {
+            *x = alpha * x.exp_m1();
+        }
+    }
+}
+
 /// ELU's `alpha` must be finite and non-negative.
 pub(crate) fn check_alpha(alpha: f64) -> Result<()> {
     if !(alpha.is_finite() && alpha >= 0.0) {
@@ -73,12 +83,8 @@ impl CustomOp1 for Elu {
         with_real!(storage, self.name(), |T| {
             let x = slice::<T>(storage, layout, self.name())?;
             let alpha = T::from_f64(self.alpha);
-            let mut y = vec![T::zero(); x.len()];
-            y.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(yc, xc)| {
-                for (o, &v) in yc.iter_mut().zip(xc) {
-                    *o = if v > T::zero() { v } else { alpha * v.exp_m1() };
-                }
-            });
+            let mut y = x.to_vec();
+            y.par_chunks_mut(CHUNK).for_each(|yc| elu_in_place(yc, alpha));
             Ok((T::to_cpu_storage_owned(y), layout.shape().clone()))
         })
     }

@@ -344,7 +344,7 @@ impl CustomOp2 for ConvInputGrad {
 }
 
 /// Length of [`ConvWeightGrad`]'s output.
-fn g_len(s: &ConvShape, bias: bool) -> usize {
+fn weight_grad_len(s: &ConvShape, bias: bool) -> usize {
     s.cout * s.kf() + if bias { s.cout } else { 0 }
 }
 
@@ -368,7 +368,7 @@ impl CustomOp2 for ConvWeightGrad {
             let x = slice::<T>(s_x, l_x, self.name())?;
             let dy = slice::<T>(s_g, l_g, self.name())?;
             let g = conv_kernels::weight_grad(x, dy, &s, self.bias)?;
-            Ok((T::to_cpu_storage_owned(g), Shape::from(g_len(&s, self.bias))))
+            Ok((T::to_cpu_storage_owned(g), Shape::from(weight_grad_len(&s, self.bias))))
         })
     }
 }

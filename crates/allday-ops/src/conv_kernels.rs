@@ -13,6 +13,7 @@
 //! single-threaded tiles: patches `[C k k, pixels]` for the forward and input gradient,
 //! `dWᵀ = patches · dyᵀ` for the weight gradient (`docs/benchmarks.md`).
 
+use crate::activation::elu_in_place;
 use crate::conv::{ConvPadding, ConvSpec};
 use crate::cpu::{SharedMut, simd_dispatch, threads, zeroed};
 use crate::matmul::{Mat, MatMut, gemm};
@@ -326,15 +327,6 @@ fn blocks(n: usize, unit: usize) -> Vec<std::ops::Range<usize>> {
     (0..n).step_by(per.max(1)).map(|a| a..(a + per).min(n)).collect()
 }
 
-/// ELU(alpha) in place.
-fn apply_elu<T: Real>(v: &mut [T], alpha: T) {
-    for x in v.iter_mut() {
-        if *x <= T::zero() {
-            *x = alpha * x.exp_m1();
-        }
-    }
-}
-
 /// Copies the `[Cout, pixels]` output rows `co0..` of a tile into `out` `[B, Cout, P]`.
 fn write_tile<T: Real>(
     y: &[T],
@@ -400,7 +392,7 @@ pub(crate) fn forward<T: Real>(
             gemm(dst, w.row_block(co.start, co.len()), Mat::rows(patches, kf, pt, pt), bias.is_some())?;
             if let Some(alpha) = elu {
                 for n in 0..co.len() {
-                    apply_elu(row(n)?, alpha);
+                    elu_in_place(row(n)?, alpha);
                 }
             }
             return Ok(());
@@ -414,7 +406,7 @@ pub(crate) fn forward<T: Real>(
         let dst = MatMut::rows(y, co.len(), pt, pt)?;
         gemm(dst, w.row_block(co.start, co.len()), Mat::rows(patches, kf, pt, pt), bias.is_some())?;
         if let Some(alpha) = elu {
-            apply_elu(y, alpha);
+            elu_in_place(y, alpha);
         }
         write_tile(y, co.start, s, &g, t, &shared)
     };
