@@ -290,8 +290,15 @@ fn scatter_channel_impl<T: Real>(
                 let sv = &src[(oh - t.r0) * wo..][..wo];
                 match g.runs[j] {
                     Some((f, len, c0)) => {
-                        for (dv, gv) in drow[c0..].iter_mut().step_by(g.stride).zip(&sv[f..f + len]) {
-                            *dv += *gv;
+                        // Stride 1 as a plain slice zip: `step_by` keeps this loop scalar.
+                        if g.stride == 1 {
+                            for (dv, gv) in drow[c0..c0 + len].iter_mut().zip(&sv[f..f + len]) {
+                                *dv += *gv;
+                            }
+                        } else {
+                            for (dv, gv) in drow[c0..].iter_mut().step_by(g.stride).zip(&sv[f..f + len]) {
+                                *dv += *gv;
+                            }
                         }
                         for (gv, cv) in sv[..f].iter().zip(&cols[..f]).chain(sv[f + len..].iter().zip(&cols[f + len..]))
                         {
