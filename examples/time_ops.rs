@@ -1,7 +1,7 @@
-//! Quick timing of the fused sampler and SSIM (median of N runs), for profiling.
+//! Quick timing of the fused sampler, SSIM and photometric error (median of N runs), for profiling.
 use allday::geometry::{Padding, bilinear_sample};
 use allday::ops::SeededRng;
-use allday::photometric::ssim_loss;
+use allday::photometric::{photometric_error, photometric_error_composed, ssim_loss};
 use candle_core::{DType, Device, Var};
 use std::time::Instant;
 
@@ -89,6 +89,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 20
             )
         );
+    }
+    if what.is_empty() || what == "photometric" {
+        // The training step's shape: B=4 at 320x192.
+        let mut rng = SeededRng::new(1);
+        let pred = Var::from_tensor(&rng.uniform((4, 3, 192, 320), 0.0, 1.0, DType::F32, &Device::Cpu)?)?;
+        let target = rng.uniform((4, 3, 192, 320), 0.0, 1.0, DType::F32, &Device::Cpu)?;
+        for composed in [false, true] {
+            let f = if composed { photometric_error_composed } else { photometric_error };
+            let fwd = median_ms(|| drop(f(pred.as_tensor(), &target, 0.85).unwrap()), 20);
+            let fwdbwd = median_ms(
+                || drop(f(pred.as_tensor(), &target, 0.85).unwrap().mean_all().unwrap().backward().unwrap()),
+                20,
+            );
+            println!("photometric composed={composed} fwd {fwd:.3} ms fwdbwd {fwdbwd:.3} ms");
+        }
     }
     Ok(())
 }

@@ -78,6 +78,17 @@ pub fn training_loss(
         .iter()
         .map(|s| motion.forward(batch.target_input, s, train))
         .collect::<std::result::Result<Vec<_>, _>>()?;
+    // The unwarped sources' errors (auto-masking) are the same at every scale: computed
+    // once, where Monodepth2 recomputes them per scale. Their noise is drawn per scale.
+    let identity = if config.repairs.auto_masking {
+        batch
+            .source_loss
+            .iter()
+            .map(|src| photometric_error(src, batch.target_loss, config.loss.ssim_weight))
+            .collect::<std::result::Result<Vec<_>, _>>()?
+    } else {
+        Vec::new()
+    };
     let (mut photometric, mut smoothness) = (Vec::new(), Vec::new());
     let scales = config.model.scales.min(disps.len());
     for (s, disp) in disps.iter().take(scales).enumerate() {
@@ -100,15 +111,6 @@ pub fn training_loss(
             let error = photometric_error(&warped, batch.target_loss, config.loss.ssim_weight)?;
             reprojection.push(if baseline { error } else { invalid_to_infinity(&error, &rec.mask)? });
         }
-        let identity = if config.repairs.auto_masking {
-            batch
-                .source_loss
-                .iter()
-                .map(|src| photometric_error(src, batch.target_loss, config.loss.ssim_weight))
-                .collect::<std::result::Result<Vec<_>, _>>()?
-        } else {
-            Vec::new()
-        };
         let min = min_reprojection(&reprojection, &identity, rng)?;
         photometric.push(mean_of_finite(&min.loss)?);
         let (dh, dw) = (disp.dim(2)?, disp.dim(3)?);

@@ -10,6 +10,7 @@ mod error;
 mod filter;
 mod matmul;
 mod pad;
+pub mod photometric;
 mod plane;
 mod pool;
 mod real;

@@ -8,6 +8,7 @@ use crate::error::{OpsError, Result};
 use candle_core::{DType, Device, Shape, Tensor};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 /// A seeded random source. Two sources built from the same seed draw the same values.
 #[derive(Clone, Debug)]
@@ -150,18 +151,30 @@ impl SeededRng {
         let shape = shape.into();
         let n = shape.elem_count();
         // Both values of each Box-Muller pair (sin and cos): half the uniforms, logs and
-        // square roots of one draw per value, which matters for the per-pixel tie-breaking
-        // noise of every training step.
-        let mut v: Vec<f64> = Vec::with_capacity(n + 1);
-        while v.len() < n {
-            let u1 = 1.0 - self.next_f64();
-            let u2 = self.next_f64();
+        // square roots of one draw per value. The uniforms are drawn in order; the
+        // transform, which is most of the cost of the per-pixel tie-breaking noise of every
+        // training step, runs in parallel and writes the element type directly.
+        let uniforms: Vec<[f64; 2]> = (0..n.div_ceil(2)).map(|_| [1.0 - self.next_f64(), self.next_f64()]).collect();
+        let pair = move |[u1, u2]: [f64; 2]| {
             let r = (-2.0 * u1.ln()).sqrt();
             let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-            v.push(mean + std * r * c);
-            v.push(mean + std * r * s);
+            [mean + std * r * c, mean + std * r * s]
+        };
+        fn transform<T: Copy + Default + Send>(
+            u: &[[f64; 2]],
+            n: usize,
+            f: impl Fn([f64; 2]) -> [T; 2] + Sync,
+        ) -> Vec<T> {
+            let mut v = vec![T::default(); 2 * u.len()];
+            v.par_chunks_mut(2).zip(u.par_iter()).with_min_len(4096).for_each(|(o, &p)| o.copy_from_slice(&f(p)));
+            v.truncate(n);
+            v
         }
-        v.truncate(n);
+        if dtype == DType::F32 {
+            let v = transform(&uniforms, n, |p| pair(p).map(|x| x as f32));
+            return Ok(Tensor::from_vec(v, shape, device)?);
+        }
+        let v = transform(&uniforms, n, pair);
         Ok(Tensor::from_vec(v, shape, device)?.to_dtype(dtype)?)
     }
 }

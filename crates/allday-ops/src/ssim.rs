@@ -12,7 +12,7 @@
 //! the derivative of SSIM w.r.t. each moment, spreads it back over the 3x3 windows
 //! (the adjoint of the mean) and folds the padding back (the adjoint of the reflection).
 
-use crate::cpu::{View4, slice, threads, with_real, zeroed};
+use crate::cpu::{View4, simd_dispatch, slice, threads, with_real, zeroed};
 use crate::real::{Real, clamp};
 use candle_core::WithDType;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
@@ -67,24 +67,33 @@ impl<T: Real> Scratch<T> {
     }
 
     /// Fills `out` with the horizontal window sums of padded row `pr`.
+    #[inline(always)]
     fn row_sums(&mut self, x: &[T], y: &[T], pr: usize, h: usize, w: usize, out: &mut RowSums<T>) {
         let r = refl(pr, h);
-        let (xr, yr) = (&x[r * w..][..w], &y[r * w..][..w]);
-        let [px, py, pxx, pyy, pxy] = &mut self.p;
-        for pc in 0..w + 2 {
-            let c = refl(pc, w);
-            let (a, b) = (xr[c], yr[c]);
-            px[pc] = a;
-            py[pc] = b;
-            pxx[pc] = a * a;
-            pyy[pc] = b * b;
-            pxy[pc] = a * b;
-        }
-        for (k, dst) in out.s.iter_mut().enumerate() {
-            let src = &self.p[k];
-            for (j, d) in dst.iter_mut().enumerate() {
-                *d = src[j] + src[j + 1] + src[j + 2];
-            }
+        row_sums(&x[r * w..][..w], &y[r * w..][..w], &mut self.p, &mut out.s);
+    }
+}
+
+/// The padded rows of `xr`, `yr` and their products into `p`, then their horizontal
+/// 3-sums into `sums`.
+#[inline(always)]
+fn row_sums<T: Real>(xr: &[T], yr: &[T], p: &mut [Vec<T>; 5], sums: &mut [Vec<T>; 5]) {
+    let w = xr.len();
+    let [px, py, pxx, pyy, pxy] = p;
+    // The interior is a straight copy; the two padded columns reflect.
+    px[1..=w].copy_from_slice(xr);
+    py[1..=w].copy_from_slice(yr);
+    (px[0], py[0], px[w + 1], py[w + 1]) = (xr[1], yr[1], xr[w - 2], yr[w - 2]);
+    for (((xx, yy), xy), (&a, &b)) in
+        pxx.iter_mut().zip(pyy.iter_mut()).zip(pxy.iter_mut()).zip(px.iter().zip(py.iter()))
+    {
+        *xx = a * a;
+        *yy = b * b;
+        *xy = a * b;
+    }
+    for (src, dst) in p.iter().zip(sums.iter_mut()) {
+        for ((d, a), (b, c)) in dst.iter_mut().zip(&src[..w]).zip(src[1..].iter().zip(&src[2..])) {
+            *d = *a + *b + *c;
         }
     }
 }
@@ -119,38 +128,78 @@ fn loss_of<T: Real>(s: T) -> T {
     clamp((T::one() - s) * half, T::zero(), T::one())
 }
 
-/// Forward of output rows `r0..r0 + out.len() / w` of one plane pair.
-fn forward_band<T: Real>(x: &[T], y: &[T], h: usize, w: usize, r0: usize, out: &mut [T]) {
-    let rows = out.len() / w;
+/// The SSIM loss of one output row from the row sums of its window.
+#[inline(always)]
+fn loss_row<T: Real>(win: [&RowSums<T>; 3], out: &mut [T]) {
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = loss_of(ssim_at(window_moments(win, j)).0);
+    }
+}
+
+/// Forward of output rows `r0..r0 + rows` of one plane pair: hands each output row's loss
+/// to `emit(row within the band, losses)` (written out by the SSIM op, blended with the
+/// L1 term and summed over channels by the photometric error).
+#[inline(always)]
+fn forward_band_impl<T: Real>(
+    x: &[T],
+    y: &[T],
+    h: usize,
+    w: usize,
+    band: (usize, usize),
+    emit: &mut dyn FnMut(usize, &[T]),
+) {
+    let (r0, rows) = band;
     let mut scratch = Scratch::new(w);
     let mut ring = [RowSums::new(w), RowSums::new(w), RowSums::new(w)];
+    let mut loss = vec![T::zero(); w];
     for pr in r0..r0 + rows + 2 {
         scratch.row_sums(x, y, pr, h, w, &mut ring[pr % 3]);
         if pr < r0 + 2 {
             continue;
         }
         let i = pr - 2;
-        let win = [&ring[i % 3], &ring[(i + 1) % 3], &ring[(i + 2) % 3]];
-        for (j, o) in out[(i - r0) * w..][..w].iter_mut().enumerate() {
-            *o = loss_of(ssim_at(window_moments(win, j)).0);
-        }
+        loss_row([&ring[i % 3], &ring[(i + 1) % 3], &ring[(i + 2) % 3]], &mut loss);
+        emit(i - r0, &loss);
+    }
+}
+
+simd_dispatch!(
+    pub(crate) fn forward_band<T>(x: &[T], y: &[T], h: usize, w: usize, band: (usize, usize), emit: &mut dyn FnMut(usize, &[T]))
+        => forward_band_impl
+);
+
+/// The gradients of one output row's loss w.r.t. the five window means of each pixel,
+/// scaled by the upstream gradient `g_row` and the window's 1/9, into `gm`.
+#[inline(always)]
+fn moment_grads<T: Real>(win: [&RowSums<T>; 3], g_row: &[T], gm: &mut [Vec<T>; 5]) {
+    let (half, ninth) = (T::from_f64(0.5), T::from_f64(1.0 / 9.0));
+    let [g0, g1, g2, g3, g4] = gm;
+    for (j, &g) in g_row.iter().enumerate() {
+        let (s, d) = ssim_at(window_moments(win, j));
+        let l = (T::one() - s) * half;
+        // clamp's gradient passes on the closed interval, as PyTorch's.
+        let k = if l >= T::zero() && l <= T::one() { -half * g * ninth } else { T::zero() };
+        (g0[j], g1[j], g2[j], g3[j], g4[j]) = (d[0] * k, d[1] * k, d[2] * k, d[3] * k, d[4] * k);
     }
 }
 
 /// Backward for the padded rows `p0..p1` of one plane pair: accumulates their gradient,
 /// folded through the reflection, into `gx`, `gy`, which hold source rows `s0..`.
+/// `g_row(i, row)` fills `row` with the upstream gradient of the loss's output row `i`.
 #[allow(clippy::too_many_arguments)]
-fn backward_band<T: Real>(
+#[inline(always)]
+fn backward_band_impl<T: Real>(
     x: &[T],
     y: &[T],
-    (g, b, c): (&View4<'_, T>, usize, usize),
+    g_row_of: &dyn Fn(usize, &mut [T]),
     h: usize,
     w: usize,
-    (p0, p1, s0): (usize, usize, usize),
+    rows: (usize, usize, usize),
     gx: &mut [T],
     gy: &mut [T],
 ) {
-    let (half, ninth, two) = (T::from_f64(0.5), T::from_f64(1.0 / 9.0), T::from_f64(2.0));
+    let (p0, p1, s0) = rows;
+    let two = T::from_f64(2.0);
     let mut scratch = Scratch::new(w);
     let mut sums = [RowSums::new(w), RowSums::new(w), RowSums::new(w)];
     let mut sums_upto = None::<usize>; // last padded row whose sums are in `sums`
@@ -173,16 +222,8 @@ fn backward_band<T: Real>(
                 sums_upto = Some(pr);
             }
             let win = [&sums[i % 3], &sums[(i + 1) % 3], &sums[(i + 2) % 3]];
-            g.row_into(b, c, i, &mut g_row);
-            for j in 0..w {
-                let (s, d) = ssim_at(window_moments(win, j));
-                let l = (T::one() - s) * half;
-                // clamp's gradient passes on the closed interval, as PyTorch's.
-                let k = if l >= T::zero() && l <= T::one() { -half * g_row[j] * ninth } else { T::zero() };
-                for q in 0..5 {
-                    gm[q][j] = d[q] * k;
-                }
-            }
+            g_row_of(i, &mut g_row);
+            moment_grads(win, &g_row, &mut gm);
             // Horizontal adjoint of the window: padded column pj collects columns
             // pj - 2 ..= pj of the output row.
             let hr = &mut hrows[i % 3];
@@ -221,8 +262,22 @@ fn backward_band<T: Real>(
     }
 }
 
+simd_dispatch!(
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn backward_band<T>(
+        x: &[T],
+        y: &[T],
+        g_row_of: &dyn Fn(usize, &mut [T]),
+        h: usize,
+        w: usize,
+        rows: (usize, usize, usize),
+        gx: &mut [T],
+        gy: &mut [T],
+    ) => backward_band_impl
+);
+
 /// Splits `rows` into about `parts` bands; each is `(start, end)`.
-fn bands(rows: usize, parts: usize) -> Vec<(usize, usize)> {
+pub(crate) fn bands(rows: usize, parts: usize) -> Vec<(usize, usize)> {
     let parts = parts.clamp(1, rows.max(1));
     let step = rows.div_ceil(parts);
     (0..rows).step_by(step.max(1)).map(|a| (a, (a + step).min(rows))).collect()
@@ -231,7 +286,7 @@ fn bands(rows: usize, parts: usize) -> Vec<(usize, usize)> {
 /// Bands of padded rows for the backward, as `(p0, p1, s0, s1)`: padded rows `p0..p1`
 /// fold into source rows `s0..s1`, disjoint across bands (padded rows 0..=2 share the
 /// first band, h-1..=h+1 the last, because reflection folds them onto the same rows).
-fn backward_bands(h: usize, parts: usize) -> Vec<(usize, usize, usize, usize)> {
+pub(crate) fn backward_bands(h: usize, parts: usize) -> Vec<(usize, usize, usize, usize)> {
     let hp = h + 2;
     let mut cuts: Vec<usize> = bands(hp, parts).iter().map(|b| b.0).filter(|c| (3..h).contains(c)).collect();
     cuts.dedup();
@@ -250,11 +305,11 @@ fn backward_bands(h: usize, parts: usize) -> Vec<(usize, usize, usize, usize)> {
 }
 
 /// Bands per plane so that all threads are busy when there are few planes.
-fn parts_per_plane(planes: usize, rows: usize) -> usize {
+pub(crate) fn parts_per_plane(planes: usize, rows: usize) -> usize {
     (4 * threads()).div_ceil(planes).clamp(1, (rows / 8).max(1))
 }
 
-fn plane_dims(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)> {
+pub(crate) fn plane_dims(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)> {
     match l.dims() {
         &[b, c, h, w] if h >= 2 && w >= 2 => Ok((b * c, h, w)),
         d => bail!("{op}: expected [B,C,H,W] with H, W >= 2, got {d:?}"),
@@ -283,7 +338,11 @@ impl CustomOp2 for SsimForward {
             let mut out = zeroed::<T>(x.len());
             let band = bands(h, parts_per_plane(x.len() / (h * w), h))[0].1;
             out.par_chunks_mut(h * w).zip(x.par_chunks(h * w).zip(y.par_chunks(h * w))).for_each(|(o, (xp, yp))| {
-                o.par_chunks_mut(band * w).enumerate().for_each(|(k, ob)| forward_band(xp, yp, h, w, k * band, ob));
+                o.par_chunks_mut(band * w).enumerate().for_each(|(k, ob)| {
+                    forward_band(xp, yp, h, w, (k * band, ob.len() / w), &mut |i, l| {
+                        ob[i * w..][..w].copy_from_slice(l)
+                    })
+                });
             });
             Ok((T::to_cpu_storage_owned(out), l1.shape().clone()))
         })
@@ -343,9 +402,9 @@ impl CustomOp3 for SsimBackward {
                     tasks.push((p0, p1, s0, bx, by));
                     (rest_x, rest_y) = (tx, ty);
                 }
-                tasks
-                    .into_par_iter()
-                    .for_each(|(p0, p1, s0, bx, by)| backward_band(xp, yp, (&g, bi, ci), h, w, (p0, p1, s0), bx, by));
+                tasks.into_par_iter().for_each(|(p0, p1, s0, bx, by)| {
+                    backward_band(xp, yp, &|i, row| g.row_into(bi, ci, i, row), h, w, (p0, p1, s0), bx, by)
+                });
             });
             let mut dims = vec![2];
             dims.extend_from_slice(l1.dims());

@@ -146,6 +146,34 @@ fn seeded_rng_repeats_and_restores() {
     assert!(assert_close(&ta, &other, 1e-3, "different seed").is_err());
 }
 
+/// The parallel tensor draw is the sequential Box-Muller of the uniform stream (cos then
+/// sin of each pair), in f64 and, rounded, in f32, for odd lengths too; the stream goes on
+/// after the pairs it used.
+#[test]
+fn seeded_normal_is_box_muller_of_the_uniform_stream() {
+    for n in [1usize, 7, 10_001] {
+        let mut reference = SeededRng::new(9);
+        let mut want = Vec::new();
+        while want.len() < n {
+            let (u1, u2) = (1.0 - reference.next_f64(), reference.next_f64());
+            let r = (-2.0 * u1.ln()).sqrt();
+            let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+            want.extend([0.25 + 3.0 * r * c, 0.25 + 3.0 * r * s]);
+        }
+        want.truncate(n);
+        for dtype in [DType::F64, DType::F32] {
+            let mut rng = SeededRng::new(9);
+            let got = rng.normal((n,), 0.25, 3.0, dtype, &Device::Cpu).unwrap();
+            let got = got.to_dtype(DType::F64).unwrap().to_vec1::<f64>().unwrap();
+            for (g, w) in got.iter().zip(&want) {
+                let w = if dtype == DType::F32 { *w as f32 as f64 } else { *w };
+                assert_eq!(*g, w, "n {n} {dtype:?}");
+            }
+            assert_eq!(rng.next_f64(), SeededRng::from_state(reference.state()).next_f64(), "stream position");
+        }
+    }
+}
+
 #[test]
 fn seeded_normal_has_the_requested_moments() {
     let v = SeededRng::new(1).normal((200_000,), 0.5, 2.0, DType::F64, &Device::Cpu).unwrap();

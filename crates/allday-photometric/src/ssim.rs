@@ -69,11 +69,38 @@ pub const SSIM_WEIGHT: f64 = 0.85;
 /// The per-pixel photometric error
 /// `alpha * mean_c(ssim_loss(pred, target)) + (1 - alpha) * mean_c(|pred - target|)`
 /// -> `[B,1,H,W]` (Monodepth2 and the paper use `alpha = 0.85`, [`SSIM_WEIGHT`]).
+/// Differentiable w.r.t. both inputs. One fused multi-threaded kernel on CPU (unless
+/// `allday_ops::set_fast_kernels(false)`), [`photometric_error_composed`] elsewhere.
+///
+/// ```
+/// use candle_core::{Device, Tensor};
+/// let x = Tensor::rand(0f32, 1., (2, 3, 8, 8), &Device::Cpu)?;
+/// let e = allday_photometric::photometric_error(&x, &(&x + 0.5)?, allday_photometric::SSIM_WEIGHT)?;
+/// assert_eq!(e.dims(), &[2, 1, 8, 8]);
+/// # Ok::<(), allday_photometric::PhotometricError>(())
+/// ```
 pub fn photometric_error(pred: &Tensor, target: &Tensor, alpha: f64) -> Result<Tensor> {
+    validate_error_args(pred, target, alpha)?;
+    if pred.device().is_cpu() && allday_ops::fast_kernels_enabled() {
+        Ok(allday_ops::photometric::photometric_error_fused(pred, target, alpha)?)
+    } else {
+        photometric_error_composed(pred, target, alpha)
+    }
+}
+
+fn validate_error_args(pred: &Tensor, target: &Tensor, alpha: f64) -> Result<()> {
     validate_pair(pred, target, "pred", "target")?;
     if !(0.0..=1.0).contains(&alpha) {
         return Err(PhotometricError::invalid("alpha", format!("must lie in [0, 1], got {alpha}")));
     }
+    Ok(())
+}
+
+/// Reference photometric error composed from candle primitives (any device): the same
+/// contract as [`photometric_error`], written as Monodepth2's `compute_reprojection_loss`
+/// (except that `|x|`'s gradient at 0 is candle's +1, not 0).
+pub fn photometric_error_composed(pred: &Tensor, target: &Tensor, alpha: f64) -> Result<Tensor> {
+    validate_error_args(pred, target, alpha)?;
     let l1 = (pred - target)?.abs()?.mean_keepdim(1)?;
     if alpha == 0.0 {
         return Ok(l1);

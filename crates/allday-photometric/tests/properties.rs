@@ -2,8 +2,8 @@
 
 use allday_ops::SeededRng;
 use allday_photometric::{
-    edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection, photometric_error, ssim_loss,
-    ssim_loss_composed,
+    edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection, photometric_error,
+    photometric_error_composed, ssim_loss, ssim_loss_composed,
 };
 use allday_testkit::{assert_close, check_gradient, values};
 use candle_core::{DType, Device, Tensor, Var};
@@ -56,6 +56,29 @@ proptest! {
         assert_close(&gyf, &gyc, 1e-4, "grad y").map_err(TestCaseError::fail)?;
     }
 
+    /// The fused photometric error equals the composed one, outputs and both gradients,
+    /// for any SSIM weight (the endpoints included) and a broadcast upstream gradient.
+    #[test]
+    fn photometric_fused_equals_composed(s in shapes(), seed in 0u64..1000, alpha in prop_oneof![Just(0.0), Just(1.0), 0.0f64..1.0]) {
+        let x = Var::from_tensor(&image(s, seed)).unwrap();
+        let y = Var::from_tensor(&image(s, seed + 1)).unwrap();
+        let up = SeededRng::new(seed + 2).uniform((s.0, 1, s.2, s.3), -1.0, 1.0, DType::F32, &DEV).unwrap();
+        let run = |composed: bool| {
+            let f = if composed { photometric_error_composed } else { photometric_error };
+            let out = f(x.as_tensor(), y.as_tensor(), alpha).unwrap();
+            prop_assert_eq!(out.dims(), &[s.0, 1, s.2, s.3]);
+            // Weighted by `up` for one run and by the broadcast gradient of `sum` for the other.
+            let loss = if seed % 2 == 0 { (&out * &up).unwrap().sum_all().unwrap() } else { out.sum_all().unwrap() };
+            let g = loss.backward().unwrap();
+            Ok((out, g.get(x.as_tensor()).unwrap().clone(), g.get(y.as_tensor()).unwrap().clone()))
+        };
+        let (of, gxf, gyf) = run(false)?;
+        let (oc, gxc, gyc) = run(true)?;
+        assert_close(&of, &oc, 1e-5, "out").map_err(TestCaseError::fail)?;
+        assert_close(&gxf, &gxc, 1e-4, "grad pred").map_err(TestCaseError::fail)?;
+        assert_close(&gyf, &gyc, 1e-4, "grad target").map_err(TestCaseError::fail)?;
+    }
+
     /// The minimum picks the smallest candidate; `+inf` candidates never win while a
     /// finite one exists; the mean skips pixels with no finite candidate.
     #[test]
@@ -95,9 +118,24 @@ fn ssim_gradients_match_finite_differences() {
     check_gradient(&x, move |x| ssim_loss(x, &yy).map_err(e)?.mul(&u)?.sum_all(), 1e-6, 1e-5, "ssim x").unwrap();
     let (xx, u) = (x.clone(), up.clone());
     check_gradient(&y, move |y| ssim_loss(&xx, y).map_err(e)?.mul(&u)?.sum_all(), 1e-6, 1e-5, "ssim y").unwrap();
-    let yy = y.clone();
-    check_gradient(&x, move |x| photometric_error(x, &yy, 0.85).map_err(e)?.sum_all(), 1e-6, 1e-5, "photometric")
-        .unwrap();
+    let (yy, u) = (y.clone(), up.narrow(1, 0, 1).unwrap());
+    check_gradient(
+        &x,
+        move |x| photometric_error(x, &yy, 0.85).map_err(e)?.mul(&u)?.sum_all(),
+        1e-6,
+        1e-5,
+        "photometric pred",
+    )
+    .unwrap();
+    let (xx, u) = (x.clone(), up.narrow(1, 0, 1).unwrap());
+    check_gradient(
+        &y,
+        move |y| photometric_error(&xx, y, 0.3).map_err(e)?.mul(&u)?.sum_all(),
+        1e-6,
+        1e-5,
+        "photometric target",
+    )
+    .unwrap();
     let img = rng.uniform((1, 3, 5, 6), 0.0, 1.0, DType::F64, &DEV).unwrap();
     let disp = rng.uniform((1, 1, 5, 6), 0.1, 1.0, DType::F64, &DEV).unwrap();
     check_gradient(&disp, move |d| edge_aware_smoothness(d, &img).map_err(e), 1e-6, 1e-5, "smoothness").unwrap();

@@ -1,6 +1,8 @@
 //! SSIM, photometric error and smoothness against PyTorch within 1e-5 (rel + abs).
 
-use allday_photometric::{edge_aware_smoothness, photometric_error, ssim_loss, ssim_loss_composed};
+use allday_photometric::{
+    edge_aware_smoothness, photometric_error, photometric_error_composed, ssim_loss, ssim_loss_composed,
+};
 use allday_testkit::{assert_close, crate_fixture, msg};
 use candle_core::{Tensor, Var};
 
@@ -41,12 +43,17 @@ fn ssim_matches_pytorch_fused_and_composed() -> R {
 }
 
 #[test]
-fn photometric_error_matches_pytorch() -> R {
-    let pred = Var::from_tensor(&fx("ssim_x")?).map_err(msg)?;
-    let out = photometric_error(pred.as_tensor(), &fx("ssim_y")?, 0.85).map_err(msg)?;
-    assert_close(&out, &fx("photometric_out")?, TOL, "photometric out")?;
-    let g = out.sum_all().and_then(|t| t.backward()).map_err(msg)?;
-    assert_close(g.get(pred.as_tensor()).ok_or("no grad")?, &fx("photometric_grad_pred")?, TOL, "photometric grad")
+fn photometric_error_matches_pytorch_fused_and_composed() -> R {
+    for composed in [false, true] {
+        let f = if composed { photometric_error_composed } else { photometric_error };
+        let pred = Var::from_tensor(&fx("ssim_x")?).map_err(msg)?;
+        let out = f(pred.as_tensor(), &fx("ssim_y")?, 0.85).map_err(msg)?;
+        assert_close(&out, &fx("photometric_out")?, TOL, &format!("photometric out composed={composed}"))?;
+        let g = out.sum_all().and_then(|t| t.backward()).map_err(msg)?;
+        let grad = g.get(pred.as_tensor()).ok_or("no grad")?;
+        assert_close(grad, &fx("photometric_grad_pred")?, TOL, &format!("photometric grad composed={composed}"))?;
+    }
+    Ok(())
 }
 
 #[test]
