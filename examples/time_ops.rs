@@ -1,8 +1,9 @@
-//! Quick timing of the fused sampler, SSIM and photometric error (median of N runs), for profiling.
+//! Quick timing of the fused sampler, SSIM, photometric error and minimum reprojection
+//! (median of N runs), for profiling.
 use allday::geometry::{Padding, bilinear_sample};
 use allday::ops::SeededRng;
-use allday::photometric::{photometric_error, photometric_error_composed, ssim_loss};
-use candle_core::{DType, Device, Var};
+use allday::photometric::{mean_of_finite, min_reprojection, photometric_error, photometric_error_composed, ssim_loss};
+use candle_core::{DType, Device, Tensor, Var};
 use std::time::Instant;
 
 fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
@@ -104,6 +105,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
             println!("photometric composed={composed} fwd {fwd:.3} ms fwdbwd {fwdbwd:.3} ms");
         }
+    }
+    if what.is_empty() || what == "minrep" {
+        // Monodepth2's minimum reprojection at the training step's shape: two identity and
+        // two reprojection candidates of B=4 320x192.
+        let mut rng = SeededRng::new(2);
+        let cand = |rng: &mut SeededRng| rng.uniform((4, 1, 192, 320), 0.0, 1.0, DType::F32, &Device::Cpu);
+        let ids = [cand(&mut rng)?, cand(&mut rng)?];
+        let reps = [Var::from_tensor(&cand(&mut rng)?)?, Var::from_tensor(&cand(&mut rng)?)?];
+        let reps = [reps[0].as_tensor().clone(), reps[1].as_tensor().clone()];
+        let noise = median_ms(|| drop(rng.normal((4, 1, 192, 320), 0.0, 1e-5, DType::F32, &Device::Cpu).unwrap()), 20);
+        let mut rng = SeededRng::new(3);
+        let fwd = median_ms(|| drop(min_reprojection(&reps, &ids, &mut rng).unwrap()), 20);
+        let fwdbwd = median_ms(
+            || {
+                drop(
+                    mean_of_finite(&min_reprojection(&reps, &ids, &mut rng).unwrap().loss).unwrap().backward().unwrap(),
+                )
+            },
+            20,
+        );
+        let all = Tensor::cat(&[&ids[0], &ids[1], &reps[0], &reps[1]], 1)?;
+        let fused = median_ms(|| drop(allday::ops::min_over_channels(&all).unwrap()), 20);
+        let composed = median_ms(|| drop(allday::ops::min_over_channels_composed(&all).unwrap()), 20);
+        let cat = median_ms(|| drop(Tensor::cat(&[&ids[0], &ids[1], &reps[0], &reps[1]], 1).unwrap()), 20);
+        println!("min_over_channels fused {fused:.3} ms composed {composed:.3} ms; cat {cat:.3} ms");
+        println!("min_reprojection noise {noise:.3} ms fwd {fwd:.3} ms fwdbwd (with the finite mean) {fwdbwd:.3} ms");
     }
     Ok(())
 }

@@ -5,6 +5,7 @@
 use crate::error::{AlldayError, Result};
 use candle_core::backprop::GradStore;
 use candle_core::{Tensor, Var};
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Adam's hyper-parameters.
@@ -43,6 +44,23 @@ fn host(t: &Tensor) -> Result<Vec<f32>> {
     Ok(t.flatten_all()?.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>()?)
 }
 
+/// Elements per parallel task of the update and the norm.
+const CHUNK: usize = 1 << 14;
+
+/// Runs `f` on the values of `t` as f32: in place for a contiguous f32 CPU tensor (no
+/// copy of the 28 M parameters and gradients of a training step), else on a host copy.
+fn with_values<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+    if t.dtype() == candle_core::DType::F32 {
+        let (storage, layout) = t.storage_and_layout();
+        if let (candle_core::Storage::Cpu(candle_core::CpuStorage::F32(data)), Some((a, b))) =
+            (&*storage, layout.contiguous_offsets())
+        {
+            return f(&data[a..b]);
+        }
+    }
+    f(&host(t)?)
+}
+
 impl Adam {
     /// An optimiser over `vars` (name, variable), moments at zero.
     pub fn new(vars: Vec<(String, Var)>, params: AdamParams) -> Result<Self> {
@@ -71,37 +89,23 @@ impl Adam {
         self.params.learning_rate = learning_rate;
     }
 
-    /// The gradients of the optimiser's variables on the host (None where a variable has
-    /// none), and their global L2 norm.
-    pub fn gradients(&self, grads: &GradStore) -> Result<(Vec<Option<Vec<f32>>>, f64)> {
+    /// The global L2 norm of the optimiser's variables' gradients (those that have one),
+    /// read in place.
+    pub fn gradient_norm(&self, grads: &GradStore) -> Result<f64> {
         let mut sq = 0.0f64;
-        let mut out = Vec::with_capacity(self.slots.len());
         for slot in &self.slots {
-            let g = grads.get(slot.var.as_tensor()).map(host).transpose()?;
-            if let Some(g) = &g {
-                sq += g.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>();
+            if let Some(g) = grads.get(slot.var.as_tensor()) {
+                sq += with_values(g, |g| {
+                    Ok(g.par_chunks(CHUNK).map(|c| c.iter().map(|&x| x as f64 * x as f64).sum::<f64>()).sum::<f64>())
+                })?;
             }
-            out.push(g);
         }
-        Ok((out, sq.sqrt()))
+        Ok(sq.sqrt())
     }
 
-    /// One update from `grads`; variables without a gradient are left as they are (their
-    /// moments too), as PyTorch does for parameters whose `.grad` is `None`.
+    /// One update from `grads`, read in place; variables without a gradient are left as
+    /// they are (their moments too), as PyTorch does for parameters whose `.grad` is `None`.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
-        let (g, _) = self.gradients(grads)?;
-        self.step_host(&g)
-    }
-
-    /// One update from host gradients as [`gradients`](Self::gradients) returns them.
-    pub fn step_host(&mut self, grads: &[Option<Vec<f32>>]) -> Result<()> {
-        use rayon::prelude::*;
-        if grads.len() != self.slots.len() {
-            return Err(AlldayError::Invalid {
-                arg: "grads",
-                reason: format!("{} gradients for {} parameters", grads.len(), self.slots.len()),
-            });
-        }
         self.steps += 1;
         let AdamParams { learning_rate, beta1, beta2, eps } = self.params;
         let t = self.steps as i32;
@@ -109,27 +113,38 @@ impl Adam {
         // PyTorch: p -= lr / c1 * m / (sqrt(v) / sqrt(c2) + eps), in f32.
         let (b1, b2, step_size, root_c2, eps) =
             (beta1 as f32, beta2 as f32, (learning_rate / c1) as f32, c2.sqrt() as f32, eps as f32);
-        for (slot, g) in self.slots.iter_mut().zip(grads) {
-            let Some(g) = g else { continue };
-            let mut p = host(slot.var.as_tensor())?;
-            if g.len() != p.len() {
-                return Err(AlldayError::Invalid { arg: "grads", reason: format!("`{}`: size mismatch", slot.name) });
-            }
-            const CHUNK: usize = 1 << 14;
-            p.par_chunks_mut(CHUNK)
-                .zip(slot.first.par_chunks_mut(CHUNK))
-                .zip(slot.second.par_chunks_mut(CHUNK))
-                .zip(g.par_chunks(CHUNK))
-                .for_each(|(((p, m), v), g)| {
-                    for i in 0..p.len() {
-                        m[i] = b1 * m[i] + (1.0 - b1) * g[i];
-                        v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
-                        p[i] -= step_size * m[i] / (v[i].sqrt() / root_c2 + eps);
+        for slot in &mut self.slots {
+            let Some(g) = grads.get(slot.var.as_tensor()) else { continue };
+            let n = slot.first.len();
+            let (first, second) = (&mut slot.first, &mut slot.second);
+            // The updated values go to a fresh buffer that `Var::set` copies in: a variable's
+            // storage cannot be borrowed mutably from outside candle.
+            let updated = with_values(slot.var.as_tensor(), |p| {
+                with_values(g, |g| {
+                    if g.len() != n || p.len() != n {
+                        return Err(AlldayError::Invalid {
+                            arg: "grads",
+                            reason: format!("`{}`: {} gradient values for {n} parameters", slot.name, g.len()),
+                        });
                     }
-                });
-            let shape = slot.var.shape().clone();
+                    let mut out = vec![0f32; n];
+                    out.par_chunks_mut(CHUNK)
+                        .zip(p.par_chunks(CHUNK))
+                        .zip(first.par_chunks_mut(CHUNK))
+                        .zip(second.par_chunks_mut(CHUNK))
+                        .zip(g.par_chunks(CHUNK))
+                        .for_each(|((((o, p), m), v), g)| {
+                            for i in 0..o.len() {
+                                m[i] = b1 * m[i] + (1.0 - b1) * g[i];
+                                v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
+                                o[i] = p[i] - step_size * m[i] / (v[i].sqrt() / root_c2 + eps);
+                            }
+                        });
+                    Ok(out)
+                })
+            })?;
             let device = slot.var.device().clone();
-            let updated = Tensor::from_vec(p, shape, &device)?.to_dtype(slot.var.dtype())?;
+            let updated = Tensor::from_vec(updated, slot.var.shape().clone(), &device)?.to_dtype(slot.var.dtype())?;
             slot.var.set(&updated)?;
         }
         Ok(())

@@ -181,11 +181,10 @@ impl Trainer {
         };
         if loss.is_finite() {
             let grads = losses.total.backward()?;
-            let (host_grads, norm) = self.optimiser.gradients(&grads)?;
-            drop(grads);
+            let norm = self.optimiser.gradient_norm(&grads)?;
             report.grad_norm = norm;
             if norm.is_finite() {
-                self.optimiser.step_host(&host_grads)?;
+                self.optimiser.step(&grads)?;
                 report.skipped = false;
             }
         }

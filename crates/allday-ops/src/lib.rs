@@ -2,12 +2,14 @@
 
 mod activation;
 mod batch_norm;
+mod channel_min;
 pub mod check;
 mod conv;
 mod conv_kernels;
 mod cpu;
 mod error;
 mod filter;
+mod finite_mean;
 mod matmul;
 mod pad;
 pub mod photometric;
@@ -25,11 +27,13 @@ pub use batch_norm::{
     BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_add_relu, batch_norm2d_add_relu_composed,
     batch_norm2d_composed,
 };
+pub use channel_min::{min_over_channels, min_over_channels_composed};
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
 #[doc(hidden)]
 pub use conv_kernels::set_conv_tiling;
 pub use error::{OpsError, Result};
 pub use filter::{gaussian_blur_plane, gaussian_kernel};
+pub use finite_mean::{mean_of_finite, mean_of_finite_composed};
 pub use pad::{reflection_pad2d, reflection_pad2d_composed};
 pub use pool::{MaxPool2d, max_pool2d, max_pool2d_composed};
 pub use real::Real;

@@ -34,6 +34,48 @@ fn shapes() -> impl Strategy<Value = (usize, usize, usize, usize)> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(32))]
 
+    /// The channel minimum and its winner equal candle's `min_keepdim` / `argmin_keepdim`,
+    /// and so does the gradient (random values: no ties), for images larger than one
+    /// parallel chunk too.
+    #[test]
+    fn channel_min_fused_equals_composed(s in (1usize..4, 1usize..5, 1usize..80, 1usize..90), seed in 0u64..1000) {
+        let x = random(s, seed);
+        let e = |e: allday_ops::OpsError| e.to_string();
+        let (mf, wf) = allday_ops::min_over_channels(&x).map_err(e).map_err(TestCaseError::fail)?;
+        let (mc, wc) = allday_ops::min_over_channels_composed(&x).map_err(e).map_err(TestCaseError::fail)?;
+        prop_assert_eq!(wf.flatten_all().unwrap().to_vec1::<u32>().unwrap(), wc.flatten_all().unwrap().to_vec1::<u32>().unwrap());
+        assert_close(&mf, &mc, 0.0, "minimum").map_err(TestCaseError::fail)?;
+        fused_equals_composed(
+            &x,
+            seed,
+            Box::new(|x| Ok(allday_ops::min_over_channels(x)?.0)),
+            Box::new(|x| Ok(allday_ops::min_over_channels_composed(x)?.0)),
+        )
+        .map_err(TestCaseError::fail)?;
+    }
+
+    /// The finite mean equals the composed one, value and gradient, with some elements
+    /// `+inf` (none, some, or all of them).
+    #[test]
+    fn finite_mean_fused_equals_composed(s in shapes(), seed in 0u64..1000, inf_share in prop_oneof![Just(0.0), Just(1.0), 0.0f64..1.0]) {
+        let x = random(s, seed);
+        let mask = SeededRng::new(seed + 5).uniform(s, 0.0, 1.0, DType::F32, &Device::Cpu).unwrap().lt(inf_share).unwrap();
+        let inf = Tensor::full(f32::INFINITY, s, &Device::Cpu).unwrap();
+        let x = Var::from_tensor(&mask.where_cond(&inf, &x).unwrap()).unwrap();
+        let run = |fused: bool| {
+            let f = if fused { allday_ops::mean_of_finite } else { allday_ops::mean_of_finite_composed };
+            let m = f(x.as_tensor()).unwrap();
+            let g = (&m * 3.0).unwrap().backward().unwrap().get(x.as_tensor()).unwrap().clone();
+            (m, g)
+        };
+        let ((mf, gf), (mc, gc)) = (run(true), run(false));
+        assert_close(&mf, &mc, 1e-6, "mean").map_err(TestCaseError::fail)?;
+        assert_close(&gf, &gc, 1e-7, "gradient").map_err(TestCaseError::fail)?;
+        if inf_share == 1.0 {
+            prop_assert_eq!(mf.to_scalar::<f32>().unwrap(), 0.0);
+        }
+    }
+
     #[test]
     fn reflection_pad_fused_equals_composed(s in shapes(), pad in 1usize..3, seed in 0u64..1000) {
         prop_assume!(pad < s.2 && pad < s.3);
@@ -128,6 +170,23 @@ fn bad_inputs_name_the_argument() {
     assert!(err.contains("`factor`"), "{err}");
     let err = allday_ops::resize_bilinear(&x, 0, 3).unwrap_err().to_string();
     assert!(err.contains("`size`"), "{err}");
+}
+
+/// At a tie the gradient goes to the first winning channel only (PyTorch's `torch.min`
+/// over a dim); bad shapes are named errors.
+#[test]
+fn channel_min_ties_and_bad_input() {
+    let dev = Device::Cpu;
+    let x = Var::from_tensor(&Tensor::new(&[[[[2f32, 1.]], [[1., 1.]], [[1., 3.]]]], &dev).unwrap()).unwrap(); // [1,3,1,2]
+    let (min, winner) = allday_ops::min_over_channels(x.as_tensor()).unwrap();
+    assert_eq!(winner.flatten_all().unwrap().to_vec1::<u32>().unwrap(), [1, 0]);
+    let g = (min * Tensor::new(&[[[[10f32, 20.]]]], &dev).unwrap()).unwrap().sum_all().unwrap().backward().unwrap();
+    let g = g.get(x.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert_eq!(g, [0., 20., 10., 0., 0., 0.]);
+    let e = allday_ops::min_over_channels(&Tensor::zeros((1, 0, 2, 2), DType::F32, &dev).unwrap()).unwrap_err();
+    assert!(e.to_string().contains("`x`"), "{e}");
+    let e = allday_ops::min_over_channels(&Tensor::zeros((2, 2, 2), DType::F32, &dev).unwrap()).unwrap_err();
+    assert!(e.to_string().contains("`x`"), "{e}");
 }
 
 #[test]

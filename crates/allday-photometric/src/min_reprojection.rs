@@ -2,7 +2,7 @@
 //! of the paper's Eq. 1.
 
 use crate::error::{PhotometricError, Result};
-use allday_ops::{OpsError, SeededRng, check};
+use allday_ops::{OpsError, SeededRng, check, min_over_channels};
 use candle_core::{DType, Tensor};
 
 /// Standard deviation of the noise that breaks ties in favour of neither an identity
@@ -68,8 +68,8 @@ pub fn min_reprojection(reprojection: &[Tensor], identity: &[Tensor], rng: &mut 
         candidates.push((id + noise)?);
     }
     candidates.extend(reprojection.iter().cloned());
-    let all = Tensor::cat(&candidates, 1)?;
-    Ok(MinReprojection { loss: all.min_keepdim(1)?, winner: all.argmin_keepdim(1)?, num_identity: identity.len() })
+    let (loss, winner) = min_over_channels(&Tensor::cat(&candidates, 1)?)?;
+    Ok(MinReprojection { loss, winner, num_identity: identity.len() })
 }
 
 /// `error` where `mask` (`[B,1,H,W]`, 1 = valid) is set, `+inf` elsewhere: an invalid
@@ -93,9 +93,5 @@ pub fn invalid_to_infinity(error: &Tensor, mask: &Tensor) -> Result<Tensor> {
 /// mean); zero if none is finite. Differentiable w.r.t. the finite elements.
 pub fn mean_of_finite(loss: &Tensor) -> Result<Tensor> {
     check::float(loss, "loss")?;
-    let finite = loss.lt(f64::INFINITY)?;
-    let zeros = loss.zeros_like()?;
-    let total = finite.where_cond(loss, &zeros)?.sum_all()?;
-    let count = finite.to_dtype(loss.dtype())?.sum_all()?.maximum(1.0)?;
-    Ok((total / count)?)
+    Ok(allday_ops::mean_of_finite(loss)?)
 }
