@@ -106,6 +106,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("photometric composed={composed} fwd {fwd:.3} ms fwdbwd {fwdbwd:.3} ms");
         }
     }
+    if what.is_empty() || what == "mask" {
+        // The in-bounds mask of a reconstruction at the training step's shape.
+        let coords = SeededRng::new(4).uniform((4, 192, 320, 2), -20.0, 340.0, DType::F32, &Device::Cpu)?;
+        let ms = median_ms(|| drop(allday::geometry::in_bounds_mask(&coords, 320, 192).unwrap()), 20);
+        println!("in_bounds_mask {ms:.3} ms");
+    }
     if what.is_empty() || what == "minrep" {
         // Monodepth2's minimum reprojection at the training step's shape: two identity and
         // two reprojection candidates of B=4 320x192.

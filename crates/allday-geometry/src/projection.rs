@@ -69,6 +69,47 @@ pub fn project(points: &Tensor, k: &Tensor, t: &Tensor) -> Result<Tensor> {
     Ok(pix.reshape((b, 2, h, w))?.permute((0, 2, 3, 1))?.contiguous()?)
 }
 
+/// The pixel coordinates `[B,H,W,2]` (x first) in the source view of every target pixel:
+/// `project(backproject(depth, inv_k), k, t)`, the rigid warp of the view-synthesis loss.
+/// Differentiable w.r.t. all four inputs. One fused pass on the CPU (unless
+/// `allday_ops::set_fast_kernels(false)`), [`warp_coords_composed`] elsewhere.
+///
+/// ```
+/// use allday_geometry::{Intrinsics, warp_coords};
+/// use candle_core::{DType, Device, Tensor};
+/// let dev = Device::Cpu;
+/// let cam = Intrinsics::new(50.0, 50.0, 16.0, 8.0, 32, 16)?;
+/// let depth = Tensor::full(4f32, (1, 1, 16, 32), &dev)?;
+/// let eye = Tensor::eye(4, DType::F32, &dev)?.unsqueeze(0)?;
+/// let uv = warp_coords(&depth, &cam.inverse_to_tensor(1, &dev)?, &cam.to_tensor(1, &dev)?, &eye)?;
+/// // The identity pose maps every pixel to itself.
+/// assert!((uv.get(0)?.get(3)?.get(5)?.to_vec1::<f32>()?[0] - 5.0).abs() < 1e-4);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn warp_coords(depth: &Tensor, inv_k: &Tensor, k: &Tensor, t: &Tensor) -> Result<Tensor> {
+    let d = check::tensor(depth, "depth", 4, "[B,1,H,W]")?;
+    check::finite(depth, "depth")?;
+    check::dim_eq(d, 1, 1, "depth", "[B,1,H,W]")?;
+    for (arg, m, n) in [("inv_k", inv_k, 3), ("k", k, 3), ("t", t, 4)] {
+        let md = check::tensor(m, arg, 3, "[B,n,n]")?;
+        if md != [d[0], n, n] {
+            return Err(shape_err(arg, &format!("[{},{n},{n}] (batch of `depth`)", d[0]), md).into());
+        }
+        check::same_dtype(depth, m, arg)?;
+    }
+    if !(depth.device().is_cpu() && allday_ops::fast_kernels_enabled()) {
+        return warp_coords_composed(depth, inv_k, k, t);
+    }
+    let proj = k.matmul(&t.narrow(1, 0, 3)?)?; // [B,3,4]
+    Ok(allday_ops::warp::warp_coords_fused(depth, inv_k, &proj, PROJECTION_EPS)?)
+}
+
+/// Reference of [`warp_coords`] from candle's ops (any device): [`backproject`] then
+/// [`project`].
+pub fn warp_coords_composed(depth: &Tensor, inv_k: &Tensor, k: &Tensor, t: &Tensor) -> Result<Tensor> {
+    project(&backproject(depth, inv_k)?, k, t)
+}
+
 /// Accepts `[B,3]` or `[B,1,3]` (what a pose decoder returns) and gives `[B,3]`.
 fn vec3_batch(x: &Tensor, arg: &'static str) -> Result<Tensor> {
     check::float(x, arg)?;

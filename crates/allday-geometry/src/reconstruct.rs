@@ -2,7 +2,7 @@
 //! and its in-bounds mask M_t.
 
 use crate::error::Result;
-use crate::projection::{backproject, project};
+use crate::projection::warp_coords;
 use crate::sampler::bilinear_sample;
 use allday_ops::{OpsError, Padding, check};
 use candle_core::Tensor;
@@ -47,8 +47,7 @@ pub fn reconstruct(
 ) -> Result<Reconstruction> {
     let s = check::tensor(source, "source", 4, "[B,C,H,W]")?;
     let (hs, ws) = (s[2], s[3]);
-    let points = backproject(depth, inv_k)?;
-    let mut coords = project(&points, k, source_from_target)?;
+    let mut coords = warp_coords(depth, inv_k, k, source_from_target)?;
     if let Some(off) = offset {
         check::tensor(off, "offset", 4, "[B,H,W,2]")?;
         if off.dims() != coords.dims() {

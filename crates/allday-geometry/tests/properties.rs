@@ -2,7 +2,7 @@
 
 use allday_geometry::{
     Intrinsics, Padding, backproject, bilinear_sample, bilinear_sample_composed, in_bounds_mask, pixel_grid, project,
-    se3, transformation_from_parameters,
+    se3, transformation_from_parameters, warp_coords, warp_coords_composed,
 };
 use allday_ops::SeededRng;
 use allday_testkit::{assert_close, check_gradient, values};
@@ -37,6 +37,32 @@ fn pose_tensor(aa: &Vector3<f64>, t: &Vector3<f64>, invert: bool) -> Tensor {
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// The fused warp equals backproject + project: the coordinates and the gradients of
+    /// the depth, the pose parameters, K and K^-1 (a random upstream gradient).
+    #[test]
+    fn warp_fused_equals_composed(cam in camera(), aa in vec3(0.2), t in vec3(0.5), b in 1usize..3, seed in 0u64..1000) {
+        let (h, w) = (cam.height, cam.width);
+        let var = |t: Tensor| Var::from_tensor(&t).unwrap();
+        let d = var(depth(b, h, w, seed).affine(1.0, 5.0).unwrap());
+        let (k, inv_k) = (var(cam.to_tensor(b, &DEV).unwrap()), var(cam.inverse_to_tensor(b, &DEV).unwrap()));
+        let row = |v: &Vector3<f64>| Tensor::new(&[[v.x as f32, v.y as f32, v.z as f32]], &DEV).unwrap().repeat((b, 1)).unwrap();
+        let (aa_v, t_v) = (var(row(&aa)), var(row(&t)));
+        let up = SeededRng::new(seed + 1).uniform((b, h, w, 2), -1.0, 1.0, DType::F32, &DEV).unwrap();
+        let run = |fused: bool| {
+            let pose = transformation_from_parameters(aa_v.as_tensor(), t_v.as_tensor(), false).unwrap();
+            let f = if fused { warp_coords } else { warp_coords_composed };
+            let uv = f(d.as_tensor(), inv_k.as_tensor(), k.as_tensor(), &pose).unwrap();
+            let g = (&uv * &up).unwrap().sum_all().unwrap().backward().unwrap();
+            let grads: Vec<Tensor> = [&d, &aa_v, &t_v, &k, &inv_k].iter().map(|v| g.get(v.as_tensor()).unwrap().clone()).collect();
+            (uv, grads)
+        };
+        let ((uf, gf), (uc, gc)) = (run(true), run(false));
+        assert_close(&uf, &uc, 1e-4, "coords").map_err(TestCaseError::fail)?;
+        for ((a, c), what) in gf.iter().zip(&gc).zip(["depth", "axisangle", "translation", "k", "inv_k"]) {
+            assert_close(a, c, 1e-4, what).map_err(TestCaseError::fail)?;
+        }
+    }
 
     /// Back-projecting then projecting with the identity pose returns the pixel grid.
     #[test]
@@ -325,4 +351,28 @@ fn bad_inputs_name_the_argument() {
     assert!(
         se3::from_tensor(&Tensor::zeros((1, 4, 4), DType::F32, &DEV).unwrap()).unwrap_err().to_string().contains("`t`")
     );
+}
+
+/// The fused warp's gradients w.r.t. the depth, K^-1 and the 3x4 projection equal central
+/// finite differences in f64 (K and the pose reach the kernel through that projection).
+#[test]
+fn warp_gradients_match_finite_differences() {
+    let mut rng = SeededRng::new(12);
+    let (b, h, w) = (2, 4, 5);
+    let cam = Intrinsics::new(30.0, 28.0, 2.1, 1.4, w, h).unwrap();
+    let d = rng.uniform((b, 1, h, w), 4.0, 9.0, DType::F64, &DEV).unwrap();
+    let k = cam.to_tensor(b, &DEV).unwrap().to_dtype(DType::F64).unwrap();
+    let inv_k = cam.inverse_to_tensor(b, &DEV).unwrap().to_dtype(DType::F64).unwrap();
+    let aa = rng.uniform((b, 3), -0.2, 0.2, DType::F64, &DEV).unwrap();
+    let tr = rng.uniform((b, 3), -0.5, 0.5, DType::F64, &DEV).unwrap();
+    let pose = transformation_from_parameters(&aa, &tr, false).unwrap();
+    let up = rng.uniform((b, h, w, 2), -1.0, 1.0, DType::F64, &DEV).unwrap();
+    let e = |e: allday_geometry::GeometryError| candle_core::Error::Msg(e.to_string());
+    let loss = |d: &Tensor, inv_k: &Tensor, k: &Tensor, pose: &Tensor| {
+        warp_coords(d, inv_k, k, pose).map_err(e)?.mul(&up)?.sum_all()
+    };
+    check_gradient(&d, |x| loss(x, &inv_k, &k, &pose), 1e-6, 1e-6, "depth").unwrap();
+    check_gradient(&inv_k, |x| loss(&d, x, &k, &pose), 1e-6, 1e-6, "inv_k").unwrap();
+    check_gradient(&k, |x| loss(&d, &inv_k, x, &pose), 1e-6, 1e-6, "k").unwrap();
+    check_gradient(&pose, |x| loss(&d, &inv_k, &k, x), 1e-6, 1e-6, "pose").unwrap();
 }

@@ -21,6 +21,7 @@ mod rng;
 pub mod sample;
 pub mod ssim;
 mod switch;
+pub mod warp;
 
 pub use activation::{elu, elu_composed};
 pub use batch_norm::{
