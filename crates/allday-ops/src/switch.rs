@@ -1,5 +1,6 @@
-//! The switch between the fused CPU kernels of the networks (convolution, batch norm) and
-//! their composed references from candle's own ops.
+//! The switch between the fused CPU kernels of the networks and the loss (convolution,
+//! batch norm, ELU, photometric error, warp, channel minimum, finite mean) and their
+//! composed references from candle's own ops.
 //!
 //! On by default; `ALLDAY_FAST_KERNELS=0` in the environment, [`set_fast_kernels`] for the
 //! process, or [`with_fast_kernels`] for one closure on the calling thread turn it off.
