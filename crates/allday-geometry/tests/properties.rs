@@ -39,28 +39,35 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
 
     /// The fused warp equals backproject + project: the coordinates and the gradients of
-    /// the depth, the pose parameters, K and K^-1 (a random upstream gradient).
+    /// the depth, the pose parameters, K and K^-1 (a random upstream gradient). In f64 all
+    /// of them to 1e-6; in f32 the per-pixel ones (coordinates, depth gradient) to 1e-4 —
+    /// the matrix gradients are sums over the image with heavy cancellation (coordinates
+    /// of up to 400 px per unit), where the composed path's own f32 reduction is off by
+    /// ~3e-4 relative (the f64 comparison and the finite differences below pin them).
     #[test]
     fn warp_fused_equals_composed(cam in camera(), aa in vec3(0.2), t in vec3(0.5), b in 1usize..3, seed in 0u64..1000) {
         let (h, w) = (cam.height, cam.width);
-        let var = |t: Tensor| Var::from_tensor(&t).unwrap();
-        let d = var(depth(b, h, w, seed).affine(1.0, 5.0).unwrap());
-        let (k, inv_k) = (var(cam.to_tensor(b, &DEV).unwrap()), var(cam.inverse_to_tensor(b, &DEV).unwrap()));
-        let row = |v: &Vector3<f64>| Tensor::new(&[[v.x as f32, v.y as f32, v.z as f32]], &DEV).unwrap().repeat((b, 1)).unwrap();
-        let (aa_v, t_v) = (var(row(&aa)), var(row(&t)));
-        let up = SeededRng::new(seed + 1).uniform((b, h, w, 2), -1.0, 1.0, DType::F32, &DEV).unwrap();
-        let run = |fused: bool| {
-            let pose = transformation_from_parameters(aa_v.as_tensor(), t_v.as_tensor(), false).unwrap();
-            let f = if fused { warp_coords } else { warp_coords_composed };
-            let uv = f(d.as_tensor(), inv_k.as_tensor(), k.as_tensor(), &pose).unwrap();
-            let g = (&uv * &up).unwrap().sum_all().unwrap().backward().unwrap();
-            let grads: Vec<Tensor> = [&d, &aa_v, &t_v, &k, &inv_k].iter().map(|v| g.get(v.as_tensor()).unwrap().clone()).collect();
-            (uv, grads)
-        };
-        let ((uf, gf), (uc, gc)) = (run(true), run(false));
-        assert_close(&uf, &uc, 1e-4, "coords").map_err(TestCaseError::fail)?;
-        for ((a, c), what) in gf.iter().zip(&gc).zip(["depth", "axisangle", "translation", "k", "inv_k"]) {
-            assert_close(a, c, 1e-4, what).map_err(TestCaseError::fail)?;
+        for dtype in [DType::F64, DType::F32] {
+            let var = |t: Tensor| Var::from_tensor(&t.to_dtype(dtype).unwrap()).unwrap();
+            let d = var(depth(b, h, w, seed).affine(1.0, 5.0).unwrap());
+            let (k, inv_k) = (var(cam.to_tensor(b, &DEV).unwrap()), var(cam.inverse_to_tensor(b, &DEV).unwrap()));
+            let row = |v: &Vector3<f64>| Tensor::new(&[[v.x, v.y, v.z]], &DEV).unwrap().repeat((b, 1)).unwrap();
+            let (aa_v, t_v) = (var(row(&aa)), var(row(&t)));
+            let up = SeededRng::new(seed + 1).uniform((b, h, w, 2), -1.0, 1.0, dtype, &DEV).unwrap();
+            let run = |fused: bool| {
+                let pose = transformation_from_parameters(aa_v.as_tensor(), t_v.as_tensor(), false).unwrap();
+                let f = if fused { warp_coords } else { warp_coords_composed };
+                let uv = f(d.as_tensor(), inv_k.as_tensor(), k.as_tensor(), &pose).unwrap();
+                let g = (&uv * &up).unwrap().sum_all().unwrap().backward().unwrap();
+                let grads: Vec<Tensor> = [&d, &aa_v, &t_v, &k, &inv_k].iter().map(|v| g.get(v.as_tensor()).unwrap().clone()).collect();
+                (uv, grads)
+            };
+            let ((uf, gf), (uc, gc)) = (run(true), run(false));
+            let (tol, checked) = if dtype == DType::F64 { (1e-6, 5) } else { (1e-4, 1) };
+            assert_close(&uf, &uc, tol, "coords").map_err(TestCaseError::fail)?;
+            for ((a, c), what) in gf.iter().zip(&gc).zip(["depth", "axisangle", "translation", "k", "inv_k"]).take(checked) {
+                assert_close(a, c, tol, &format!("{what} {dtype:?}")).map_err(TestCaseError::fail)?;
+            }
         }
     }
 

@@ -13,7 +13,7 @@
 
 use crate::cpu::{View4, simd_dispatch, slice, with_real, zeroed};
 use crate::real::Real;
-use crate::ssim::{backward_band, backward_bands, bands, forward_band, parts_per_plane, plane_dims};
+use crate::ssim::{backward_bands, backward_plane, bands, forward_band, pair_grads, parts_per_plane, plane_dims};
 use candle_core::WithDType;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
 use rayon::prelude::*;
@@ -113,13 +113,7 @@ impl CustomOp2 for PhotometricForward {
         _res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        if !x.track_op() && !y.track_op() {
-            return Ok((None, None));
-        }
-        let both = x.apply_op3_no_bwd(y, grad, &PhotometricBackward { alpha: self.alpha })?;
-        let gx = x.track_op().then(|| both.get(0)).transpose()?;
-        let gy = y.track_op().then(|| both.get(1)).transpose()?;
-        Ok((gx, gy))
+        pair_grads(x, y, grad, &PhotometricBackward { alpha: self.alpha })
     }
 }
 
@@ -160,17 +154,7 @@ impl CustomOp3 for PhotometricBackward {
                     g.row_into(bi, 0, i, row);
                     row.iter_mut().for_each(|v| *v *= ws);
                 };
-                let mut tasks = Vec::with_capacity(plan.len());
-                let (mut rest_x, mut rest_y) = (&mut *gxp, &mut *gyp);
-                for &(p0, p1, s0, s1) in &plan {
-                    let (bx, tx) = rest_x.split_at_mut((s1 - s0) * w);
-                    let (by, ty) = rest_y.split_at_mut((s1 - s0) * w);
-                    tasks.push((p0, p1, s0, bx, by));
-                    (rest_x, rest_y) = (tx, ty);
-                }
-                tasks
-                    .into_par_iter()
-                    .for_each(|(p0, p1, s0, bx, by)| backward_band(xp, yp, &ssim_g, h, w, (p0, p1, s0), bx, by));
+                backward_plane(xp, yp, &ssim_g, (h, w), &plan, gxp, gyp);
                 // The L1 term.
                 let mut g_row = vec![<T as num_traits::Zero>::zero(); w];
                 for i in 0..h {

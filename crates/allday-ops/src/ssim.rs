@@ -304,6 +304,45 @@ pub(crate) fn backward_bands(h: usize, parts: usize) -> Vec<(usize, usize, usize
         .collect()
 }
 
+/// The backward of one plane pair, its bands (`plan`, from [`backward_bands`]) in
+/// parallel: each band writes its own disjoint rows of `gx`, `gy`.
+pub(crate) fn backward_plane<T: Real>(
+    x: &[T],
+    y: &[T],
+    g_row_of: &(dyn Fn(usize, &mut [T]) + Sync),
+    (h, w): (usize, usize),
+    plan: &[(usize, usize, usize, usize)],
+    gx: &mut [T],
+    gy: &mut [T],
+) {
+    let mut tasks = Vec::with_capacity(plan.len());
+    let (mut rest_x, mut rest_y) = (gx, gy);
+    for &(p0, p1, s0, s1) in plan {
+        let (bx, tx) = rest_x.split_at_mut((s1 - s0) * w);
+        let (by, ty) = rest_y.split_at_mut((s1 - s0) * w);
+        tasks.push((p0, p1, s0, bx, by));
+        (rest_x, rest_y) = (tx, ty);
+    }
+    tasks.into_par_iter().for_each(|(p0, p1, s0, bx, by)| backward_band(x, y, g_row_of, h, w, (p0, p1, s0), bx, by));
+}
+
+/// The backward of a two-image loss op whose backward op packs `[grad_x; grad_y]` as
+/// `[2, ...]`: each gradient where its input is tracked.
+pub(crate) fn pair_grads(
+    x: &Tensor,
+    y: &Tensor,
+    grad: &Tensor,
+    bwd: &impl CustomOp3,
+) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+    if !x.track_op() && !y.track_op() {
+        return Ok((None, None));
+    }
+    let both = x.apply_op3_no_bwd(y, grad, bwd)?;
+    let gx = x.track_op().then(|| both.get(0)).transpose()?;
+    let gy = y.track_op().then(|| both.get(1)).transpose()?;
+    Ok((gx, gy))
+}
+
 /// Bands per plane so that all threads are busy when there are few planes.
 pub(crate) fn parts_per_plane(planes: usize, rows: usize) -> usize {
     (4 * threads()).div_ceil(planes).clamp(1, (rows / 8).max(1))
@@ -355,13 +394,7 @@ impl CustomOp2 for SsimForward {
         _res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        if !x.track_op() && !y.track_op() {
-            return Ok((None, None));
-        }
-        let both = x.apply_op3_no_bwd(y, grad, &SsimBackward)?;
-        let gx = x.track_op().then(|| both.get(0)).transpose()?;
-        let gy = y.track_op().then(|| both.get(1)).transpose()?;
-        Ok((gx, gy))
+        pair_grads(x, y, grad, &SsimBackward)
     }
 }
 
@@ -393,18 +426,7 @@ impl CustomOp3 for SsimBackward {
                 let r = p * h * w..(p + 1) * h * w;
                 let (xp, yp) = (&x[r.clone()], &y[r]);
                 let (bi, ci) = (p / channels, p % channels);
-                // Cut the plane's gradient rows into the bands' disjoint row ranges.
-                let mut tasks = Vec::with_capacity(plan.len());
-                let (mut rest_x, mut rest_y) = (gxp, gyp);
-                for &(p0, p1, s0, s1) in &plan {
-                    let (bx, tx) = rest_x.split_at_mut((s1 - s0) * w);
-                    let (by, ty) = rest_y.split_at_mut((s1 - s0) * w);
-                    tasks.push((p0, p1, s0, bx, by));
-                    (rest_x, rest_y) = (tx, ty);
-                }
-                tasks.into_par_iter().for_each(|(p0, p1, s0, bx, by)| {
-                    backward_band(xp, yp, &|i, row| g.row_into(bi, ci, i, row), h, w, (p0, p1, s0), bx, by)
-                });
+                backward_plane(xp, yp, &|i, row| g.row_into(bi, ci, i, row), (h, w), &plan, gxp, gyp);
             });
             let mut dims = vec![2];
             dims.extend_from_slice(l1.dims());
