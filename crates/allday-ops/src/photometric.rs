@@ -13,9 +13,9 @@
 
 use crate::cpu::{View4, simd_dispatch, slice, with_real, zeroed};
 use crate::real::Real;
-use crate::ssim::{backward_bands, backward_plane, bands, forward_band, pair_grads, parts_per_plane, plane_dims};
+use crate::ssim::{backward_bands, backward_plane, bands, forward_band, pair_dims, pair_grads, parts_per_plane};
 use candle_core::WithDType;
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 /// The photometric error of `pred` and `target` (both `[B,C,H,W]`, H, W >= 2) with the
@@ -73,11 +73,7 @@ impl CustomOp2 for PhotometricForward {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (_, h, w) = plane_dims(l1, self.name())?;
-        if l1.dims() != l2.dims() {
-            bail!("{}: shapes differ {:?} {:?}", self.name(), l1.dims(), l2.dims())
-        }
-        let (b, c) = (l1.dims()[0], l1.dims()[1]);
+        let (b, c, h, w) = pair_dims(l1, l2, self.name())?;
         with_real!(s1, self.name(), |T| {
             let x = slice::<T>(s1, l1, self.name())?;
             let y = slice::<T>(s2, l2, self.name())?;
@@ -131,11 +127,7 @@ impl CustomOp3 for PhotometricBackward {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (_, h, w) = plane_dims(l1, self.name())?;
-        if l1.dims() != l2.dims() {
-            bail!("{}: shapes differ {:?} {:?}", self.name(), l1.dims(), l2.dims())
-        }
-        let (b, c) = (l1.dims()[0], l1.dims()[1]);
+        let (b, c, h, w) = pair_dims(l1, l2, self.name())?;
         with_real!(s1, self.name(), |T| {
             let x = slice::<T>(s1, l1, self.name())?;
             let y = slice::<T>(s2, l2, self.name())?;

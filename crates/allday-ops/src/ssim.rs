@@ -348,6 +348,15 @@ pub(crate) fn parts_per_plane(planes: usize, rows: usize) -> usize {
     (4 * threads()).div_ceil(planes).clamp(1, (rows / 8).max(1))
 }
 
+/// `(B, C, H, W)` of a pair of image layouts, which must agree (H, W >= 2).
+pub(crate) fn pair_dims(l1: &Layout, l2: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize, usize)> {
+    let (_, h, w) = plane_dims(l1, op)?;
+    if l1.dims() != l2.dims() {
+        bail!("{op}: shapes differ {:?} {:?}", l1.dims(), l2.dims())
+    }
+    Ok((l1.dims()[0], l1.dims()[1], h, w))
+}
+
 pub(crate) fn plane_dims(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)> {
     match l.dims() {
         &[b, c, h, w] if h >= 2 && w >= 2 => Ok((b * c, h, w)),
@@ -367,10 +376,7 @@ impl CustomOp2 for SsimForward {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (_, h, w) = plane_dims(l1, self.name())?;
-        if l1.dims() != l2.dims() {
-            bail!("{}: shapes differ {:?} {:?}", self.name(), l1.dims(), l2.dims())
-        }
+        let (_, _, h, w) = pair_dims(l1, l2, self.name())?;
         with_real!(s1, self.name(), |T| {
             let x = slice::<T>(s1, l1, self.name())?;
             let y = slice::<T>(s2, l2, self.name())?;
