@@ -93,8 +93,9 @@ impl CustomOp3 for Warp {
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (b, _, h, w) = depth.dims4()?;
-        let inputs = Tensor::cat(&[depth.flatten_all()?, inv_k.flatten_all()?, proj.flatten_all()?], 0)?;
-        let all = inputs.apply_op2_no_bwd(&grad.contiguous()?, &WarpBwd { eps: self.eps, b, h, w })?;
+        // A custom op takes three inputs: the two small matrices travel packed.
+        let matrices = Tensor::cat(&[inv_k.flatten_all()?, proj.flatten_all()?], 0)?;
+        let all = depth.apply_op3_no_bwd(&matrices, &grad.contiguous()?, &WarpBwd { eps: self.eps, b, h, w })?;
         let n = b * h * w;
         let dd = depth.track_op().then(|| all.narrow(0, 0, n)?.reshape(depth.shape())).transpose()?;
         let dk = inv_k.track_op().then(|| all.narrow(0, n, 9 * b)?.reshape(inv_k.shape())).transpose()?;
@@ -103,8 +104,8 @@ impl CustomOp3 for Warp {
     }
 }
 
-/// The backward as a two-input op: the inputs packed flat `[depth | inv_k | proj]` and the
-/// upstream gradient `[B,H,W,2]`; the output packs `[d depth | d inv_k | d proj]` alike.
+/// The backward: the depth, the matrices packed flat `[inv_k | proj]` and the upstream
+/// gradient `[B,H,W,2]`; the output packs `[d depth | d inv_k | d proj]` flat.
 struct WarpBwd {
     eps: f64,
     b: usize,
@@ -112,28 +113,29 @@ struct WarpBwd {
     w: usize,
 }
 
-impl candle_core::CustomOp2 for WarpBwd {
+impl CustomOp3 for WarpBwd {
     fn name(&self) -> &'static str {
         "warp-coords-bwd"
     }
 
     fn cpu_fwd(
         &self,
-        s_in: &CpuStorage,
-        l_in: &Layout,
+        s_d: &CpuStorage,
+        l_d: &Layout,
+        s_m: &CpuStorage,
+        l_m: &Layout,
         s_g: &CpuStorage,
         l_g: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (b, h, w) = (self.b, self.h, self.w);
         let n = b * h * w;
-        if l_in.dims() != [n + 21 * b] || l_g.dims() != [b, h, w, 2] {
-            bail!("{}: unexpected shapes {:?} {:?}", self.name(), l_in.dims(), l_g.dims())
+        if l_d.dims() != [b, 1, h, w] || l_m.dims() != [21 * b] || l_g.dims() != [b, h, w, 2] {
+            bail!("{}: unexpected shapes {:?} {:?} {:?}", self.name(), l_d.dims(), l_m.dims(), l_g.dims())
         }
-        with_real!(s_in, self.name(), |T| {
-            let all = slice::<T>(s_in, l_in, self.name())?;
+        with_real!(s_d, self.name(), |T| {
+            let depth = slice::<T>(s_d, l_d, self.name())?;
             let g = slice::<T>(s_g, l_g, self.name())?;
-            let (depth, rest) = all.split_at(n);
-            let (inv_k, proj) = rest.split_at(9 * b);
+            let (inv_k, proj) = slice::<T>(s_m, l_m, self.name())?.split_at(9 * b);
             let eps = T::from_f64(self.eps);
             let mut out = vec![T::from_f64(0.0); n + 21 * b];
             let (dd, _) = out.split_at_mut(n);
