@@ -28,6 +28,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     unsafe {
         allday::threads::configure_cpu_process()
     };
+    if let Ok(v) = std::env::var("CONV_TILING") {
+        // "elems,min_pixels": tiling experiments, as in `examples/conv_shapes`.
+        let (e, m) = v.split_once(',').ok_or("CONV_TILING=elems,min_pixels")?;
+        allday::ops::set_conv_tiling(e.parse()?, m.parse()?);
+    }
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, default: &str| args.get(i).cloned().unwrap_or_else(|| default.to_string());
     let preset = arg(0, "baseline");

@@ -375,7 +375,6 @@ pub(crate) fn forward<T: Real>(
     let mut out = zeroed::<T>(s.b * s.cout * p);
     let shared = SharedMut::new(&mut out);
     let w = Mat::rows(weight, s.cout, kf, kf);
-    // Output channels `co` of a tile whose patches are gathered, into `y` `[co.len(), pt]`.
     // Output channels `co` of a tile whose patches are gathered. A one-item tile's product
     // is written straight into the output rows (row stride P); a several-item tile's goes
     // through `y` `[co.len(), pt]` and is copied out item by item.

@@ -2,6 +2,7 @@
 
 use crate::real::Real;
 use candle_core::{CpuStorage, Layout, Result, bail};
+use rayon::prelude::*;
 
 /// The contiguous data of `storage` under `layout`, typed as `T`.
 ///
@@ -90,10 +91,28 @@ pub(crate) fn threads() -> usize {
 /// until first written; a kernel that reads before it writes (`+=`) then takes a
 /// copy-on-write fault per 4 KiB page, each with a TLB-shootdown interrupt to every core,
 /// which measured as most of the SSIM backward's time on this 2-core VM. Writing the
-/// zeros up front takes the cheap first-touch fault instead.
+/// zeros up front takes the cheap first-touch fault instead. Large buffers are written by
+/// all threads: on one thread, this `memset` (the convolutions' outputs and input
+/// gradients, most of it) was 5 % of a training step's samples with the other core idle.
 pub(crate) fn zeroed<T: Real>(n: usize) -> Vec<T> {
+    /// Below this many elements (1 MiB of f32) one thread writes the zeros.
+    const PARALLEL_FROM: usize = 1 << 18;
     let mut v = Vec::with_capacity(n);
-    v.resize(n, T::zero());
+    if n < PARALLEL_FROM || threads() == 1 {
+        v.resize(n, T::zero());
+        return v;
+    }
+    let chunk = n.div_ceil(threads());
+    v.spare_capacity_mut()[..n].par_chunks_mut(chunk).for_each(|c| {
+        for e in c {
+            e.write(T::zero());
+        }
+    });
+    // SAFETY: the loop above initialised all `n` elements, within the capacity.
+    #[allow(unsafe_code)]
+    unsafe {
+        v.set_len(n)
+    };
     v
 }
 
@@ -184,5 +203,20 @@ impl<'a, T> SharedMut<'a, T> {
         // SAFETY: in bounds (checked above) of the buffer borrowed for 'a; exclusivity
         // is the caller's guarantee.
         Ok(unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), len) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zeroed_buffers_are_all_zero_at_every_size() {
+        for n in [0, 1, 1000, (1 << 18) - 1, 1 << 18, 3 * (1 << 18) + 7] {
+            let v = zeroed::<f32>(n);
+            assert_eq!(v.len(), n);
+            assert!(v.iter().all(|&x| x == 0.0), "n = {n}");
+        }
+        assert!(zeroed::<f64>((1 << 18) + 1).iter().all(|&x| x == 0.0));
     }
 }
