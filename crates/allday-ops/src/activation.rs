@@ -37,12 +37,63 @@ pub fn elu(x: &Tensor, alpha: f64) -> Result<Tensor> {
 
 /// `v = elu(v)` in place: `v` for `v > 0`, `alpha (exp(v) - 1)` otherwise (shared by the
 /// ELU op and the convolution's fused epilogue).
+///
+/// f32 goes through [`elu_f32`], a branch-free `expm1` that vectorises: libm's scalar
+/// `expm1f` was 7.5 % of DepthNet inference's samples. f64 keeps libm's `exp_m1`.
 pub(crate) fn elu_in_place<T: crate::real::Real>(v: &mut [T], alpha: T) {
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
+        // SAFETY: T is f32 (checked above), so the cast is an identity.
+        #[allow(unsafe_code)]
+        let v32 = unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f32>(), v.len()) };
+        let a: f64 = num_traits::AsPrimitive::<f64>::as_(alpha);
+        elu_f32(v32, a as f32);
+        return;
+    }
     for x in v.iter_mut() {
         if *x <= T::zero() {
             *x = alpha * x.exp_m1();
         }
     }
+}
+
+crate::cpu::simd_dispatch!(fn elu_f32_dispatch<T>(v: &mut [f32], alpha: f32) => elu_f32_impl);
+
+/// [`elu_in_place`] for f32, at the widest SIMD the CPU has.
+fn elu_f32(v: &mut [f32], alpha: f32) {
+    elu_f32_dispatch::<f32>(v, alpha)
+}
+
+#[inline(always)]
+fn elu_f32_impl(v: &mut [f32], alpha: f32) {
+    for x in v.iter_mut() {
+        let e = alpha * expm1_nonpositive(*x);
+        *x = if *x > 0.0 { *x } else { e };
+    }
+}
+
+/// `exp(x) - 1` for `x <= 0` (positive `x` gives garbage, which ELU discards), to about
+/// one ulp, branch-free so that it vectorises.
+///
+/// With `x = n ln 2 + r`, `|r| <= ln 2 / 2`: `expm1(x) = 2^n expm1(r) + (2^n - 1)`, where
+/// `expm1(r)` is its degree-7 Taylor polynomial (truncation below 2e-8 relative) and `2^n`
+/// is built from its exponent bits. Below -87 the result is -1 in f32 anyway, so `x` is
+/// clamped there, which keeps `2^n` a normal number.
+#[inline(always)]
+pub(crate) fn expm1_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split so that n * LN2_HI is exact for |n| < 2^8.
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer (|v| < 2^22).
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 0.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = r
+        + r * r
+            * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0))))));
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    scale * p + (scale - 1.0)
 }
 
 /// ELU's `alpha` must be finite and non-negative.
@@ -121,5 +172,37 @@ impl CustomOp2 for EluBwd {
             });
             Ok((T::to_cpu_storage_owned(dx), l_y.shape().clone()))
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vectorised_expm1_is_within_two_ulp_of_libm() {
+        // Dense near 0 (where cancellation would show), across the reduction's
+        // boundaries (multiples of ln 2 / 2), and down to where expm1 is -1.
+        let mut xs: Vec<f32> = (0..=20_000).map(|i| -(i as f32) * 1e-5).collect();
+        xs.extend((0..=200_000).map(|i| -(i as f32) * 5e-4));
+        xs.extend([-1e-30, -1e-8, f32::MIN_POSITIVE * -1.0, -86.9, -87.0, -88.0, -200.0, f32::MIN]);
+        for &x in &xs {
+            let want = (x as f64).exp_m1();
+            let got = expm1_nonpositive(x) as f64;
+            let ulp = (want.abs() as f32).max(f32::MIN_POSITIVE);
+            let ulp = (f32::from_bits(ulp.to_bits() + 1) - ulp) as f64;
+            assert!((got - want).abs() <= 2.0 * ulp, "expm1({x}) = {got}, libm {want}");
+        }
+    }
+
+    #[test]
+    fn f32_elu_in_place_matches_the_definition() {
+        let mut v: Vec<f32> = (-3000..3000).map(|i| i as f32 * 0.01).collect();
+        v.extend([0.0, -0.0, 1e-20, -1e-20, -100.0]);
+        let want: Vec<f64> = v.iter().map(|&x| if x > 0.0 { x as f64 } else { 0.7 * (x as f64).exp_m1() }).collect();
+        elu_in_place(&mut v, 0.7f32);
+        for (g, w) in v.iter().zip(&want) {
+            assert!((*g as f64 - w).abs() <= 3e-7 * (1.0 + w.abs()), "{g} vs {w}");
+        }
     }
 }

@@ -66,12 +66,12 @@ macro_rules! simd_dispatch {
                 if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
                     // SAFETY: the CPU has the features `avx512` was compiled for.
                     #[allow(unsafe_code)]
-                    return unsafe { avx512($($a),*) };
+                    return unsafe { avx512::<T>($($a),*) };
                 }
                 if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
                     // SAFETY: the CPU has the features `avx2` was compiled for.
                     #[allow(unsafe_code)]
-                    return unsafe { avx2($($a),*) };
+                    return unsafe { avx2::<T>($($a),*) };
                 }
             }
             $body($($a),*)
