@@ -3,7 +3,7 @@
 //! (fastest of N runs, or the median with CONV_MEDIAN set). The PyTorch counterpart is `benches/pytorch/conv_shapes.py`; run
 //! them by turns. A profiling aid.
 //!
-//! `cargo run --release --example conv_shapes [runs] [label]`
+//! `cargo run --release --example conv_shapes [runs] [label,label,..]`
 use allday::ops::{ConvSpec, SeededRng, conv2d};
 use candle_core::{DType, Device, Var};
 use std::time::Instant;
@@ -37,6 +37,10 @@ const SHAPES: &[ConvCase] = &[
     ("l4_3x3s2", 4, 256, 6, 20, 512, 3, 2, 1, true),
     ("l4_3x3", 4, 512, 3, 10, 512, 3, 1, 1, true),
     ("l4_1x1s2", 4, 256, 6, 20, 512, 1, 2, 0, true),
+    // ResNet's deep layers at the training step's 320x192 (weights large against the pixels).
+    ("t3_3x3", 4, 256, 12, 20, 256, 3, 1, 1, true),
+    ("t4_3x3s2", 4, 256, 12, 20, 512, 3, 2, 1, true),
+    ("t4_3x3", 4, 512, 6, 10, 512, 3, 1, 1, true),
     // The depth decoder at [1,3,192,640] (reflection padding, bias): level, block.
     ("d4_0", 1, 512, 6, 20, 256, 3, 1, 1, true),
     ("d4_1", 1, 512, 12, 40, 256, 3, 1, 1, true),
@@ -68,7 +72,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut tf, mut tb) = (0.0, 0.0);
     let only = std::env::args().nth(2);
     for &(label, b, c, h, w, co, k, s, p, track) in SHAPES {
-        if only.as_deref().is_some_and(|o| o != label) {
+        if only.as_deref().is_some_and(|o| !o.split(',').any(|l| l == label)) {
             continue;
         }
         let x = rng.uniform((b, c, h, w), -1.0, 1.0, DType::F32, &dev)?;

@@ -185,7 +185,7 @@ mod tests {
         // boundaries (multiples of ln 2 / 2), and down to where expm1 is -1.
         let mut xs: Vec<f32> = (0..=20_000).map(|i| -(i as f32) * 1e-5).collect();
         xs.extend((0..=200_000).map(|i| -(i as f32) * 5e-4));
-        xs.extend([-1e-30, -1e-8, f32::MIN_POSITIVE * -1.0, -86.9, -87.0, -88.0, -200.0, f32::MIN]);
+        xs.extend([-1e-30, -1e-8, -f32::MIN_POSITIVE, -86.9, -87.0, -88.0, -200.0, f32::MIN]);
         for &x in &xs {
             let want = (x as f64).exp_m1();
             let got = expm1_nonpositive(x) as f64;
