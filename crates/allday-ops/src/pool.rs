@@ -55,6 +55,24 @@ impl MaxPool2d {
     }
 }
 
+/// The larger of `a` and `b`, NaN if either is (PyTorch's max pooling propagates NaN).
+#[inline(always)]
+fn nan_max<T: Real>(a: T, b: T) -> T {
+    if a > b || a.is_nan() { a } else { b }
+}
+
+#[inline(always)]
+fn max_into_impl<T: Real>(acc: &mut [T], row: &[T]) {
+    for (a, &v) in acc.iter_mut().zip(row) {
+        *a = nan_max(*a, v);
+    }
+}
+
+crate::cpu::simd_dispatch!(
+    /// `acc[c] = max(acc[c], row[c])`, NaN-propagating.
+    fn max_into<T>(acc: &mut [T], row: &[T]) => max_into_impl
+);
+
 impl PlaneKernel for MaxPool2d {
     const NAME: &'static str = "max-pool2d";
     const BWD_NAME: &'static str = "max-pool2d-bwd";
@@ -63,11 +81,21 @@ impl PlaneKernel for MaxPool2d {
         (self.out_len(h), self.out_len(w))
     }
 
+    /// Separably: each output row's window rows are reduced to one row of column maxima
+    /// (a vectorised pass), then each output takes the maximum of its columns. The argmax
+    /// scan the backward needs was 2 % of DepthNet inference's samples as the forward.
     fn forward<T: Real>(&self, src: &[T], h: usize, w: usize, dst: &mut [T]) {
         let wo = self.out_len(w);
+        let mut columns = vec![T::zero(); w];
         for (oi, row) in dst.chunks_exact_mut(wo).enumerate() {
+            let (r0, r1) = self.window(oi, h);
+            columns.copy_from_slice(&src[r0 * w..][..w]);
+            for r in r0 + 1..r1 {
+                max_into(&mut columns, &src[r * w..][..w]);
+            }
             for (oj, d) in row.iter_mut().enumerate() {
-                *d = src[self.argmax(src, h, w, oi, oj)];
+                let (c0, c1) = self.window(oj, w);
+                *d = columns[c0 + 1..c1].iter().fold(columns[c0], |m, &v| nan_max(m, v));
             }
         }
     }
@@ -145,4 +173,36 @@ pub fn max_pool2d_composed(x: &Tensor, pool: MaxPool2d) -> Result<Tensor> {
         }
     }
     out.ok_or_else(|| OpsError::invalid("pool", "empty window"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The separable forward equals, per output, the value at the backward's argmax: on
+    /// odd sizes, with ties, infinities and NaNs (which must propagate).
+    #[test]
+    fn separable_forward_equals_the_argmax_value() {
+        let (h, w) = (7, 9);
+        let mut src: Vec<f32> = (0..h * w).map(|i| ((i * 37 % 11) as f32) - 5.0).collect();
+        src[10] = f32::NAN;
+        src[40] = f32::NEG_INFINITY;
+        src[41] = f32::INFINITY;
+        src[62] = f32::NAN;
+        for pool in [MaxPool2d::RESNET_STEM, MaxPool2d { kernel: 2, stride: 2, padding: 1 }, MaxPool2d { kernel: 3, stride: 1, padding: 0 }] {
+            let (ho, wo) = pool.out_hw(h, w);
+            let mut dst = vec![0.0f32; ho * wo];
+            pool.forward(&src, h, w, &mut dst);
+            let mut nans = 0;
+            for oi in 0..ho {
+                for oj in 0..wo {
+                    let want = src[pool.argmax(&src, h, w, oi, oj)];
+                    let got = dst[oi * wo + oj];
+                    nans += usize::from(want.is_nan());
+                    assert!(got == want || (got.is_nan() && want.is_nan()), "{pool:?} ({oi},{oj}): {got} vs {want}");
+                }
+            }
+            assert!(nans > 0, "the case must contain NaN windows");
+        }
+    }
 }
