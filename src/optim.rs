@@ -127,8 +127,11 @@ impl Adam {
                             reason: format!("`{}`: {} gradient values for {n} parameters", slot.name, g.len()),
                         });
                     }
-                    let mut out = vec![0f32; n];
-                    out.par_chunks_mut(CHUNK)
+                    // Written once, in parallel: zero-filling it first was a serial
+                    // `memset` of every parameter per step.
+                    let mut out: Vec<f32> = Vec::with_capacity(n);
+                    out.spare_capacity_mut()[..n]
+                        .par_chunks_mut(CHUNK)
                         .zip(p.par_chunks(CHUNK))
                         .zip(first.par_chunks_mut(CHUNK))
                         .zip(second.par_chunks_mut(CHUNK))
@@ -137,9 +140,14 @@ impl Adam {
                             for i in 0..o.len() {
                                 m[i] = b1 * m[i] + (1.0 - b1) * g[i];
                                 v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
-                                o[i] = p[i] - step_size * m[i] / (v[i].sqrt() / root_c2 + eps);
+                                o[i].write(p[i] - step_size * m[i] / (v[i].sqrt() / root_c2 + eps));
                             }
                         });
+                    // SAFETY: the chunks above cover all `n` elements, each written once.
+                    #[allow(unsafe_code)]
+                    unsafe {
+                        out.set_len(n)
+                    };
                     Ok(out)
                 })
             })?;
