@@ -89,9 +89,9 @@ pub(crate) fn expm1_nonpositive(x: f32) -> f32 {
     let x = x.clamp(-87.0, 0.0);
     let n = (x * LOG2E + ROUND) - ROUND;
     let r = (x - n * LN2_HI) - n * LN2_LO;
-    let p = r
-        + r * r
-            * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0))))));
+    // expm1(r) = r + r^2 (1/2! + r/3! + ... + r^5/7!), in Horner form.
+    let tail = 0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))));
+    let p = r + r * r * tail;
     let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
     scale * p + (scale - 1.0)
 }

@@ -189,7 +189,11 @@ mod tests {
         src[40] = f32::NEG_INFINITY;
         src[41] = f32::INFINITY;
         src[62] = f32::NAN;
-        for pool in [MaxPool2d::RESNET_STEM, MaxPool2d { kernel: 2, stride: 2, padding: 1 }, MaxPool2d { kernel: 3, stride: 1, padding: 0 }] {
+        for pool in [
+            MaxPool2d::RESNET_STEM,
+            MaxPool2d { kernel: 2, stride: 2, padding: 1 },
+            MaxPool2d { kernel: 3, stride: 1, padding: 0 },
+        ] {
             let (ho, wo) = pool.out_hw(h, w);
             let mut dst = vec![0.0f32; ho * wo];
             pool.forward(&src, h, w, &mut dst);
