@@ -24,9 +24,7 @@ def status_mb(key):
 def main():
     w, h, b, steps = (int(v) for v in (sys.argv[1:] + ["320", "192", "4", "5"][len(sys.argv) - 1:])[:4])
     torch.set_num_threads(2)
-    model = tb.Monodepth2(b, h, w).train()
-    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
-    colors = tb.make_colors(b, h, w)
+    model, opt, colors = tb.training_setup(b, h, w)
     before = status_mb("VmRSS:")
     start = time.perf_counter()
     for _ in range(steps):

@@ -16,9 +16,7 @@ import torch_bench as tb  # noqa: E402
 def main():
     w, h, b, steps = (int(v) for v in (sys.argv[1:] + ["320", "192", "4", "3"][len(sys.argv) - 1:])[:4])
     torch.set_num_threads(2)
-    model = tb.Monodepth2(b, h, w).train()
-    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
-    colors = tb.make_colors(b, h, w)
+    model, opt, colors = tb.training_setup(b, h, w)
     phases = {"forward": 0.0, "backward": 0.0, "adam": 0.0}
 
     def step(timed):

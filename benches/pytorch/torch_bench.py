@@ -351,6 +351,13 @@ def resnet18_conv_macs(h, w, cin=3):
     return macs
 
 
+def training_setup(b, h, w):
+    """Monodepth2 in train mode, its Adam (lr 1e-4) and random frames: one training step's inputs."""
+    model = Monodepth2(b, h, w).train()
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    return model, opt, make_colors(b, h, w)
+
+
 def make_colors(b, h, w):
     colors = {}
     for f in (-1, 0, 1):
@@ -496,9 +503,7 @@ def main():
         name = f"train_step_b{b}_{w}x{h}"
         if not want(name):
             continue
-        model = Monodepth2(b, h, w).train()
-        opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
-        colors = make_colors(b, h, w)
+        model, opt, colors = training_setup(b, h, w)
 
         def step():
             loss = model.loss(colors)

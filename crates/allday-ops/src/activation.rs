@@ -6,7 +6,7 @@
 //! fused backward is one pass over the output and the upstream gradient.
 
 use crate::check;
-use crate::cpu::{slice, with_real};
+use crate::cpu::{slice, with_real, zeroed};
 use crate::error::{OpsError, Result};
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor, WithDType, bail};
 use num_traits::Zero;
@@ -164,7 +164,7 @@ impl CustomOp2 for EluBwd {
             let y = slice::<T>(s_y, l_y, self.name())?;
             let g = slice::<T>(s_g, l_g, self.name())?;
             let alpha = T::from_f64(self.alpha);
-            let mut dx = vec![T::zero(); y.len()];
+            let mut dx = zeroed::<T>(y.len());
             dx.par_chunks_mut(CHUNK).zip(y.par_chunks(CHUNK).zip(g.par_chunks(CHUNK))).for_each(|(dc, (yc, gc))| {
                 for ((d, &yv), &gv) in dc.iter_mut().zip(yc).zip(gc) {
                     *d = if yv > T::zero() { gv } else { gv * (yv + alpha) };
