@@ -15,6 +15,7 @@
 
 use crate::activation::elu_in_place;
 use crate::conv::{ConvPadding, ConvSpec};
+use crate::conv_direct;
 use crate::cpu::{SharedMut, simd_dispatch, threads, zeroed};
 use crate::matmul::{Mat, MatMut, gemm};
 use crate::pad::reflect_signed;
@@ -369,6 +370,16 @@ pub(crate) fn forward<T: Real>(
     elu: Option<T>,
     s: &ConvShape,
 ) -> Result<Vec<T>> {
+    if let Some(y) = direct_f32(
+        conv_direct::Pass::Forward,
+        || {
+            let (x, w) = (as_f32(x), as_f32(weight));
+            conv_direct::forward(x, w, bias.map(as_f32), elu.map(|a| num_traits::AsPrimitive::<f64>::as_(a) as f32), s)
+        },
+        s,
+    ) {
+        return y;
+    }
     let g = Geometry::new(s);
     let plan = Plan::new(s, &g, 1);
     let (kf, p) = (s.kf(), g.ho * g.wo);
@@ -445,6 +456,11 @@ pub(crate) fn forward<T: Real>(
 /// Few: tiles in turn, each split into input-channel blocks across threads (a channel's
 /// gradient is written by one thread).
 pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Result<Vec<T>> {
+    if let Some(dx) =
+        direct_f32(conv_direct::Pass::InputGrad, || conv_direct::input_grad(as_f32(weight), as_f32(dy), s), s)
+    {
+        return dx;
+    }
     let g = Geometry::new(s);
     // Bands of same parity must touch disjoint input rows: a band at least k / stride
     // rows high guarantees it for every band but the last, and the check below for all.
@@ -487,6 +503,35 @@ pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Resu
         }
     }
     Ok(dx)
+}
+
+/// The direct kernel's result as `Vec<T>` when it runs this shape (then `T` is f32).
+fn direct_f32<T: Real>(
+    pass: conv_direct::Pass,
+    run: impl FnOnce() -> Result<Vec<f32>>,
+    s: &ConvShape,
+) -> Option<Result<Vec<T>>> {
+    if !conv_direct::applies::<T>(s, pass) {
+        return None;
+    }
+    Some(run().map(|v| {
+        let mut v = std::mem::ManuallyDrop::new(v);
+        // SAFETY: `applies` holds only for T = f32, so this is the same Vec.
+        #[allow(unsafe_code)]
+        unsafe {
+            Vec::from_raw_parts(v.as_mut_ptr().cast::<T>(), v.len(), v.capacity())
+        }
+    }))
+}
+
+/// `v` as f32 — only called where `T` is f32 ([`direct_f32`]).
+fn as_f32<T: Real>(v: &[T]) -> &[f32] {
+    assert_eq!(std::any::TypeId::of::<T>(), std::any::TypeId::of::<f32>(), "as_f32 on another type");
+    // SAFETY: T is f32 (asserted above).
+    #[allow(unsafe_code)]
+    unsafe {
+        std::slice::from_raw_parts(v.as_ptr().cast::<f32>(), v.len())
+    }
 }
 
 /// Whether, within each item, bands two apart read disjoint input rows (then all bands of

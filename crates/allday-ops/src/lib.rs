@@ -5,6 +5,7 @@ mod batch_norm;
 mod channel_min;
 pub mod check;
 mod conv;
+mod conv_direct;
 mod conv_kernels;
 mod cpu;
 mod error;
@@ -30,6 +31,8 @@ pub use batch_norm::{
 };
 pub use channel_min::{min_over_channels, min_over_channels_composed};
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
+#[doc(hidden)]
+pub use conv_direct::set_direct_conv;
 #[doc(hidden)]
 pub use conv_kernels::set_conv_tiling;
 pub use error::{OpsError, Result};

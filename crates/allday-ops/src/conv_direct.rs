@@ -1,0 +1,584 @@
+//! Direct convolution for stride-1 layers (f32, AVX-512): no patch matrix, no GEMM.
+//!
+//! im2col + GEMM pays for a gather of `C k k` patch rows per output pixel and a GEMM whose
+//! `M` is the output channel count; with few channels (the depth decoder's full-resolution
+//! levels, 16-32 channels, and its 1-channel disparity heads) the gather dominates and the
+//! GEMM's micro-kernel runs mostly empty, and the input gradient's col2im scatter is twice
+//! the forward. Here the output is computed in register tiles of 8 output channels x 3
+//! rows x 16 columns: per kernel tap, 3 row vectors of a padded input band are loaded and
+//! each is multiplied by 8 broadcast weights (24 independent FMA chains, 11 loads per 24
+//! FMAs). The padded band — a few output rows' worth of input rows, padded by zeros or
+//! reflection, each row a whole number of vectors wide — is built per task in an L2-sized
+//! scratch buffer, so no padded copy of the whole input exists.
+//!
+//! The input gradient of a stride-1 convolution is itself a stride-1 convolution: of `dy`
+//! zero-padded by `k - 1 - p` with the weight transposed and flipped. With reflection
+//! padding the gradient reaching the padded input (`dy` padded by `k - 1`) is folded back
+//! onto the positions the padding reflected.
+//!
+//! Runs for f32 on CPUs with AVX-512 (others take im2col + GEMM, the portable path), for
+//! the shapes where it measured faster ([`applies`]).
+#![allow(unsafe_code)]
+
+use crate::conv::ConvPadding;
+use crate::conv_kernels::ConvShape;
+use crate::cpu::{SharedMut, threads, zeroed};
+use crate::pad::reflect_signed;
+use candle_core::{Result, bail};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// Lanes of one vector (f32 in a 512-bit register).
+const LANES: usize = 16;
+/// Output rows of a register tile.
+const ROWS: usize = 3;
+/// Output channels of a register tile.
+const MAX_CO: usize = 8;
+/// Target elements of one task's padded input band (384 KiB of f32: inside L2).
+const BAND_ELEMS: usize = 96 * 1024;
+
+/// 0 = not read, 1 = where it measured faster, 2 = off, 3 = every stride-1 convolution.
+static POLICY: AtomicU8 = AtomicU8::new(0);
+
+/// Where the direct kernel runs: `None` = where it measured faster (the default),
+/// `Some(false)` = nowhere, `Some(true)` = every stride-1 f32 convolution (tests and
+/// experiments; results do not depend on it beyond rounding).
+#[doc(hidden)]
+pub fn set_direct_conv(choice: Option<bool>) {
+    POLICY.store(
+        match choice {
+            None => 1,
+            Some(false) => 2,
+            Some(true) => 3,
+        },
+        Ordering::Relaxed,
+    );
+}
+
+fn policy() -> u8 {
+    match POLICY.load(Ordering::Relaxed) {
+        0 => {
+            let p = match std::env::var("ALLDAY_DIRECT_CONV").as_deref() {
+                Ok("0") => 2,
+                Ok("all") => 3,
+                _ => 1,
+            };
+            POLICY.store(p, Ordering::Relaxed);
+            p
+        }
+        p => p,
+    }
+}
+
+/// Whether the CPU runs the kernel (AVX-512F).
+fn supported() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Which pass of a convolution is asked about.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Pass {
+    Forward,
+    InputGrad,
+}
+
+/// Whether `pass` of `s` (element type `T`) takes this path.
+///
+/// Measured against im2col + GEMM per layer (`examples/conv_shapes`, docs/benchmarks.md):
+/// the direct forward wins from 64 output columns up (4 or more vectors a row; at 20-40
+/// columns the lanes a row leaves empty cost more than the gather saves), the direct input
+/// gradient where, in addition, the output has at most 64 channels (the transposed
+/// convolution's input channels; above that GEMM + col2im is faster).
+pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
+    let p = policy();
+    if p == 2 || std::any::TypeId::of::<T>() != std::any::TypeId::of::<f32>() || !supported() {
+        return false;
+    }
+    let stride = s.spec.stride;
+    if s.spec.padding >= s.k || s.k > 7 || stride > 2 || (pass == Pass::InputGrad && stride != 1) {
+        return false;
+    }
+    let wo = (s.w + 2 * s.spec.padding - s.k) / stride + 1;
+    p == 3 || (wo >= 4 * LANES && (pass == Pass::Forward || s.cout <= 64))
+}
+
+/// A source of a direct convolution: `[B, C, H, W]`, padded by `pad` on every side.
+#[derive(Clone, Copy)]
+struct Source<'a> {
+    data: &'a [f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    pad: usize,
+    reflect: bool,
+}
+
+/// A planned direct convolution of a [`Source`] with a `k x k` kernel at stride `stride`
+/// into `cout` planes.
+///
+/// A band row holds one padded input row as `stride` phases of `wph` columns, phase `q`
+/// holding the padded columns `q, q + stride, ..`: the taps of 16 neighbouring outputs,
+/// `stride` columns apart in the row, are then 16 neighbours of one phase.
+struct Direct {
+    k: usize,
+    stride: usize,
+    cout: usize,
+    ho: usize,
+    wo: usize,
+    /// Width of a phase: whole vectors of outputs plus the kernel's reach in the phase.
+    wph: usize,
+}
+
+impl Direct {
+    fn new(src: &Source<'_>, k: usize, stride: usize, cout: usize) -> Result<Self> {
+        let (hp, wpad) = (src.h + 2 * src.pad, src.w + 2 * src.pad);
+        if hp < k || wpad < k || stride == 0 {
+            bail!("direct conv: {}x{} padded by {} is smaller than the kernel {k}", src.h, src.w, src.pad)
+        }
+        let (ho, wo) = ((hp - k) / stride + 1, (wpad - k) / stride + 1);
+        Ok(Direct { k, stride, cout, ho, wo, wph: wo.next_multiple_of(LANES) + (k - 1) / stride })
+    }
+
+    /// Elements of one band row (all phases).
+    fn row_len(&self) -> usize {
+        self.stride * self.wph
+    }
+
+    /// Output rows per band — a multiple of the tile's rows sized to the band target — and
+    /// the number of bands.
+    fn bands(&self, src: &Source<'_>) -> (usize, usize) {
+        let per_row = (src.c * self.row_len() * self.stride).max(1);
+        let rows = (BAND_ELEMS / per_row).saturating_sub(self.k.div_ceil(self.stride)).max(ROWS) / ROWS * ROWS;
+        let rows = rows.clamp(1, self.ho);
+        (rows, self.ho.div_ceil(rows))
+    }
+
+    /// Padded input rows that output rows `y0..y1` read.
+    fn band_rows(&self, y0: usize, y1: usize) -> usize {
+        (y1 - y0 - 1) * self.stride + self.k
+    }
+}
+
+/// The output-channel blocks of a register tile: `(first channel, channels)`, 8 at a time
+/// and the rest as 4, 2, 1.
+fn co_blocks(cout: usize) -> Vec<(usize, usize)> {
+    let mut blocks = Vec::new();
+    let mut co = 0;
+    while co < cout {
+        let n = [MAX_CO, 4, 2, 1].into_iter().find(|&n| n <= cout - co).unwrap_or(1);
+        blocks.push((co, n));
+        co += n;
+    }
+    blocks
+}
+
+/// The weight `[cout][cin][k][k]` (element `at(co, ci, i, j)`) blocked for the register
+/// tiles: per channel block `(co0, n)`, from offset `co0 cin k k`, `[cin][k][k][n]`.
+fn block_weights(cout: usize, cin: usize, k: usize, at: impl Fn(usize, usize, usize, usize) -> f32) -> Vec<f32> {
+    let mut out = Vec::with_capacity(cout * cin * k * k);
+    for (co0, n) in co_blocks(cout) {
+        for ci in 0..cin {
+            for i in 0..k {
+                for j in 0..k {
+                    out.extend((co0..co0 + n).map(|co| at(co, ci, i, j)));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Builds padded input rows `first..first + rows` (padded coordinates) of item `item` into
+/// `band` `[C][rows][stride][wph]` (see [`Direct`]); columns past the padded width are
+/// zeros.
+fn build_band(src: &Source<'_>, d: &Direct, item: usize, first: usize, rows: usize, band: &mut [f32]) {
+    let (p, w, rl) = (src.pad, src.w, d.row_len());
+    // The padded row, for dealing into phases (at a stride over 1 its last columns may
+    // be read by no output and fall outside the phases).
+    let mut line = vec![0.0; if d.stride > 1 { rl.max(w + 2 * p) } else { 0 }];
+    for ci in 0..src.c {
+        let plane = &src.data[(item * src.c + ci) * src.h * w..][..src.h * w];
+        for r in 0..rows {
+            let out = &mut band[(ci * rows + r) * rl..][..rl];
+            // Stride 1: the row is its one phase. Else built in `line` and dealt into phases.
+            let dst = if d.stride == 1 { &mut *out } else { &mut line[..] };
+            let sy = (first + r) as isize - p as isize;
+            let sy = if sy >= 0 && (sy as usize) < src.h {
+                sy as usize
+            } else if src.reflect {
+                reflect_signed(sy, src.h)
+            } else {
+                dst.fill(0.0);
+                continue;
+            };
+            let row = &plane[sy * w..][..w];
+            dst[p..p + w].copy_from_slice(row);
+            for c in 0..p {
+                dst[c] = if src.reflect { row[reflect_signed(c as isize - p as isize, w)] } else { 0.0 };
+                let right = p + w + c;
+                dst[right] = if src.reflect { row[reflect_signed((w + c) as isize, w)] } else { 0.0 };
+            }
+            dst[w + 2 * p..].fill(0.0);
+            if d.stride > 1 {
+                for (pc, v) in line[..rl].iter().enumerate() {
+                    out[(pc % d.stride) * d.wph + pc / d.stride] = *v;
+                }
+            }
+        }
+    }
+}
+
+/// One task: output rows `y0..y1` of item `item`, channel blocks `blocks`.
+#[derive(Clone, Copy)]
+struct Task {
+    item: usize,
+    y0: usize,
+    y1: usize,
+    b0: usize,
+    b1: usize,
+}
+
+/// `out[b][co] = Σ w[co][ci][i][j] src_padded[b][ci][y + i][x + j] (+ bias[co])`, then
+/// ELU(alpha) when `elu`; `wb` from [`block_weights`].
+fn run(src: Source<'_>, b: usize, wb: &[f32], d: &Direct, bias: Option<&[f32]>, elu: Option<f32>) -> Result<Vec<f32>> {
+    let (k, ho, wo) = (d.k, d.ho, d.wo);
+    let ckk = src.c * k * k;
+    if wb.len() != d.cout * ckk || bias.is_some_and(|bv| bv.len() != d.cout) {
+        bail!("direct conv: weight of {} (bias {:?}) for {} x {ckk}", wb.len(), bias.map(<[f32]>::len), d.cout)
+    }
+    if src.data.len() != b * src.c * src.h * src.w {
+        bail!("direct conv: input of {} elements for [{b},{},{},{}]", src.data.len(), src.c, src.h, src.w)
+    }
+    // Bands, then channel blocks split until there are enough tasks for the threads.
+    let (rows, bands) = d.bands(&src);
+    let blocks = co_blocks(d.cout);
+    let splits = (4 * threads()).div_ceil(b * bands).clamp(1, blocks.len());
+    let per_split = blocks.len().div_ceil(splits);
+    let nblocks = blocks.len();
+    let tasks: Vec<Task> = (0..b)
+        .flat_map(|item| (0..bands).map(move |band| (item, band)))
+        .flat_map(|(item, band)| {
+            (0..nblocks).step_by(per_split).map(move |b0| Task {
+                item,
+                y0: band * rows,
+                y1: ((band + 1) * rows).min(ho),
+                b0,
+                b1: (b0 + per_split).min(nblocks),
+            })
+        })
+        .collect();
+    let mut out = zeroed::<f32>(b * d.cout * ho * wo);
+    let shared = SharedMut::new(&mut out);
+    tasks.par_iter().try_for_each_init(Vec::new, |band, t| -> Result<()> {
+        let band_rows = d.band_rows(t.y0, t.y1);
+        band.resize(src.c * band_rows * d.row_len(), 0.0);
+        build_band(&src, d, t.item, t.y0 * d.stride, band_rows, band);
+        for &(co0, n) in &blocks[t.b0..t.b1] {
+            let mut planes: [&mut [f32]; MAX_CO] = Default::default();
+            for (l, plane) in planes.iter_mut().take(n).enumerate() {
+                // SAFETY: tasks own disjoint (item, rows, channel block) ranges of the output.
+                *plane = unsafe { shared.segment(((t.item * d.cout + co0 + l) * ho + t.y0) * wo, (t.y1 - t.y0) * wo)? };
+            }
+            let init: [f32; MAX_CO] =
+                std::array::from_fn(|l| bias.map_or(0.0, |bv| if l < n { bv[co0 + l] } else { 0.0 }));
+            let tile =
+                Tile { band, band_rows, wph: d.wph, stride: d.stride, c: src.c, k, w: &wb[co0 * ckk..][..n * ckk], wo };
+            tile.run(n, t.y1 - t.y0, &init, &mut planes[..n]);
+            if let Some(alpha) = elu {
+                for plane in &mut planes[..n] {
+                    crate::activation::elu_in_place(plane, alpha);
+                }
+            }
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// The register-tile sweep of one channel block over one band.
+struct Tile<'a> {
+    band: &'a [f32],
+    band_rows: usize,
+    wph: usize,
+    stride: usize,
+    c: usize,
+    k: usize,
+    /// The block's weights `[c][k][k][n]`.
+    w: &'a [f32],
+    wo: usize,
+}
+
+impl Tile<'_> {
+    /// Writes rows `0..rows` of the `n` planes (each `rows x wo`, from the band's first
+    /// output row).
+    fn run(&self, n: usize, rows: usize, init: &[f32; MAX_CO], planes: &mut [&mut [f32]]) {
+        // The kernel's reads stay inside the band and its writes inside the planes: a tile
+        // of output rows r..r + R reads band rows < (r + R - 1) stride + k <= band_rows,
+        // in each phase the columns < wo.next_multiple_of(16) + (k - 1) / stride = wph,
+        // and writes the columns < wo of rows r..r + R <= rows.
+        debug_assert!(self.band.len() >= self.c * self.band_rows * self.stride * self.wph);
+        debug_assert!(planes.iter().all(|p| p.len() == rows * self.wo));
+        #[cfg(target_arch = "x86_64")]
+        {
+            let mut r = 0;
+            while r < rows {
+                let rr = ROWS.min(rows - r);
+                let mut x0 = 0;
+                while x0 < self.wo {
+                    let lanes = LANES.min(self.wo - x0);
+                    // SAFETY: `run` is only reached when the CPU has AVX-512F (`applies`);
+                    // the bounds are those above.
+                    unsafe { self.dispatch(n, rr, r, x0, lanes, init, planes) };
+                    x0 += LANES;
+                }
+                r += rr;
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (n, rows, init, planes);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn dispatch(
+        &self,
+        n: usize,
+        rows: usize,
+        r: usize,
+        x0: usize,
+        lanes: usize,
+        init: &[f32; MAX_CO],
+        planes: &mut [&mut [f32]],
+    ) {
+        macro_rules! go {
+            ($($co:literal, $r:literal);*) => {
+                match (n, rows) {
+                    $(($co, $r) => unsafe { self.kernel::<$co, $r>(r, x0, lanes, init, planes) },)*
+                    _ => unreachable!("channel blocks are 8, 4, 2 or 1 wide and tiles 1-3 rows high"),
+                }
+            };
+        }
+        go!(8, 3; 8, 2; 8, 1; 4, 3; 4, 2; 4, 1; 2, 3; 2, 2; 2, 1; 1, 3; 1, 2; 1, 1)
+    }
+
+    /// One `CO x R x 16` register tile at output row `r`, column `x0` (`lanes` of its 16
+    /// columns are outputs).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn kernel<const CO: usize, const R: usize>(
+        &self,
+        r: usize,
+        x0: usize,
+        lanes: usize,
+        init: &[f32; MAX_CO],
+        planes: &mut [&mut [f32]],
+    ) {
+        use std::arch::x86_64::*;
+        let mut acc = [[_mm512_setzero_ps(); R]; CO];
+        for (co, a) in acc.iter_mut().enumerate() {
+            *a = [_mm512_set1_ps(init[co]); R];
+        }
+        let (k, s, wph) = (self.k, self.stride, self.wph);
+        let (rl, plane) = (s * wph, self.band_rows * s * wph);
+        let band = self.band.as_ptr();
+        let w = self.w.as_ptr();
+        for ci in 0..self.c {
+            for i in 0..k {
+                // SAFETY: inside the band (see `run`).
+                let row = unsafe { band.add(ci * plane + (r * s + i) * rl + x0) };
+                for j in 0..k {
+                    let tap = (j % s) * wph + j / s;
+                    let mut xs = [_mm512_setzero_ps(); R];
+                    for (t, v) in xs.iter_mut().enumerate() {
+                        // SAFETY: inside the band (see `run`).
+                        *v = unsafe { _mm512_loadu_ps(row.add(t * s * rl + tap)) };
+                    }
+                    // SAFETY: the block's weights hold `c k k CO` values.
+                    let wv = unsafe { w.add(((ci * k + i) * k + j) * CO) };
+                    for (co, a) in acc.iter_mut().enumerate() {
+                        let b = _mm512_set1_ps(unsafe { *wv.add(co) });
+                        for t in 0..R {
+                            a[t] = _mm512_fmadd_ps(b, xs[t], a[t]);
+                        }
+                    }
+                }
+            }
+        }
+        let mask: __mmask16 = if lanes == LANES { !0 } else { (1u16 << lanes) - 1 };
+        for (co, a) in acc.iter().enumerate() {
+            for (t, v) in a.iter().enumerate() {
+                // SAFETY: lanes < wo - x0 of row r + t < rows of a `rows x wo` plane.
+                unsafe { _mm512_mask_storeu_ps(planes[co].as_mut_ptr().add((r + t) * self.wo + x0), mask, *v) };
+            }
+        }
+    }
+}
+
+/// The forward pass: `x` `[B,C,H,W]`, `weight` `[Cout,C,k,k]` -> `[B,Cout,Ho,Wo]`.
+pub(crate) fn forward(
+    x: &[f32],
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    elu: Option<f32>,
+    s: &ConvShape,
+) -> Result<Vec<f32>> {
+    let src =
+        Source { data: x, c: s.c, h: s.h, w: s.w, pad: s.spec.padding, reflect: s.spec.mode == ConvPadding::Reflect };
+    let d = Direct::new(&src, s.k, s.spec.stride, s.cout)?;
+    let (c, k) = (s.c, s.k);
+    let wb = block_weights(s.cout, c, k, |co, ci, i, j| weight[((co * c + ci) * k + i) * k + j]);
+    run(src, s.b, &wb, &d, bias, elu)
+}
+
+/// The input gradient: `weight` `[Cout,C,k,k]`, `dy` `[B,Cout,Ho,Wo]` -> `[B,C,H,W]`.
+pub(crate) fn input_grad(weight: &[f32], dy: &[f32], s: &ConvShape) -> Result<Vec<f32>> {
+    let (k, p, c, cout) = (s.k, s.spec.padding, s.c, s.cout);
+    let reflect = s.spec.mode == ConvPadding::Reflect;
+    let (ho, wo) = (s.h + 2 * p + 1 - k, s.w + 2 * p + 1 - k);
+    // Zeros: the gradient of the unpadded input directly. Reflection: that of the padded
+    // input, folded below.
+    let pad = if reflect { k - 1 } else { k - 1 - p };
+    let src = Source { data: dy, c: cout, h: ho, w: wo, pad, reflect: false };
+    let d = Direct::new(&src, k, 1, c)?;
+    let wb = block_weights(c, cout, k, |ci, co, i, j| weight[((co * c + ci) * k + (k - 1 - i)) * k + (k - 1 - j)]);
+    let g = run(src, s.b, &wb, &d, None, None)?;
+    if !reflect {
+        return Ok(g);
+    }
+    let (hp, wpad) = (d.ho, d.wo);
+    let mut dx = zeroed::<f32>(s.b * c * s.h * s.w);
+    dx.par_chunks_mut(s.h * s.w)
+        .zip(g.par_chunks(hp * wpad))
+        .for_each(|(dst, padded)| fold_reflection(padded, hp, wpad, p, s.h, s.w, dst));
+    Ok(dx)
+}
+
+/// Adds the gradient of a reflection-padded plane `[h + 2p][w + 2p]` onto the `[h][w]`
+/// plane it was padded from: each padded position onto the position it reflects.
+fn fold_reflection(padded: &[f32], hp: usize, wpad: usize, p: usize, h: usize, w: usize, dst: &mut [f32]) {
+    debug_assert_eq!((hp, wpad), (h + 2 * p, w + 2 * p));
+    for py in 0..hp {
+        let sy = reflect_signed(py as isize - p as isize, h);
+        let src = &padded[py * wpad..][..wpad];
+        let row = &mut dst[sy * w..][..w];
+        for (d, v) in row.iter_mut().zip(&src[p..p + w]) {
+            *d += *v;
+        }
+        for c in (0..p).chain(p + w..wpad) {
+            row[reflect_signed(c as isize - p as isize, w)] += src[c];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::conv::ConvSpec;
+
+    /// The padded input's source position along an axis of length `n` (None: a zero).
+    fn source(pos: isize, n: usize, reflect: bool) -> Option<usize> {
+        if (0..n as isize).contains(&pos) {
+            Some(pos as usize)
+        } else if reflect {
+            Some(reflect_signed(pos, n))
+        } else {
+            None
+        }
+    }
+
+    /// The convolution and its input gradient as plain loops in f64.
+    fn naive(x: &[f32], w: &[f32], bias: &[f32], dy: &[f32], s: &ConvShape) -> (Vec<f64>, Vec<f64>) {
+        let (k, st, p, reflect) = (s.k, s.spec.stride, s.spec.padding as isize, s.spec.mode == ConvPadding::Reflect);
+        let (ho, wo) = ((s.h + 2 * s.spec.padding - k) / st + 1, (s.w + 2 * s.spec.padding - k) / st + 1);
+        let mut y = vec![0.0; s.b * s.cout * ho * wo];
+        let mut dx = vec![0.0; x.len()];
+        for b in 0..s.b {
+            for co in 0..s.cout {
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let o = ((b * s.cout + co) * ho + oy) * wo + ox;
+                        y[o] = bias[co] as f64;
+                        for ci in 0..s.c {
+                            for i in 0..k {
+                                for j in 0..k {
+                                    let sy = source((oy * st + i) as isize - p, s.h, reflect);
+                                    let sx = source((ox * st + j) as isize - p, s.w, reflect);
+                                    if let (Some(sy), Some(sx)) = (sy, sx) {
+                                        let xi = ((b * s.c + ci) * s.h + sy) * s.w + sx;
+                                        let wv = w[((co * s.c + ci) * k + i) * k + j] as f64;
+                                        y[o] += wv * x[xi] as f64;
+                                        dx[xi] += wv * dy[o] as f64;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        (y, dx)
+    }
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        (0..n)
+            .map(|i| ((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) as f32 / (1 << 24) as f32 - 0.5)
+            .collect()
+    }
+
+    fn assert_near(got: &[f32], want: &[f64], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}: length");
+        for (n, (g, e)) in got.iter().zip(want).enumerate() {
+            assert!((*g as f64 - e).abs() <= 1e-4 * (1.0 + e.abs()), "{what}[{n}]: {g} vs {e}");
+        }
+    }
+
+    /// Every register-tile shape (8, 4, 2, 1 channels; 1-3 rows; full and partial vectors),
+    /// both paddings, strides 1 and 2, kernels 1 to 7, against plain loops.
+    #[test]
+    fn forward_and_input_gradient_equal_plain_loops() {
+        if !supported() {
+            return;
+        }
+        let cases = [
+            // (b, c, h, w, cout, k, stride, reflect)
+            (2, 3, 7, 37, 15, 3, 1, true),
+            (1, 5, 8, 16, 7, 3, 1, false),
+            (1, 2, 5, 70, 1, 3, 1, true),
+            (3, 1, 4, 9, 2, 1, 1, false),
+            (1, 3, 13, 41, 9, 7, 2, false),
+            (2, 4, 9, 34, 4, 3, 2, false),
+            (1, 2, 11, 23, 3, 5, 1, true),
+            (1, 6, 4, 33, 8, 5, 2, true),
+        ];
+        for (n, &(b, c, h, w, cout, k, stride, reflect)) in cases.iter().enumerate() {
+            let p = k / 2;
+            let spec = if reflect { ConvSpec { stride, ..ConvSpec::reflect(p) } } else { ConvSpec::zeros(stride, p) };
+            let s = ConvShape { b, c, h, w, cout, k, spec };
+            let (ho, wo) = ((h + 2 * p - k) / stride + 1, (w + 2 * p - k) / stride + 1);
+            let (x, wt, bias) = (values(b * c * h * w, 1), values(cout * c * k * k, 2), values(cout, 3));
+            let dy = values(b * cout * ho * wo, 4);
+            let (y_want, dx_want) = naive(&x, &wt, &bias, &dy, &s);
+            assert_near(&forward(&x, &wt, Some(&bias), None, &s).unwrap(), &y_want, &format!("case {n}: y"));
+            if stride == 1 {
+                assert_near(&input_grad(&wt, &dy, &s).unwrap(), &dx_want, &format!("case {n}: dx"));
+            }
+        }
+    }
+
+    #[test]
+    fn channel_blocks_cover_the_channels_once() {
+        for cout in 1..40 {
+            let blocks = co_blocks(cout);
+            assert_eq!(blocks.iter().map(|b| b.1).sum::<usize>(), cout);
+            assert!(blocks.windows(2).all(|w| w[0].0 + w[0].1 == w[1].0) && blocks[0].0 == 0);
+            assert!(blocks.iter().all(|b| [8, 4, 2, 1].contains(&b.1)));
+        }
+    }
+}

@@ -1,0 +1,55 @@
+//! With the direct kernel forced onto every stride-1 (and stride-2 forward) f32
+//! convolution, the fast convolution still equals candle's own: outputs, ELU outputs and
+//! the gradients of input, weight and bias over random shapes whose rows span partial and
+//! whole vectors. A separate test binary, because the kernel choice is process-wide.
+
+use allday_ops::{
+    ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed, set_direct_conv,
+};
+use allday_testkit::assert_close;
+use candle_core::{DType, Device, Tensor, Var};
+use proptest::prelude::*;
+
+const DEV: Device = Device::Cpu;
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(40))]
+
+    #[test]
+    fn direct_equals_composed(seed in 0u64..1000, b in prop::sample::select(vec![1usize, 3]), cin in 1usize..7,
+                              cout in 1usize..12, h in 5usize..12, w in 5usize..40,
+                              k in prop::sample::select(vec![1usize, 3, 5, 7]), stride in 1usize..3,
+                              reflect in proptest::bool::ANY, with_bias in proptest::bool::ANY, elu in proptest::bool::ANY) {
+        set_direct_conv(Some(true));
+        let pad = k / 2;
+        prop_assume!(!(reflect && (pad >= h || pad >= w)) && h + 2 * pad >= k && w + 2 * pad >= k);
+        // candle 0.11's own backward fails when a strided conv leaves input rows unused.
+        prop_assume!((h + 2 * pad - k) % stride == 0 && (w + 2 * pad - k) % stride == 0);
+        let spec = ConvSpec { stride, padding: pad, mode: if reflect { ConvPadding::Reflect } else { ConvPadding::Zeros } };
+        let mut rng = SeededRng::new(seed);
+        let x = Var::from_tensor(&rng.uniform((b, cin, h, w), -1.0, 1.0, DType::F32, &DEV).unwrap()).unwrap();
+        let wt = Var::from_tensor(&rng.uniform((cout, cin, k, k), -0.5, 0.5, DType::F32, &DEV).unwrap()).unwrap();
+        let bias = Var::from_tensor(&rng.uniform(cout, -0.5, 0.5, DType::F32, &DEV).unwrap()).unwrap();
+        let bias_arg = with_bias.then(|| bias.as_tensor());
+        let run = |fast: bool| -> Tensor {
+            match (fast, elu) {
+                (true, false) => conv2d(x.as_tensor(), wt.as_tensor(), bias_arg, spec).unwrap(),
+                (false, false) => conv2d_composed(x.as_tensor(), wt.as_tensor(), bias_arg, spec).unwrap(),
+                (true, true) => conv2d_elu(x.as_tensor(), wt.as_tensor(), bias_arg, spec, 1.0).unwrap(),
+                (false, true) => conv2d_elu_composed(x.as_tensor(), wt.as_tensor(), bias_arg, spec, 1.0).unwrap(),
+            }
+        };
+        let (yf, yc) = (run(true), run(false));
+        assert_close(&yf, &yc, 1e-4, "output").map_err(TestCaseError::fail)?;
+        let up = rng.uniform(yf.dims(), -1.0, 1.0, DType::F32, &DEV).unwrap();
+        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let mut vars = vec![("x", &x), ("weight", &wt)];
+        if with_bias {
+            vars.push(("bias", &bias));
+        }
+        for (name, v) in vars {
+            assert_close(gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap(), 1e-4, name).map_err(TestCaseError::fail)?;
+        }
+    }
+}
