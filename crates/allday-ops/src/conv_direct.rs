@@ -389,12 +389,17 @@ impl Tile<'_> {
         let (rl, plane) = (s * wph, self.band_rows * s * wph);
         let band = self.band.as_ptr();
         let w = self.w.as_ptr();
+        // Each tap's offset in a band row, computed once (a division in the loop cost more
+        // than the loads it addresses).
+        let mut taps = [0usize; 7];
+        for (j, t) in taps.iter_mut().enumerate().take(k) {
+            *t = (j % s) * wph + j / s;
+        }
         for ci in 0..self.c {
             for i in 0..k {
                 // SAFETY: inside the band (see `run`).
                 let row = unsafe { band.add(ci * plane + (r * s + i) * rl + x0) };
-                for j in 0..k {
-                    let tap = (j % s) * wph + j / s;
+                for (j, &tap) in taps[..k].iter().enumerate() {
                     let mut xs = [_mm512_setzero_ps(); R];
                     for (t, v) in xs.iter_mut().enumerate() {
                         // SAFETY: inside the band (see `run`).
