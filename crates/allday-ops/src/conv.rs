@@ -8,7 +8,10 @@
 //! GEMM + col2im — skipped when the input needs no gradient, e.g. the image entering the
 //! first layer — and the weight and bias gradient as one GEMM accumulation over the batch
 //! that re-gathers the patches tile by tile. Reflection padding (Monodepth2's `Conv3x3`)
-//! is folded into the gather: no padded copy is made.
+//! is folded into the gather: no padded copy is made. Wide layers (64 output columns or
+//! more: the stem, ResNet's layer 1, the decoder's upper levels) run their forward pass,
+//! and where they have few channels their input gradient, on a direct kernel instead
+//! (`conv_direct`, f32 on AVX-512).
 //!
 //! [`conv2d_composed`] is the reference: candle's own `conv2d` (after the composed
 //! reflection padding where asked). [`crate::set_fast_kernels`] switches the fast path off;

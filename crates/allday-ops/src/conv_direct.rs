@@ -1,15 +1,17 @@
-//! Direct convolution for stride-1 layers (f32, AVX-512): no patch matrix, no GEMM.
+//! Direct convolution for wide layers (f32, AVX-512): no patch matrix, no GEMM.
 //!
-//! im2col + GEMM pays for a gather of `C k k` patch rows per output pixel and a GEMM whose
-//! `M` is the output channel count; with few channels (the depth decoder's full-resolution
-//! levels, 16-32 channels, and its 1-channel disparity heads) the gather dominates and the
-//! GEMM's micro-kernel runs mostly empty, and the input gradient's col2im scatter is twice
-//! the forward. Here the output is computed in register tiles of 8 output channels x 3
-//! rows x 16 columns: per kernel tap, 3 row vectors of a padded input band are loaded and
-//! each is multiplied by 8 broadcast weights (24 independent FMA chains, 11 loads per 24
-//! FMAs). The padded band — a few output rows' worth of input rows, padded by zeros or
-//! reflection, each row a whole number of vectors wide — is built per task in an L2-sized
-//! scratch buffer, so no padded copy of the whole input exists.
+//! im2col + GEMM gathers `C k k` patch rows per output pixel and runs a GEMM whose `M` is
+//! the output channel count. With few channels (the depth decoder's full-resolution
+//! levels, 16-32 channels, its 1-channel disparity heads, the 3- or 6-channel stem) the
+//! gather dominates and the GEMM's micro-kernel runs mostly empty, and the input
+//! gradient's col2im scatter costs twice the forward. Here the output is computed in
+//! register tiles of 8 output channels x 3 rows x 16 columns: per kernel tap, 3 row vectors
+//! of a padded input band are loaded and each is multiplied by 8 broadcast weights (24
+//! independent FMA chains, 11 loads per 24 FMAs). The padded band (the input rows a few
+//! output rows read, padded by zeros or reflection, each row a whole number of vectors
+//! wide) is built per task in an L2-sized scratch buffer, so no padded copy of the whole
+//! input exists. At stride 2 each band row is stored as two phases (even and odd columns),
+//! so that a tap of 16 neighbouring outputs is still one contiguous load.
 //!
 //! The input gradient of a stride-1 convolution is itself a stride-1 convolution: of `dy`
 //! zero-padded by `k - 1 - p` with the weight transposed and flipped. With reflection
@@ -17,7 +19,8 @@
 //! onto the positions the padding reflected.
 //!
 //! Runs for f32 on CPUs with AVX-512 (others take im2col + GEMM, the portable path), for
-//! the shapes where it measured faster ([`applies`]).
+//! the shapes where it measured faster ([`applies`]). The weight gradient stays on
+//! im2col + GEMM: a direct version measured 2x slower (docs/benchmarks.md, round 5).
 #![allow(unsafe_code)]
 
 use crate::conv::ConvPadding;
@@ -37,12 +40,14 @@ const MAX_CO: usize = 8;
 /// Target elements of one task's padded input band (384 KiB of f32: inside L2).
 const BAND_ELEMS: usize = 96 * 1024;
 
-/// 0 = not read, 1 = where it measured faster, 2 = off, 3 = every stride-1 convolution.
+/// 0 = not read, 1 = where it measured faster, 2 = off, 3 = wherever it can run.
 static POLICY: AtomicU8 = AtomicU8::new(0);
 
-/// Where the direct kernel runs: `None` = where it measured faster (the default),
-/// `Some(false)` = nowhere, `Some(true)` = every stride-1 f32 convolution (tests and
-/// experiments; results do not depend on it beyond rounding).
+/// Where the direct kernel runs: `None` = where it measured faster (the default; also
+/// `ALLDAY_DIRECT_CONV` unset), `Some(false)` = nowhere (`ALLDAY_DIRECT_CONV=0`),
+/// `Some(true)` = every f32 convolution it can run (`ALLDAY_DIRECT_CONV=all`: forward at
+/// stride 1 or 2, input gradient at stride 1, kernels up to 7x7). For tests and
+/// experiments; results do not depend on it beyond rounding.
 #[doc(hidden)]
 pub fn set_direct_conv(choice: Option<bool>) {
     POLICY.store(
@@ -92,10 +97,11 @@ pub(crate) enum Pass {
 /// Whether `pass` of `s` (element type `T`) takes this path.
 ///
 /// Measured against im2col + GEMM per layer (`examples/conv_shapes`, docs/benchmarks.md):
-/// the direct forward wins from 64 output columns up (4 or more vectors a row; at 20-40
-/// columns the lanes a row leaves empty cost more than the gather saves), the direct input
-/// gradient where, in addition, the output has at most 64 channels (the transposed
-/// convolution's input channels; above that GEMM + col2im is faster).
+/// the direct forward wins from 64 output columns up (4 or more vectors a row; the
+/// narrower layers, ResNet's layers 2-4 and the decoder's deep levels, have 128-512
+/// channels, where im2col + GEMM measured faster), the direct input gradient where, in
+/// addition, the output has at most 64 channels (the transposed convolution's input
+/// channels; at 128, GEMM + col2im was faster).
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let p = policy();
     if p == 2 || std::any::TypeId::of::<T>() != std::any::TypeId::of::<f32>() || !supported() {
