@@ -37,6 +37,12 @@ const SHAPES: &[ConvCase] = &[
     ("l4_3x3s2", 4, 256, 6, 20, 512, 3, 2, 1, true),
     ("l4_3x3", 4, 512, 3, 10, 512, 3, 1, 1, true),
     ("l4_1x1s2", 4, 256, 6, 20, 512, 1, 2, 0, true),
+    // The encoder at inference, [1,3,192,640], where its rows are 64 columns or wider.
+    ("e_stem", 1, 3, 192, 640, 64, 7, 2, 3, false),
+    ("e_l1", 1, 64, 48, 160, 64, 3, 1, 1, true),
+    ("e_l2s2", 1, 64, 48, 160, 128, 3, 2, 1, true),
+    ("e_l2ds", 1, 64, 48, 160, 128, 1, 2, 0, true),
+    ("e_l2", 1, 128, 24, 80, 128, 3, 1, 1, true),
     // ResNet's deep layers at the training step's 320x192 (weights large against the pixels).
     ("t3_3x3", 4, 256, 12, 20, 256, 3, 1, 1, true),
     ("t4_3x3s2", 4, 256, 12, 20, 512, 3, 2, 1, true),

@@ -99,9 +99,12 @@ pub(crate) enum Pass {
 /// Measured against im2col + GEMM per layer (`examples/conv_shapes`, docs/benchmarks.md):
 /// the direct forward wins from 64 output columns up (4 or more vectors a row; the
 /// narrower layers, ResNet's layers 2-4 and the decoder's deep levels, have 128-512
-/// channels, where im2col + GEMM measured faster), the direct input gradient where, in
-/// addition, the output has at most 64 channels (the transposed convolution's input
-/// channels; at 128, GEMM + col2im was faster).
+/// channels, where im2col + GEMM measured faster), for kernels of 3x3 and up, and at
+/// stride 2 only for the 7x7 stem (ResNet's 3x3/2 and 1x1/2 layers were faster on the
+/// GEMM: a 1x1 kernel has no taps to share a load, and dealing a band into phases costs
+/// more than a small kernel saves). The direct input gradient wins where, in addition,
+/// the output has at most 64 channels (the transposed convolution's input channels; at
+/// 128, GEMM + col2im was faster).
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let p = policy();
     if p == 2 || std::any::TypeId::of::<T>() != std::any::TypeId::of::<f32>() || !supported() {
@@ -112,7 +115,9 @@ pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
         return false;
     }
     let wo = (s.w + 2 * s.spec.padding - s.k) / stride + 1;
-    p == 3 || (wo >= 4 * LANES && (pass == Pass::Forward || s.cout <= 64))
+    let measured_faster =
+        wo >= 4 * LANES && s.k >= 3 && (stride == 1 || s.k >= 5) && (pass == Pass::Forward || s.cout <= 64);
+    p == 3 || measured_faster
 }
 
 /// A source of a direct convolution: `[B, C, H, W]`, padded by `pad` on every side.
