@@ -334,8 +334,15 @@ impl Tile<'_> {
         // of output rows r..r + R reads band rows < (r + R - 1) stride + k <= band_rows,
         // in each phase the columns < wo.next_multiple_of(16) + (k - 1) / stride = wph,
         // and writes the columns < wo of rows r..r + R <= rows.
-        debug_assert!(self.band.len() >= self.c * self.band_rows * self.stride * self.wph);
-        debug_assert!(planes.iter().all(|p| p.len() == rows * self.wo));
+        // Checked, not debug-asserted: the kernel's accesses are unchecked.
+        assert!(self.band.len() >= self.c * self.band_rows * self.stride * self.wph, "direct conv: band too short");
+        assert!(
+            planes.len() == n
+                && planes.iter().all(|p| p.len() == rows * self.wo)
+                && self.w.len() >= self.c * self.k * self.k * n,
+            "direct conv: output planes or weights do not match the tile"
+        );
+        assert!((rows - 1) * self.stride + self.k <= self.band_rows, "direct conv: band has too few rows");
         #[cfg(target_arch = "x86_64")]
         {
             let mut r = 0;
@@ -353,7 +360,10 @@ impl Tile<'_> {
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = (n, rows, init, planes);
+        unreachable!(
+            "the direct kernel runs only where `applies` found AVX-512 ({n}, {rows}, {init:?}, {})",
+            planes.len()
+        );
     }
 
     #[cfg(target_arch = "x86_64")]
