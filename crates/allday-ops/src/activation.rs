@@ -41,10 +41,7 @@ pub fn elu(x: &Tensor, alpha: f64) -> Result<Tensor> {
 /// f32 goes through [`elu_f32`], a branch-free `expm1` that vectorises: libm's scalar
 /// `expm1f` was 7.5 % of DepthNet inference's samples. f64 keeps libm's `exp_m1`.
 pub(crate) fn elu_in_place<T: crate::real::Real>(v: &mut [T], alpha: T) {
-    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
-        // SAFETY: T is f32 (checked above), so the cast is an identity.
-        #[allow(unsafe_code)]
-        let v32 = unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f32>(), v.len()) };
+    if let Some(v32) = crate::real::as_f32_mut(v) {
         let a: f64 = num_traits::AsPrimitive::<f64>::as_(alpha);
         elu_f32(v32, a as f32);
         return;

@@ -26,7 +26,8 @@
 use crate::conv::ConvPadding;
 use crate::conv_kernels::ConvShape;
 use crate::cpu::{SharedMut, threads, zeroed};
-use crate::pad::reflect_signed;
+use crate::pad::{pad_row, reflect_signed, reflection_pad_adjoint};
+use crate::real::is_f32;
 use candle_core::{Result, bail};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -107,7 +108,7 @@ pub(crate) enum Pass {
 /// 128, GEMM + col2im was faster).
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let p = policy();
-    if p == 2 || std::any::TypeId::of::<T>() != std::any::TypeId::of::<f32>() || !supported() {
+    if p == 2 || !is_f32::<T>() || !supported() {
         return false;
     }
     let stride = s.spec.stride;
@@ -229,13 +230,7 @@ fn build_band(src: &Source<'_>, d: &Direct, item: usize, first: usize, rows: usi
                 dst.fill(0.0);
                 continue;
             };
-            let row = &plane[sy * w..][..w];
-            dst[p..p + w].copy_from_slice(row);
-            for c in 0..p {
-                dst[c] = if src.reflect { row[reflect_signed(c as isize - p as isize, w)] } else { 0.0 };
-                let right = p + w + c;
-                dst[right] = if src.reflect { row[reflect_signed((w + c) as isize, w)] } else { 0.0 };
-            }
+            pad_row(&plane[sy * w..][..w], p, src.reflect, dst);
             dst[w + 2 * p..].fill(0.0);
             if d.stride > 1 {
                 for (pc, v) in line[..rl].iter().enumerate() {
@@ -478,29 +473,11 @@ pub(crate) fn input_grad(weight: &[f32], dy: &[f32], s: &ConvShape) -> Result<Ve
     if !reflect {
         return Ok(g);
     }
-    let (hp, wpad) = (d.ho, d.wo);
     let mut dx = zeroed::<f32>(s.b * c * s.h * s.w);
     dx.par_chunks_mut(s.h * s.w)
-        .zip(g.par_chunks(hp * wpad))
-        .for_each(|(dst, padded)| fold_reflection(padded, hp, wpad, p, s.h, s.w, dst));
+        .zip(g.par_chunks(d.ho * d.wo))
+        .for_each(|(dst, padded)| reflection_pad_adjoint(padded, s.h, s.w, p, dst));
     Ok(dx)
-}
-
-/// Adds the gradient of a reflection-padded plane `[h + 2p][w + 2p]` onto the `[h][w]`
-/// plane it was padded from: each padded position onto the position it reflects.
-fn fold_reflection(padded: &[f32], hp: usize, wpad: usize, p: usize, h: usize, w: usize, dst: &mut [f32]) {
-    debug_assert_eq!((hp, wpad), (h + 2 * p, w + 2 * p));
-    for py in 0..hp {
-        let sy = reflect_signed(py as isize - p as isize, h);
-        let src = &padded[py * wpad..][..wpad];
-        let row = &mut dst[sy * w..][..w];
-        for (d, v) in row.iter_mut().zip(&src[p..p + w]) {
-            *d += *v;
-        }
-        for c in (0..p).chain(p + w..wpad) {
-            row[reflect_signed(c as isize - p as isize, w)] += src[c];
-        }
-    }
 }
 
 #[cfg(test)]

@@ -19,7 +19,7 @@ use crate::conv_direct;
 use crate::cpu::{SharedMut, simd_dispatch, threads, zeroed};
 use crate::matmul::{Mat, MatMut, gemm};
 use crate::pad::reflect_signed;
-use crate::real::Real;
+use crate::real::{Real, as_f32, from_f32_vec};
 use candle_core::Result;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -370,14 +370,11 @@ pub(crate) fn forward<T: Real>(
     elu: Option<T>,
     s: &ConvShape,
 ) -> Result<Vec<T>> {
-    if let Some(y) = direct_f32(
-        conv_direct::Pass::Forward,
-        || {
-            let (x, w) = (as_f32(x), as_f32(weight));
-            conv_direct::forward(x, w, bias.map(as_f32), elu.map(|a| num_traits::AsPrimitive::<f64>::as_(a) as f32), s)
-        },
-        s,
-    ) {
+    if let Some(y) = direct_f32(conv_direct::Pass::Forward, s, || {
+        let elu = elu.map(|a| num_traits::AsPrimitive::<f64>::as_(a) as f32);
+        // `bias.and_then(as_f32)` keeps a bias: `T` is f32 here.
+        Some(conv_direct::forward(as_f32(x)?, as_f32(weight)?, bias.and_then(as_f32), elu, s))
+    }) {
         return y;
     }
     let g = Geometry::new(s);
@@ -457,7 +454,7 @@ pub(crate) fn forward<T: Real>(
 /// gradient is written by one thread).
 pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Result<Vec<T>> {
     if let Some(dx) =
-        direct_f32(conv_direct::Pass::InputGrad, || conv_direct::input_grad(as_f32(weight), as_f32(dy), s), s)
+        direct_f32(conv_direct::Pass::InputGrad, s, || Some(conv_direct::input_grad(as_f32(weight)?, as_f32(dy)?, s)))
     {
         return dx;
     }
@@ -505,33 +502,17 @@ pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Resu
     Ok(dx)
 }
 
-/// The direct kernel's result as `Vec<T>` when it runs this shape (then `T` is f32).
+/// The direct kernel's result, as `Vec<T>`, when it runs `pass` of `s` (then `T` is f32
+/// and `run`, which casts its operands, returns `Some`).
 fn direct_f32<T: Real>(
     pass: conv_direct::Pass,
-    run: impl FnOnce() -> Result<Vec<f32>>,
     s: &ConvShape,
+    run: impl FnOnce() -> Option<Result<Vec<f32>>>,
 ) -> Option<Result<Vec<T>>> {
     if !conv_direct::applies::<T>(s, pass) {
         return None;
     }
-    Some(run().map(|v| {
-        let mut v = std::mem::ManuallyDrop::new(v);
-        // SAFETY: `applies` holds only for T = f32, so this is the same Vec.
-        #[allow(unsafe_code)]
-        unsafe {
-            Vec::from_raw_parts(v.as_mut_ptr().cast::<T>(), v.len(), v.capacity())
-        }
-    }))
-}
-
-/// `v` as f32 — only called where `T` is f32 ([`direct_f32`]).
-fn as_f32<T: Real>(v: &[T]) -> &[f32] {
-    assert_eq!(std::any::TypeId::of::<T>(), std::any::TypeId::of::<f32>(), "as_f32 on another type");
-    // SAFETY: T is f32 (asserted above).
-    #[allow(unsafe_code)]
-    unsafe {
-        std::slice::from_raw_parts(v.as_ptr().cast::<f32>(), v.len())
-    }
+    Some(run()?.and_then(|v| from_f32_vec(v).ok_or_else(|| candle_core::Error::Msg("direct conv on a non-f32".into()))))
 }
 
 /// Whether, within each item, bands two apart read disjoint input rows (then all bands of

@@ -25,6 +25,37 @@ pub(crate) fn reflect_signed(i: isize, n: usize) -> usize {
     r as usize
 }
 
+/// `row` (`w` values) padded by `p` on each side into `dst[..w + 2p]`: by reflection, or
+/// by zeros when `by_reflection` is false. Shared by the padding op and the direct
+/// convolution's input bands.
+pub(crate) fn pad_row<T: Real>(row: &[T], p: usize, by_reflection: bool, dst: &mut [T]) {
+    let w = row.len();
+    dst[p..p + w].copy_from_slice(row);
+    for j in 0..p {
+        let (left, right) =
+            if by_reflection { (row[reflect(j, w, p)], row[reflect(p + w + j, w, p)]) } else { (T::zero(), T::zero()) };
+        dst[j] = left;
+        dst[p + w + j] = right;
+    }
+}
+
+/// The adjoint of reflection padding for one plane: adds the gradient of the padded plane
+/// `[h + 2p][w + 2p]` onto `grad_src` `[h][w]`, each padded position onto the position it
+/// reflects. Shared by the padding op's backward and the direct convolution's input
+/// gradient.
+pub(crate) fn reflection_pad_adjoint<T: Real>(grad_padded: &[T], h: usize, w: usize, p: usize, grad_src: &mut [T]) {
+    let wo = w + 2 * p;
+    for (i, row) in grad_padded.chunks_exact(wo).take(h + 2 * p).enumerate() {
+        let g = &mut grad_src[reflect(i, h, p) * w..][..w];
+        for (gj, &v) in g.iter_mut().zip(&row[p..p + w]) {
+            *gj += v;
+        }
+        for j in (0..p).chain(p + w..wo) {
+            g[reflect(j, w, p)] += row[j];
+        }
+    }
+}
+
 #[derive(Clone)]
 struct ReflectPad {
     pad: usize,
@@ -40,29 +71,13 @@ impl PlaneKernel for ReflectPad {
 
     fn forward<T: Real>(&self, src: &[T], h: usize, w: usize, dst: &mut [T]) {
         let p = self.pad;
-        let wo = w + 2 * p;
-        for (i, row) in dst.chunks_exact_mut(wo).enumerate() {
-            let s = &src[reflect(i, h, p) * w..][..w];
-            row[p..p + w].copy_from_slice(s);
-            for j in 0..p {
-                row[j] = s[reflect(j, w, p)];
-                row[p + w + j] = s[reflect(p + w + j, w, p)];
-            }
+        for (i, row) in dst.chunks_exact_mut(w + 2 * p).enumerate() {
+            pad_row(&src[reflect(i, h, p) * w..][..w], p, true, row);
         }
     }
 
     fn backward<T: Real>(&self, _src: &[T], h: usize, w: usize, grad_dst: &[T], grad_src: &mut [T]) {
-        let p = self.pad;
-        let wo = w + 2 * p;
-        for (i, row) in grad_dst.chunks_exact(wo).enumerate() {
-            let g = &mut grad_src[reflect(i, h, p) * w..][..w];
-            for (gj, &v) in g.iter_mut().zip(&row[p..p + w]) {
-                *gj += v;
-            }
-            for j in (0..p).chain(p + w..wo) {
-                g[reflect(j, w, p)] += row[j];
-            }
-        }
+        reflection_pad_adjoint(grad_dst, h, w, self.pad, grad_src);
     }
 }
 
