@@ -28,9 +28,9 @@ use crate::conv_kernels::ConvShape;
 use crate::cpu::{SharedMut, threads, zeroed};
 use crate::pad::{pad_row, reflect_signed, reflection_pad_adjoint};
 use crate::real::is_f32;
+use crate::switch::ForcedChoice;
 use candle_core::{Result, bail};
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Lanes of one vector (f32 in a 512-bit register).
 const LANES: usize = 16;
@@ -41,8 +41,7 @@ const MAX_CO: usize = 8;
 /// Target elements of one task's padded input band (384 KiB of f32: inside L2).
 const BAND_ELEMS: usize = 96 * 1024;
 
-/// 0 = not read, 1 = where it measured faster, 2 = off, 3 = wherever it can run.
-static POLICY: AtomicU8 = AtomicU8::new(0);
+static POLICY: ForcedChoice = ForcedChoice::new("ALLDAY_DIRECT_CONV", "all", "0");
 
 /// Where the direct kernel runs: `None` = where it measured faster (the default; also
 /// `ALLDAY_DIRECT_CONV` unset), `Some(false)` = nowhere (`ALLDAY_DIRECT_CONV=0`),
@@ -51,29 +50,7 @@ static POLICY: AtomicU8 = AtomicU8::new(0);
 /// experiments; results do not depend on it beyond rounding.
 #[doc(hidden)]
 pub fn set_direct_conv(choice: Option<bool>) {
-    POLICY.store(
-        match choice {
-            None => 1,
-            Some(false) => 2,
-            Some(true) => 3,
-        },
-        Ordering::Relaxed,
-    );
-}
-
-fn policy() -> u8 {
-    match POLICY.load(Ordering::Relaxed) {
-        0 => {
-            let p = match std::env::var("ALLDAY_DIRECT_CONV").as_deref() {
-                Ok("0") => 2,
-                Ok("all") => 3,
-                _ => 1,
-            };
-            POLICY.store(p, Ordering::Relaxed);
-            p
-        }
-        p => p,
-    }
+    POLICY.set(choice);
 }
 
 /// Whether the CPU runs the kernel (AVX-512F).
@@ -107,8 +84,8 @@ pub(crate) enum Pass {
 /// the output has at most 64 channels (the transposed convolution's input channels; at
 /// 128, GEMM + col2im was faster).
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
-    let p = policy();
-    if p == 2 || !is_f32::<T>() || !supported() {
+    let forced = POLICY.get();
+    if forced == Some(false) || !is_f32::<T>() || !supported() {
         return false;
     }
     let stride = s.spec.stride;
@@ -118,7 +95,7 @@ pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let wo = (s.w + 2 * s.spec.padding - s.k) / stride + 1;
     let measured_faster =
         wo >= 4 * LANES && s.k >= 3 && (stride == 1 || s.k >= 5) && (pass == Pass::Forward || s.cout <= 64);
-    p == 3 || measured_faster
+    forced == Some(true) || measured_faster
 }
 
 /// A source of a direct convolution: `[B, C, H, W]`, padded by `pad` on every side.

@@ -20,6 +20,7 @@ use crate::cpu::{SharedMut, simd_dispatch, threads, zeroed};
 use crate::matmul::{Mat, MatMut, gemm};
 use crate::pad::reflect_signed;
 use crate::real::{Real, as_f32, from_f32_vec};
+use crate::switch::ForcedChoice;
 use candle_core::Result;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -466,21 +467,35 @@ pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Resu
     let mut dx = zeroed::<T>(s.b * s.c * hw);
     let shared = SharedMut::new(&mut dx);
     let wt = Mat::rows(weight, s.cout, kf, kf).t();
+    let pixel_major = pixel_major_patch_grad(s);
     // Input channels `ch` of a tile, from its `[Cout, pt]` upstream gradient `dyt`.
-    let channels = |dpatches: &mut Vec<T>, dyt: Mat<'_, T>, t: &Tile, ch: std::ops::Range<usize>| -> Result<()> {
-        let pt = t.pixels(g.wo);
-        dpatches.resize(ch.len() * kk * pt, T::zero());
-        let dst = MatMut::rows(dpatches, ch.len() * kk, pt, pt)?;
-        gemm(dst, wt.row_block(ch.start * kk, ch.len() * kk), dyt, false)?;
+    let channels = |bufs: &mut PatchGradBufs<T>, dyt: Mat<'_, T>, t: &Tile, ch: std::ops::Range<usize>| -> Result<()> {
+        let (pt, n_rows) = (t.pixels(g.wo), ch.len() * kk);
+        bufs.product.resize(n_rows * pt, T::zero());
+        if pixel_major {
+            // `dpatchesᵀ [pt, ch k k] = dytᵀ · W[:, ch k k]`, reading the weight by rows.
+            let dst = MatMut::rows(&mut bufs.product, pt, n_rows, n_rows)?;
+            gemm(dst, dyt.t(), Mat::rows(&weight[ch.start * kk..], s.cout, n_rows, kf), false)?;
+        } else {
+            let dst = MatMut::rows(&mut bufs.product, n_rows, pt, pt)?;
+            gemm(dst, wt.row_block(ch.start * kk, ch.len() * kk), dyt, false)?;
+        }
         let Some((lo, hi)) = g.input_rows(s.k, t.r0, t.r1) else { return Ok(()) };
-        for (item, col0) in t.items(g.wo) {
-            for (n, ci) in ch.clone().enumerate() {
+        for (n, ci) in ch.clone().enumerate() {
+            let rows_of_channel = if pixel_major {
+                bufs.channel.resize(kk * pt, T::zero());
+                transpose_columns(&bufs.product, n_rows, n * kk, kk, &mut bufs.channel);
+                &bufs.channel[..]
+            } else {
+                &bufs.product[n * kk * pt..][..kk * pt]
+            };
+            for (item, col0) in t.items(g.wo) {
                 // SAFETY: tasks running at the same time are bands of the same parity, whose
                 // input rows are disjoint (checked in `disjoint_parities`), tiles of
                 // different items, or disjoint channel blocks of one tile.
                 #[allow(unsafe_code)]
                 let rows = unsafe { shared.segment((item * s.c + ci) * hw + lo * s.w, (hi + 1 - lo) * s.w)? };
-                scatter_channel(&dpatches[n * kk * pt..][..kk * pt], col0, s, &g, *t, lo, rows);
+                scatter_channel(rows_of_channel, col0, s, &g, *t, lo, rows);
             }
         }
         Ok(())
@@ -488,18 +503,67 @@ pub(crate) fn input_grad<T: Real>(weight: &[T], dy: &[T], s: &ConvShape) -> Resu
     if plan.parallel && disjoint_parities(&plan.tiles, &g, s.k) {
         for parity in 0..2 {
             plan.tiles.par_iter().filter(|t| t.band % 2 == parity).try_for_each_init(
-                || (Vec::new(), Vec::new()),
-                |(dpatches, dy_buf), t| channels(dpatches, dy_tile(dy, s, &g, t, dy_buf), t, 0..s.c),
+                || (PatchGradBufs::default(), Vec::new()),
+                |(bufs, dy_buf), t| channels(bufs, dy_tile(dy, s, &g, t, dy_buf), t, 0..s.c),
             )?;
         }
     } else {
         let mut dy_buf = Vec::new();
         for t in &plan.tiles {
             let dyt = dy_tile(dy, s, &g, t, &mut dy_buf);
-            blocks(s.c, 1).into_par_iter().try_for_each_init(Vec::new, |dp, ch| channels(dp, dyt, t, ch))?;
+            blocks(s.c, 1)
+                .into_par_iter()
+                .try_for_each_init(PatchGradBufs::default, |bufs, ch| channels(bufs, dyt, t, ch))?;
         }
     }
     Ok(dx)
+}
+
+/// One task's scratch for a tile's patch gradient: the GEMM's product and, when that is
+/// pixel-major, one channel's `k k` rows of it transposed to channel-major.
+struct PatchGradBufs<T> {
+    product: Vec<T>,
+    channel: Vec<T>,
+}
+
+impl<T> Default for PatchGradBufs<T> {
+    fn default() -> Self {
+        PatchGradBufs { product: Vec::new(), channel: Vec::new() }
+    }
+}
+
+static PIXEL_MAJOR: ForcedChoice = ForcedChoice::new("ALLDAY_IGRAD_LAYOUT", "pixel", "channel");
+
+/// How the input gradient's GEMM lays out the patch gradient: `None` = by the measured rule
+/// (the default; also `ALLDAY_IGRAD_LAYOUT` unset), `Some(true)` = always pixel-major
+/// (`=pixel`), `Some(false)` = always channel-major (`=channel`). For tests and
+/// experiments; results do not depend on it beyond rounding.
+#[doc(hidden)]
+pub fn set_pixel_major_patch_grad(choice: Option<bool>) {
+    PIXEL_MAJOR.set(choice);
+}
+
+/// Whether the input gradient's GEMM writes the patch gradient pixel-major (`[pt, C k k]`,
+/// reading the weight `[Cout, C k k]` by rows) rather than channel-major (`[C k k, pt]`,
+/// reading it by columns). Channel-major feeds the scatter directly; pixel-major costs a
+/// transpose per channel, and measured 1.3-1.7x faster where the weight is several times
+/// L2 (ResNet's layer-4 3x3, 9.4 MB) and no faster, or slower, below (docs/benchmarks.md).
+fn pixel_major_patch_grad(s: &ConvShape) -> bool {
+    PIXEL_MAJOR.get().unwrap_or(s.cout * s.kf() >= PIXEL_MAJOR_FROM_WEIGHT_ELEMS)
+}
+
+/// Weight size (elements, 8 MiB of f32) from which [`pixel_major_patch_grad`] holds.
+const PIXEL_MAJOR_FROM_WEIGHT_ELEMS: usize = 1 << 21;
+
+/// Copies columns `first..first + n` of the row-major `[rows, cols]` matrix `m` into
+/// `dst` as `n` rows of `rows` (a transpose of that column block).
+fn transpose_columns<T: Real>(m: &[T], cols: usize, first: usize, n: usize, dst: &mut [T]) {
+    let rows = m.len() / cols.max(1);
+    for (r, src) in m.chunks_exact(cols).enumerate() {
+        for (j, v) in src[first..first + n].iter().enumerate() {
+            dst[j * rows + r] = *v;
+        }
+    }
 }
 
 /// The direct kernel's result, as `Vec<T>`, when it runs `pass` of `s` (then `T` is f32

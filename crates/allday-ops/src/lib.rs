@@ -34,7 +34,7 @@ pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2
 #[doc(hidden)]
 pub use conv_direct::set_direct_conv;
 #[doc(hidden)]
-pub use conv_kernels::set_conv_tiling;
+pub use conv_kernels::{set_conv_tiling, set_pixel_major_patch_grad};
 pub use error::{OpsError, Result};
 pub use filter::{gaussian_blur_plane, gaussian_kernel};
 pub use finite_mean::{mean_of_finite, mean_of_finite_composed};

@@ -55,3 +55,49 @@ pub fn with_fast_kernels<R>(on: bool, f: impl FnOnce() -> R) -> R {
     let _restore = Restore(OVERRIDE.with(|o| o.replace(Some(on))));
     f()
 }
+
+/// A process-wide kernel choice for tests and experiments: forced on, forced off, or left
+/// to the measured rule (`None`). Read from the environment variable `var` on first use
+/// (`on` / `off` force it; anything else, or unset, leaves the rule), unless set first.
+pub(crate) struct ForcedChoice {
+    /// 0 = not read yet, 1 = the rule, 2 = off, 3 = on.
+    code: AtomicU8,
+    var: &'static str,
+    on: &'static str,
+    off: &'static str,
+}
+
+impl ForcedChoice {
+    pub(crate) const fn new(var: &'static str, on: &'static str, off: &'static str) -> Self {
+        ForcedChoice { code: AtomicU8::new(0), var, on, off }
+    }
+
+    pub(crate) fn set(&self, choice: Option<bool>) {
+        let code = match choice {
+            None => 1,
+            Some(false) => 2,
+            Some(true) => 3,
+        };
+        self.code.store(code, Ordering::Relaxed);
+    }
+
+    pub(crate) fn get(&self) -> Option<bool> {
+        let code = match self.code.load(Ordering::Relaxed) {
+            0 => {
+                let choice = match std::env::var(self.var) {
+                    Ok(v) if v == self.on => Some(true),
+                    Ok(v) if v == self.off => Some(false),
+                    _ => None,
+                };
+                self.set(choice);
+                self.code.load(Ordering::Relaxed)
+            }
+            c => c,
+        };
+        match code {
+            2 => Some(false),
+            3 => Some(true),
+            _ => None,
+        }
+    }
+}

@@ -1,0 +1,45 @@
+//! With the input gradient's patch gradient forced pixel-major (the layout the deep layers
+//! use) and the direct kernel off, the fast convolution's gradients still equal candle's
+//! own over random shapes, on both schedules: many one-row tiles in parallel, and few
+//! tiles with each tile's channels split across threads. A separate test binary, because
+//! the layout, kernel and tiling choices are process-wide.
+
+use allday_ops::{
+    ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, set_conv_tiling, set_direct_conv,
+    set_pixel_major_patch_grad,
+};
+use allday_testkit::assert_close;
+use candle_core::{DType, Device, Var};
+use proptest::prelude::*;
+
+const DEV: Device = Device::Cpu;
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(40))]
+
+    #[test]
+    fn pixel_major_patch_gradient_equals_composed(seed in 0u64..1000, b in prop::sample::select(vec![1usize, 3]),
+                                                  cin in 1usize..7, cout in 1usize..12, h in 3usize..12, w in 3usize..20,
+                                                  k in prop::sample::select(vec![1usize, 3, 5, 7]), stride in 1usize..3,
+                                                  reflect in proptest::bool::ANY, one_row_tiles in proptest::bool::ANY) {
+        set_direct_conv(Some(false));
+        set_pixel_major_patch_grad(Some(true));
+        if one_row_tiles { set_conv_tiling(1, 1) } else { set_conv_tiling(128 * 1024, 128) }
+        let pad = k / 2;
+        prop_assume!(!(reflect && (pad >= h || pad >= w)) && h + 2 * pad >= k && w + 2 * pad >= k);
+        // candle 0.11's own backward fails when a strided conv leaves input rows unused.
+        prop_assume!((h + 2 * pad - k) % stride == 0 && (w + 2 * pad - k) % stride == 0);
+        let spec = ConvSpec { stride, padding: pad, mode: if reflect { ConvPadding::Reflect } else { ConvPadding::Zeros } };
+        let mut rng = SeededRng::new(seed);
+        let x = Var::from_tensor(&rng.uniform((b, cin, h, w), -1.0, 1.0, DType::F32, &DEV).unwrap()).unwrap();
+        let wt = Var::from_tensor(&rng.uniform((cout, cin, k, k), -0.5, 0.5, DType::F32, &DEV).unwrap()).unwrap();
+        let yf = conv2d(x.as_tensor(), wt.as_tensor(), None, spec).unwrap();
+        let yc = conv2d_composed(x.as_tensor(), wt.as_tensor(), None, spec).unwrap();
+        let up = rng.uniform(yf.dims(), -1.0, 1.0, DType::F32, &DEV).unwrap();
+        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
+        for (name, v) in [("x", &x), ("weight", &wt)] {
+            assert_close(gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap(), 1e-4, name).map_err(TestCaseError::fail)?;
+        }
+    }
+}
