@@ -638,13 +638,19 @@ pub(crate) fn weight_grad<T: Real>(x: &[T], dy: &[T], s: &ConvShape, with_bias: 
         }
         return Ok(out);
     }
-    let mut out = zeroed::<T>(s.cout * kf + nb);
-    let (dw, db) = out.split_at_mut(s.cout * kf);
-    let shared = SharedMut::new(dw);
-    let rows = blocks(kf, 1);
-    let mut dy_buf = Vec::new();
     // Each thread holds a `threads()`-th of a tile's patches: tiles may be that much wider.
-    for t in &Plan::with_target(s, &g, 1, threads()).tiles {
+    let tiles = Plan::with_target(s, &g, 1, threads()).tiles;
+    let (n_dw, rows) = (s.cout * kf, blocks(kf, 1));
+    let mut db = vec![T::zero(); nb];
+    let mut dw = Vec::with_capacity(n_dw + nb);
+    // The first tile's product is written, not added, over all of `dW`: nothing is zeroed.
+    // SAFETY: `dW` is only written through the GEMM's raw destination until every element
+    // has been (the first tile covers every row block of dWᵀ and every output channel), and
+    // its length is set after that; with no tiles it is zero-filled instead.
+    #[allow(unsafe_code)]
+    let shared = unsafe { SharedMut::uninit(&mut dw, n_dw) };
+    let mut dy_buf = Vec::new();
+    for (i, t) in tiles.iter().enumerate() {
         let pt = t.pixels(g.wo);
         let dyt = dy_tile(dy, s, &g, t, &mut dy_buf);
         rows.par_iter().try_for_each_init(Vec::new, |patches, r| {
@@ -654,11 +660,23 @@ pub(crate) fn weight_grad<T: Real>(x: &[T], dy: &[T], s: &ConvShape, with_bias: 
             // run in turn.
             #[allow(unsafe_code)]
             let dst = unsafe { MatMut::shared(&shared, r.start, r.len(), s.cout, 1, kf)? };
-            gemm(dst, Mat::rows(patches, r.len(), pt, pt), dyt.t(), true)
+            gemm(dst, Mat::rows(patches, r.len(), pt, pt), dyt.t(), i > 0)
         })?;
-        bias_grad(db, dyt, pt);
+        bias_grad(&mut db, dyt, pt);
     }
-    Ok(out)
+    drop(shared);
+    if tiles.is_empty() {
+        dw.resize(n_dw, T::zero());
+    } else {
+        // SAFETY: the first tile wrote all `n_dw` elements (see above), within the capacity
+        // `SharedMut::uninit` reserved.
+        #[allow(unsafe_code)]
+        unsafe {
+            dw.set_len(n_dw)
+        };
+    }
+    dw.extend_from_slice(&db);
+    Ok(dw)
 }
 
 /// `db[co] += Σ_pixels dyt[co, ·]` (nothing when `db` is empty: no bias).

@@ -180,6 +180,18 @@ impl<'a, T> SharedMut<'a, T> {
         SharedMut { ptr: data.as_mut_ptr(), len: data.len(), _borrow: std::marker::PhantomData }
     }
 
+    /// Shares the first `len` elements of `v`'s spare capacity (reserved here), which are
+    /// uninitialised, for writes through raw pointers ([`SharedMut::raw_from`]).
+    ///
+    /// # Safety
+    /// No segment may be taken, and no element read, before it has been written; the
+    /// caller sets `v`'s length only once all `len` elements have been.
+    pub(crate) unsafe fn uninit(v: &'a mut Vec<T>, len: usize) -> Self {
+        v.clear();
+        v.reserve(len);
+        SharedMut { ptr: v.as_mut_ptr(), len, _borrow: std::marker::PhantomData }
+    }
+
     /// The raw pointer to element `start` and the number of elements from there (for a
     /// strided view whose extent the caller checks against it).
     pub(crate) fn raw_from(&self, start: usize) -> Result<(*mut T, usize)> {

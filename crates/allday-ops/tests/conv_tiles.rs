@@ -1,5 +1,6 @@
 //! The fused convolution cut into one-row tiles (run in parallel, the input gradient in
-//! two phases of disjoint bands) equals candle's own convolution: outputs and gradients.
+//! two phases of disjoint bands, or in turn when there are few) equals candle's own
+//! convolution: outputs and gradients.
 //! A separate test binary, because the tiling knob is process-wide.
 
 use allday_ops::{ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, set_conv_tiling};
@@ -22,6 +23,9 @@ fn one_row_tiles_equal_the_composed_convolution() {
         (1, 2, 3, 9, 30, 3, 1, ConvPadding::Reflect),
         (2, 3, 33, 11, 13, 3, 1, ConvPadding::Reflect),
         (1, 2, 40, 13, 9, 3, 2, ConvPadding::Zeros),
+        // Three one-row tiles, too few to run in parallel: tiles in turn, the first
+        // written and the others added into the weight gradient.
+        (1, 3, 5, 3, 17, 3, 1, ConvPadding::Zeros),
     ];
     for (i, &(b, cin, cout, h, w, k, stride, mode)) in cases.iter().enumerate() {
         let mut rng = SeededRng::new(40 + i as u64);
