@@ -186,6 +186,7 @@ impl<'a, T> SharedMut<'a, T> {
     /// # Safety
     /// No segment may be taken, and no element read, before it has been written; the
     /// caller sets `v`'s length only once all `len` elements have been.
+    #[allow(unsafe_code)]
     pub(crate) unsafe fn uninit(v: &'a mut Vec<T>, len: usize) -> Self {
         v.clear();
         v.reserve(len);
