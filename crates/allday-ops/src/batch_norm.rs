@@ -14,11 +14,12 @@
 //! reference from candle's own ops (and what other devices run).
 
 use crate::check;
-use crate::cpu::{SharedMut, dims4, simd_dispatch, slice, with_real, zeroed};
+use crate::cpu::{dims4, simd_dispatch, slice, with_real};
 use crate::error::{OpsError, Result};
 use crate::real::Real;
 use candle_core::{CpuStorage, CustomOp3, DType, Layout, Shape, Tensor, WithDType, bail};
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 use std::sync::{Arc, OnceLock};
 
 /// Which statistics normalise the input.
@@ -253,20 +254,28 @@ fn squared_deviation_impl<T: Real>(p: &[T], m: T) -> f64 {
     .0
 }
 
-/// `out = rect(x · scale + shift (+ residual))` over one plane.
+/// `out = rect(x · scale + shift (+ residual))` over one plane (every element of `out`
+/// written: it may be uninitialised).
 #[inline(always)]
-fn normalise_impl<T: Real>(x: &[T], residual: Option<&[T]>, out: &mut [T], scale: T, shift: T, relu: bool) {
+fn normalise_impl<T: Real>(
+    x: &[T],
+    residual: Option<&[T]>,
+    out: &mut [MaybeUninit<T>],
+    scale: T,
+    shift: T,
+    relu: bool,
+) {
     let zero = T::zero();
     let rect = |t: T| if relu && t < zero { zero } else { t };
     match residual {
         Some(r) => {
             for ((o, &v), &rv) in out.iter_mut().zip(x).zip(r) {
-                *o = rect(v * scale + shift + rv);
+                o.write(rect(v * scale + shift + rv));
             }
         }
         None => {
             for (o, &v) in out.iter_mut().zip(x) {
-                *o = rect(v * scale + shift);
+                o.write(rect(v * scale + shift));
             }
         }
     }
@@ -288,15 +297,16 @@ fn grad_sums_impl<T: Real>(x: &[T], y: &[T], g: &[T], m: T, relu: bool) -> (f64,
 }
 
 /// `dx = a g' + bx x + c0` over one plane, and `dres = g'` when given (the skip
-/// connection's gradient), in one pass.
+/// connection's gradient), in one pass (every element of `dx` and `dres` written: they
+/// may be uninitialised).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn input_grad_impl<T: Real>(
     x: &[T],
     y: &[T],
     g: &[T],
-    dx: &mut [T],
-    dres: Option<&mut [T]>,
+    dx: &mut [MaybeUninit<T>],
+    dres: Option<&mut [MaybeUninit<T>]>,
     (a, bx, c0): (T, T, T),
     relu: bool,
 ) {
@@ -304,13 +314,13 @@ fn input_grad_impl<T: Real>(
         Some(dr) => {
             for ((((d, r), &xv), &yv), &gv) in dx.iter_mut().zip(dr).zip(x).zip(y).zip(g) {
                 let gp = through_relu(relu, yv, gv);
-                *r = gp;
-                *d = a * gp + bx * xv + c0;
+                r.write(gp);
+                d.write(a * gp + bx * xv + c0);
             }
         }
         None => {
             for (((d, &xv), &yv), &gv) in dx.iter_mut().zip(x).zip(y).zip(g) {
-                *d = a * through_relu(relu, yv, gv) + bx * xv + c0;
+                d.write(a * through_relu(relu, yv, gv) + bx * xv + c0);
             }
         }
     }
@@ -318,11 +328,17 @@ fn input_grad_impl<T: Real>(
 
 simd_dispatch!(fn plane_sum<T>(p: &[T]) -> f64 => sum_impl);
 simd_dispatch!(fn squared_deviation<T>(p: &[T], m: T) -> f64 => squared_deviation_impl);
-simd_dispatch!(fn normalise<T>(x: &[T], residual: Option<&[T]>, out: &mut [T], scale: T, shift: T, relu: bool) => normalise_impl);
+simd_dispatch!(
+    fn normalise<T>(x: &[T], residual: Option<&[T]>, out: &mut [MaybeUninit<T>], scale: T, shift: T, relu: bool)
+        => normalise_impl
+);
 simd_dispatch!(fn grad_sums<T>(x: &[T], y: &[T], g: &[T], m: T, relu: bool) -> (f64, f64) => grad_sums_impl);
 simd_dispatch!(
     #[allow(clippy::too_many_arguments)]
-    fn input_grad<T>(x: &[T], y: &[T], g: &[T], dx: &mut [T], dres: Option<&mut [T]>, coef: (T, T, T), relu: bool)
+    fn input_grad<T>(
+        x: &[T], y: &[T], g: &[T], dx: &mut [MaybeUninit<T>], dres: Option<&mut [MaybeUninit<T>]>, coef: (T, T, T),
+        relu: bool
+    )
         => input_grad_impl
 );
 
@@ -450,18 +466,21 @@ impl CustomOp3 for BatchNormOp {
                     Stats { mean, inv_std }
                 }
             };
-            let mut y = zeroed::<T>(x.len());
-            let shared = SharedMut::new(&mut y);
-            (0..b * c).into_par_iter().try_for_each(|p| -> candle_core::Result<()> {
+            let mut y = Vec::with_capacity(x.len());
+            // Written in full, plane by plane (`normalise` writes every element): not
+            // zero-filled first.
+            y.spare_capacity_mut()[..x.len()].par_chunks_mut(hw.max(1)).enumerate().for_each(|(p, out)| {
                 let ci = p % c;
                 let scale = wide(gamma[ci]) * stats.inv_std[ci];
                 let (scale, shift) = (T::from_f64(scale), T::from_f64(wide(beta[ci]) - stats.mean[ci] * scale));
-                // SAFETY: one task per (item, channel) plane; planes are disjoint.
-                #[allow(unsafe_code)]
-                let out = unsafe { shared.segment(p * hw, hw)? };
                 normalise(&x[p * hw..][..hw], residual.map(|r| &r[p * hw..][..hw]), out, scale, shift, self.relu);
-                Ok(())
-            })?;
+            });
+            // SAFETY: the chunks cover all `x.len()` elements (`b c` planes of `hw`), each
+            // written in full above, within the reserved capacity.
+            #[allow(unsafe_code)]
+            unsafe {
+                y.set_len(x.len())
+            };
             // The first forward of this op value sets the statistics; an op is applied once.
             let _ = self.stats.set(stats);
             Ok((T::to_cpu_storage_owned(y), l_x.shape().clone()))
@@ -538,12 +557,14 @@ impl CustomOp3 for BatchNormBwd {
                 })
                 .collect();
             let extra = if self.residual { n } else { 0 };
-            let mut out = zeroed::<T>(n + extra + 2 * c);
-            let (dx, rest) = out.split_at_mut(n);
-            let (dres, rest) = rest.split_at_mut(extra);
+            let total = n + extra + 2 * c;
             let count = (b * hw) as f64;
-            let dres = SharedMut::new(dres);
-            dx.par_chunks_mut(hw).enumerate().try_for_each(|(p, dxp)| -> candle_core::Result<()> {
+            // `[dx, dres (residual only), Σ dy' x̂, Σ dy']`, written in full (the kernel
+            // writes every element of its planes): not zero-filled first.
+            let mut out = Vec::with_capacity(total);
+            let (dx, rest) = out.spare_capacity_mut()[..total].split_at_mut(n);
+            let (dres, rest) = rest.split_at_mut(extra);
+            let plane = |p: usize, dxp: &mut [MaybeUninit<T>], dr: Option<&mut [MaybeUninit<T>]>| {
                 let ci = p % c;
                 let (m, is, (sd, sdx)) = (self.mean[ci], self.inv_std[ci], sums[ci]);
                 let k = self.weight[ci] * is;
@@ -556,20 +577,28 @@ impl CustomOp3 for BatchNormBwd {
                 };
                 let (a, bx, c0) = (T::from_f64(a), T::from_f64(bx), T::from_f64(c0));
                 let o = p * hw;
-                let dr = if self.residual {
-                    // SAFETY: one task per (item, channel) plane; planes are disjoint.
-                    #[allow(unsafe_code)]
-                    Some(unsafe { dres.segment(o, hw)? })
-                } else {
-                    None
-                };
                 input_grad(&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw], dxp, dr, (a, bx, c0), self.relu);
-                Ok(())
-            })?;
-            for (ci, &(sd, sdx)) in sums.iter().enumerate() {
-                rest[ci] = T::from_f64(sdx);
-                rest[c + ci] = T::from_f64(sd);
+            };
+            let hw1 = hw.max(1);
+            if self.residual {
+                dx.par_chunks_mut(hw1)
+                    .zip(dres.par_chunks_mut(hw1))
+                    .enumerate()
+                    .for_each(|(p, (d, r))| plane(p, d, Some(r)));
+            } else {
+                dx.par_chunks_mut(hw1).enumerate().for_each(|(p, d)| plane(p, d, None));
             }
+            for (ci, &(sd, sdx)) in sums.iter().enumerate() {
+                rest[ci].write(T::from_f64(sdx));
+                rest[c + ci].write(T::from_f64(sd));
+            }
+            // SAFETY: the chunks cover `dx` (and `dres`) in full, `b c` planes of `hw` each
+            // written in full above, and the loop wrote the `2 c` sums: all `total`
+            // elements, within the reserved capacity.
+            #[allow(unsafe_code)]
+            unsafe {
+                out.set_len(total)
+            };
             Ok((T::to_cpu_storage_owned(out), Shape::from(n + extra + 2 * c)))
         })
     }
