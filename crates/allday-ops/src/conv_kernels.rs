@@ -664,7 +664,6 @@ pub(crate) fn weight_grad<T: Real>(x: &[T], dy: &[T], s: &ConvShape, with_bias: 
         })?;
         bias_grad(&mut db, dyt, pt);
     }
-    drop(shared);
     if tiles.is_empty() {
         dw.resize(n_dw, T::zero());
     } else {
