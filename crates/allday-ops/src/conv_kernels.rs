@@ -10,8 +10,9 @@
 //! runs tiles in parallel; with few, tiles run in turn and each is split across the
 //! threads by channel or row blocks (`gemm`'s own threading measured slower). Operand
 //! layouts are the ones measured fastest here with `gemm` 0.19 + AVX-512 on
-//! single-threaded tiles: patches `[C k k, pixels]` for the forward and input gradient,
-//! `dWᵀ = patches · dyᵀ` for the weight gradient (`docs/benchmarks.md`).
+//! single-threaded tiles: patches `[C k k, pixels]` for the forward and input gradient
+//! (the input gradient's pixel-major `[pixels, C k k]` where the weight is far larger than
+//! L2), `dWᵀ = patches · dyᵀ` for the weight gradient (`docs/benchmarks.md`).
 
 use crate::activation::elu_in_place;
 use crate::conv::{ConvPadding, ConvSpec};
