@@ -3,12 +3,12 @@
 //! the gradients of input, weight and bias over random shapes whose rows span partial and
 //! whole vectors. A separate test binary, because the kernel choice is process-wide.
 
-use allday_ops::{
-    ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed, set_direct_conv,
-};
+use allday_ops::{SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed, set_direct_conv};
 use allday_testkit::assert_close;
 use candle_core::{DType, Device, Tensor, Var};
 use proptest::prelude::*;
+
+mod common;
 
 const DEV: Device = Device::Cpu;
 
@@ -21,11 +21,9 @@ proptest! {
                               k in prop::sample::select(vec![1usize, 3, 5, 7]), stride in 1usize..3,
                               reflect in proptest::bool::ANY, with_bias in proptest::bool::ANY, elu in proptest::bool::ANY) {
         set_direct_conv(Some(true));
-        let pad = k / 2;
-        prop_assume!(!(reflect && (pad >= h || pad >= w)) && h + 2 * pad >= k && w + 2 * pad >= k);
-        // candle 0.11's own backward fails when a strided conv leaves input rows unused.
-        prop_assume!((h + 2 * pad - k) % stride == 0 && (w + 2 * pad - k) % stride == 0);
-        let spec = ConvSpec { stride, padding: pad, mode: if reflect { ConvPadding::Reflect } else { ConvPadding::Zeros } };
+        let Some(spec) = common::same_padded_spec(h, w, k, stride, reflect) else {
+            return Err(TestCaseError::reject("candle's convolution cannot run this shape"));
+        };
         let mut rng = SeededRng::new(seed);
         let x = Var::from_tensor(&rng.uniform((b, cin, h, w), -1.0, 1.0, DType::F32, &DEV).unwrap()).unwrap();
         let wt = Var::from_tensor(&rng.uniform((cout, cin, k, k), -0.5, 0.5, DType::F32, &DEV).unwrap()).unwrap();

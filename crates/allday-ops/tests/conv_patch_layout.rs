@@ -4,13 +4,12 @@
 //! tiles with each tile's channels split across threads. A separate test binary, because
 //! the layout, kernel and tiling choices are process-wide.
 
-use allday_ops::{
-    ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, set_conv_tiling, set_direct_conv,
-    set_pixel_major_patch_grad,
-};
+use allday_ops::{SeededRng, conv2d, conv2d_composed, set_conv_tiling, set_direct_conv, set_pixel_major_patch_grad};
 use allday_testkit::assert_close;
 use candle_core::{DType, Device, Var};
 use proptest::prelude::*;
+
+mod common;
 
 const DEV: Device = Device::Cpu;
 
@@ -25,11 +24,9 @@ proptest! {
         set_direct_conv(Some(false));
         set_pixel_major_patch_grad(Some(true));
         if one_row_tiles { set_conv_tiling(1, 1) } else { set_conv_tiling(128 * 1024, 128) }
-        let pad = k / 2;
-        prop_assume!(!(reflect && (pad >= h || pad >= w)) && h + 2 * pad >= k && w + 2 * pad >= k);
-        // candle 0.11's own backward fails when a strided conv leaves input rows unused.
-        prop_assume!((h + 2 * pad - k) % stride == 0 && (w + 2 * pad - k) % stride == 0);
-        let spec = ConvSpec { stride, padding: pad, mode: if reflect { ConvPadding::Reflect } else { ConvPadding::Zeros } };
+        let Some(spec) = common::same_padded_spec(h, w, k, stride, reflect) else {
+            return Err(TestCaseError::reject("candle's convolution cannot run this shape"));
+        };
         let mut rng = SeededRng::new(seed);
         let x = Var::from_tensor(&rng.uniform((b, cin, h, w), -1.0, 1.0, DType::F32, &DEV).unwrap()).unwrap();
         let wt = Var::from_tensor(&rng.uniform((cout, cin, k, k), -0.5, 0.5, DType::F32, &DEV).unwrap()).unwrap();
