@@ -43,7 +43,15 @@ const SHAPES: &[ConvCase] = &[
     ("e_l2s2", 1, 64, 48, 160, 128, 3, 2, 1, true),
     ("e_l2ds", 1, 64, 48, 160, 128, 1, 2, 0, true),
     ("e_l2", 1, 128, 24, 80, 128, 3, 1, 1, true),
-    // ResNet's deep layers at the training step's 320x192 (weights large against the pixels).
+    // The encoders at the training step's B=4 320x192 (depth stem 3 channels, pose stem 6).
+    ("t_stem", 4, 3, 192, 320, 64, 7, 2, 3, false),
+    ("t_pstem", 4, 6, 192, 320, 64, 7, 2, 3, false),
+    ("t1_3x3", 4, 64, 48, 80, 64, 3, 1, 1, true),
+    ("t2_3x3s2", 4, 64, 48, 80, 128, 3, 2, 1, true),
+    ("t2_1x1s2", 4, 64, 48, 80, 128, 1, 2, 0, true),
+    ("t2_3x3", 4, 128, 24, 40, 128, 3, 1, 1, true),
+    ("t3_3x3s2", 4, 128, 24, 40, 256, 3, 2, 1, true),
+    // ResNet's deep layers at 320x192 (weights large against the pixels).
     ("t3_3x3", 4, 256, 12, 20, 256, 3, 1, 1, true),
     ("t4_3x3s2", 4, 256, 12, 20, 512, 3, 2, 1, true),
     ("t4_3x3", 4, 512, 6, 10, 512, 3, 1, 1, true),

@@ -2,7 +2,7 @@
 """PyTorch counterpart of examples/conv_shapes.rs: the same convolutions, forward and
 forward + backward, fastest of N runs, 2 threads. A benchmarking aid only.
 
-Usage: python conv_shapes.py [runs]"""
+Usage: python conv_shapes.py [runs] [label,label,..]"""
 import os
 import statistics
 import sys
@@ -24,6 +24,23 @@ SHAPES = [
     ("l4_3x3s2", 4, 256, 6, 20, 512, 3, 2, 1, True),
     ("l4_3x3", 4, 512, 3, 10, 512, 3, 1, 1, True),
     ("l4_1x1s2", 4, 256, 6, 20, 512, 1, 2, 0, True),
+    # The encoder at inference, [1,3,192,640].
+    ("e_stem", 1, 3, 192, 640, 64, 7, 2, 3, False),
+    ("e_l1", 1, 64, 48, 160, 64, 3, 1, 1, True),
+    ("e_l2s2", 1, 64, 48, 160, 128, 3, 2, 1, True),
+    ("e_l2ds", 1, 64, 48, 160, 128, 1, 2, 0, True),
+    ("e_l2", 1, 128, 24, 80, 128, 3, 1, 1, True),
+    # The encoders at the training step's B=4 320x192 (depth stem 3 channels, pose stem 6).
+    ("t_stem", 4, 3, 192, 320, 64, 7, 2, 3, False),
+    ("t_pstem", 4, 6, 192, 320, 64, 7, 2, 3, False),
+    ("t1_3x3", 4, 64, 48, 80, 64, 3, 1, 1, True),
+    ("t2_3x3s2", 4, 64, 48, 80, 128, 3, 2, 1, True),
+    ("t2_1x1s2", 4, 64, 48, 80, 128, 1, 2, 0, True),
+    ("t2_3x3", 4, 128, 24, 40, 128, 3, 1, 1, True),
+    ("t3_3x3s2", 4, 128, 24, 40, 256, 3, 2, 1, True),
+    ("t3_3x3", 4, 256, 12, 20, 256, 3, 1, 1, True),
+    ("t4_3x3s2", 4, 256, 12, 20, 512, 3, 2, 1, True),
+    ("t4_3x3", 4, 512, 6, 10, 512, 3, 1, 1, True),
     ("d4_0", 1, 512, 6, 20, 256, 3, 1, 1, True),
     ("d4_1", 1, 512, 12, 40, 256, 3, 1, 1, True),
     ("d3_0", 1, 256, 12, 40, 128, 3, 1, 1, True),
@@ -51,8 +68,11 @@ def median_ms(f, runs):
 
 
 runs = int(sys.argv[1]) if len(sys.argv) > 1 else 20
+only = sys.argv[2].split(",") if len(sys.argv) > 2 else None
 tf = tb = 0.0
 for label, b, c, h, w, co, k, s, p, track in SHAPES:
+    if only and label not in only:
+        continue
     x = torch.rand(b, c, h, w) * 2 - 1
     wt = (torch.rand(co, c, k, k) * 0.1 - 0.05).requires_grad_()
     xin = x.clone().requires_grad_(track)
