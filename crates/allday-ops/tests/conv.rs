@@ -7,6 +7,8 @@ use allday_testkit::{assert_close, check_gradient};
 use candle_core::{DType, Device, Tensor, Var};
 use proptest::prelude::*;
 
+mod common;
+
 const DEV: Device = Device::Cpu;
 
 #[allow(clippy::too_many_arguments)]
@@ -49,14 +51,11 @@ proptest! {
         let aligned = (h + 2 * pad - k) % stride == 0 && (w + 2 * pad - k) % stride == 0;
         prop_assume!(aligned);
         let up = SeededRng::new(seed + 1).uniform(yf.dims(), -1.0, 1.0, DType::F32, &DEV).unwrap();
-        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        for (name, v) in [("x", &xv), ("weight", &wv)] {
-            assert_close(gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap(), 1e-4, name).map_err(TestCaseError::fail)?;
-        }
+        let mut vars = vec![("x", &xv), ("weight", &wv)];
         if with_bias {
-            assert_close(gf.get(bv.as_tensor()).unwrap(), gc.get(bv.as_tensor()).unwrap(), 1e-4, "bias").map_err(TestCaseError::fail)?;
+            vars.push(("bias", &bv));
         }
+        common::assert_same_gradients(&yf, &yc, &up, &vars, "conv").map_err(TestCaseError::fail)?;
     }
 }
 
@@ -76,15 +75,11 @@ proptest! {
         let yc = conv2d_elu_composed(xv.as_tensor(), wv.as_tensor(), bias_arg, spec, alpha).unwrap();
         assert_close(&yf, &yc, 1e-4, "output").map_err(TestCaseError::fail)?;
         let up = SeededRng::new(seed + 1).uniform(yf.dims(), -1.0, 1.0, DType::F32, &DEV).unwrap();
-        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
         let mut vars = vec![("x", &xv), ("weight", &wv)];
         if with_bias {
             vars.push(("bias", &bv));
         }
-        for (name, v) in vars {
-            assert_close(gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap(), 1e-4, name).map_err(TestCaseError::fail)?;
-        }
+        common::assert_same_gradients(&yf, &yc, &up, &vars, "conv + ELU").map_err(TestCaseError::fail)?;
     }
 }
 

@@ -40,14 +40,10 @@ proptest! {
         let (yf, yc) = (run(true), run(false));
         assert_close(&yf, &yc, 1e-4, "output").map_err(TestCaseError::fail)?;
         let up = rng.uniform(yf.dims(), -1.0, 1.0, DType::F32, &DEV).unwrap();
-        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
         let mut vars = vec![("x", &x), ("weight", &wt)];
         if with_bias {
             vars.push(("bias", &bias));
         }
-        for (name, v) in vars {
-            assert_close(gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap(), 1e-4, name).map_err(TestCaseError::fail)?;
-        }
+        common::assert_same_gradients(&yf, &yc, &up, &vars, "direct").map_err(TestCaseError::fail)?;
     }
 }

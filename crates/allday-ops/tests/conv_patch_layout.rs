@@ -5,7 +5,6 @@
 //! the layout, kernel and tiling choices are process-wide.
 
 use allday_ops::{SeededRng, conv2d, conv2d_composed, set_conv_tiling, set_direct_conv, set_pixel_major_patch_grad};
-use allday_testkit::assert_close;
 use candle_core::{DType, Device, Var};
 use proptest::prelude::*;
 
@@ -33,10 +32,7 @@ proptest! {
         let yf = conv2d(x.as_tensor(), wt.as_tensor(), None, spec).unwrap();
         let yc = conv2d_composed(x.as_tensor(), wt.as_tensor(), None, spec).unwrap();
         let up = rng.uniform(yf.dims(), -1.0, 1.0, DType::F32, &DEV).unwrap();
-        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        for (name, v) in [("x", &x), ("weight", &wt)] {
-            assert_close(gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap(), 1e-4, name).map_err(TestCaseError::fail)?;
-        }
+        common::assert_same_gradients(&yf, &yc, &up, &[("x", &x), ("weight", &wt)], "pixel-major")
+            .map_err(TestCaseError::fail)?;
     }
 }

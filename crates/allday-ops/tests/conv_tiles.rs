@@ -7,6 +7,8 @@ use allday_ops::{ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, set_
 use allday_testkit::assert_close;
 use candle_core::{DType, Device, Var};
 
+mod common;
+
 #[test]
 fn one_row_tiles_equal_the_composed_convolution() {
     set_conv_tiling(1, 1);
@@ -38,11 +40,6 @@ fn one_row_tiles_equal_the_composed_convolution() {
         let case = format!("case {i}");
         assert_close(&yf, &yc, 1e-4, &case).unwrap();
         let up = rng.uniform(yf.dims(), -1.0, 1.0, DType::F32, &dev).unwrap();
-        let gf = (&yf * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        let gc = (&yc * &up).unwrap().sum_all().unwrap().backward().unwrap();
-        for (name, v) in [("x", &x), ("weight", &wt), ("bias", &bias)] {
-            let (a, e) = (gf.get(v.as_tensor()).unwrap(), gc.get(v.as_tensor()).unwrap());
-            assert_close(a, e, 1e-4, &format!("{case}: {name}")).unwrap();
-        }
+        common::assert_same_gradients(&yf, &yc, &up, &[("x", &x), ("weight", &wt), ("bias", &bias)], &case).unwrap();
     }
 }
