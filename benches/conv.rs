@@ -5,7 +5,7 @@
 //! runs the composed (candle) convolution instead.
 
 use allday::nets::{Params, ResnetDepth, ResnetEncoder};
-use allday::ops::{ConvSpec, SeededRng, conv2d};
+use allday::ops::{ConvSpec, SeededRng, backward, conv2d};
 use candle_core::{DType, Device, Tensor, Var};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -30,7 +30,7 @@ fn conv(c: &mut Criterion) {
     group.bench_function(BenchmarkId::from_parameter("fwdbwd"), |b| {
         b.iter(|| {
             let y = conv2d(xv.as_tensor(), wv.as_tensor(), None, ConvSpec::zeros(1, 1)).unwrap();
-            black_box(y.sum_all().unwrap().backward().unwrap())
+            black_box(backward(&y.sum_all().unwrap()).unwrap())
         })
     });
     group.finish();
@@ -60,7 +60,7 @@ fn encoder(c: &mut Criterion) {
     group.bench_function(BenchmarkId::from_parameter("fwdbwd_b4_320x96"), |bench| {
         bench.iter(|| {
             let f = enc.forward(&x, true).unwrap();
-            black_box(f[4].sum_all().unwrap().backward().unwrap())
+            black_box(backward(&f[4].sum_all().unwrap()).unwrap())
         })
     });
     group.finish();

@@ -46,7 +46,7 @@ fn train_step(depth: &DepthNet, motion: &MotionNet, frames: &[Tensor; 3]) -> can
             loss = (loss + l.apply(s).unwrap().mean_all().unwrap()).unwrap();
         }
     }
-    loss.backward().unwrap()
+    allday::ops::backward(&loss).unwrap()
 }
 
 fn training(c: &mut Criterion) {

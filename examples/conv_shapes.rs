@@ -103,14 +103,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let bwd = median_ms(
             || {
                 let y = conv2d(&xin, wv.as_tensor(), bias, spec).unwrap();
-                drop(y.sum_all().unwrap().backward().unwrap())
+                drop(allday::ops::backward(&y.sum_all().unwrap()).unwrap())
             },
             runs,
         );
         let wgrad_only = median_ms(
             || {
                 let y = conv2d(&x, wv.as_tensor(), bias, spec).unwrap();
-                drop(y.sum_all().unwrap().backward().unwrap())
+                drop(allday::ops::backward(&y.sum_all().unwrap()).unwrap())
             },
             runs,
         );

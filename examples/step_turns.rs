@@ -11,14 +11,15 @@
 //! cargo run --release --example step_turns -- step 8 igrad=channel igrad=auto
 //! ```
 //! Variants: `igrad=pixel|channel|auto` (the input gradient's patch layout),
-//! `direct=on|off|auto` (the direct convolution), `none` (the defaults).
+//! `direct=on|off|auto` (the direct convolution), `grads=direct|candle|auto` (whether
+//! `allday::ops::backward` hands the weight gradients over), `none` (the defaults).
 
 #[path = "../benches/common/random_batch.rs"]
 mod random_batch;
 
 use allday::config::Config;
 use allday::nets::{Params, ResnetDepth, ResnetEncoder};
-use allday::ops::{SeededRng, set_direct_conv, set_pixel_major_patch_grad};
+use allday::ops::{SeededRng, set_direct_conv, set_direct_weight_grads, set_pixel_major_patch_grad};
 use allday::train::Trainer;
 use candle_core::{DType, Device};
 use random_batch::RandomBatch;
@@ -27,6 +28,7 @@ use random_batch::RandomBatch;
 fn apply(variant: &str) -> Result<(), String> {
     set_direct_conv(None);
     set_pixel_major_patch_grad(None);
+    set_direct_weight_grads(None);
     for part in variant.split(',').filter(|p| *p != "none") {
         let choice = |v: &str, on: &str, off: &str| match v {
             v if v == on => Ok(Some(true)),
@@ -37,7 +39,8 @@ fn apply(variant: &str) -> Result<(), String> {
         match part.split_once('=') {
             Some(("igrad", v)) => set_pixel_major_patch_grad(choice(v, "pixel", "channel")?),
             Some(("direct", v)) => set_direct_conv(choice(v, "on", "off")?),
-            _ => return Err(format!("unknown variant {part:?} (igrad=.., direct=.., none)")),
+            Some(("grads", v)) => set_direct_weight_grads(choice(v, "direct", "candle")?),
+            _ => return Err(format!("unknown variant {part:?} (igrad=.., direct=.., grads=.., none)")),
         }
     }
     Ok(())
@@ -76,7 +79,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let x = SeededRng::new(2).uniform((4, 3, 96, 320), 0.0, 1.0, DType::F32, &dev)?;
             Box::new(move || {
                 let f = enc.forward(&x, true)?;
-                f[4].sum_all()?.backward()?;
+                allday::ops::backward(&f[4].sum_all()?)?;
                 Ok(())
             })
         }

@@ -180,7 +180,7 @@ impl Trainer {
             skipped: true,
         };
         if loss.is_finite() {
-            let grads = losses.total.backward()?;
+            let grads = crate::ops::backward(&losses.total)?;
             let norm = self.optimiser.gradient_norm(&grads)?;
             report.grad_norm = norm;
             if norm.is_finite() {

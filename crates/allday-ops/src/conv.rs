@@ -257,7 +257,7 @@ impl ConvOp {
             let n = cout * cin * k * k;
             let dw = g.narrow(0, 0, n)?.reshape(weight.shape())?;
             let db = if bias { Some(g.narrow(0, n, cout)?) } else { None };
-            (Some(dw), db)
+            (crate::backward::hand_over(weight, dw)?, db)
         } else {
             (None, None)
         };

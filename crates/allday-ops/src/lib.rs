@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 mod activation;
+mod backward;
 mod batch_norm;
 mod channel_min;
 pub mod check;
@@ -25,6 +26,9 @@ mod switch;
 pub mod warp;
 
 pub use activation::{elu, elu_composed};
+pub use backward::backward;
+#[doc(hidden)]
+pub use backward::set_direct_weight_grads;
 pub use batch_norm::{
     BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_add_relu, batch_norm2d_add_relu_composed,
     batch_norm2d_composed,
