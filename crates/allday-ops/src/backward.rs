@@ -23,7 +23,7 @@
 //!
 //! let x = Var::new(&[[[[1f32, 2.], [3., 4.]]]], &Device::Cpu)?;
 //! let w = Var::new(&[[[[0.5f32]]]], &Device::Cpu)?;
-//! let loss = conv2d(x.as_tensor(), w.as_tensor(), None, ConvSpec::default())?.sum_all()?;
+//! let loss = conv2d(x.as_tensor(), w.as_tensor(), None, ConvSpec::zeros(1, 0))?.sum_all()?;
 //! let grads = backward(&loss)?;
 //! // d(sum 0.5 x)/dw = sum x.
 //! assert_eq!(grads.get(w.as_tensor()).unwrap().flatten_all()?.to_vec1::<f32>()?, [10.0]);

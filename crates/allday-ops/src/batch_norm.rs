@@ -6,7 +6,9 @@
 //! for the backward. Here one pass computes the per-channel statistics, a second writes
 //! `max(0, gamma (x - mean) / sqrt(var + eps) + beta)`; the backward is one pass per
 //! channel for the two reductions and one to write `dx`, from the saved input and output
-//! only. Channels run in parallel.
+//! only. Channels run in parallel, each channel's passes in one task, so that its later
+//! passes read its planes from cache (a channel's planes are tens to hundreds of KB; the
+//! whole tensor, megabytes).
 //!
 //! The running statistics are the caller's (their momentum is a network's choice):
 //! [`batch_norm2d`] returns the batch mean and the unbiased batch variance, as PyTorch
@@ -14,7 +16,7 @@
 //! reference from candle's own ops (and what other devices run).
 
 use crate::check;
-use crate::cpu::{dims4, simd_dispatch, slice, with_real};
+use crate::cpu::{SharedMut, dims4, simd_dispatch, slice, with_real};
 use crate::error::{OpsError, Result};
 use crate::real::Real;
 use candle_core::{CpuStorage, CustomOp3, DType, Layout, Shape, Tensor, WithDType, bail};
@@ -446,37 +448,43 @@ impl CustomOp3 for BatchNormOp {
             } else {
                 (None, slice::<T>(s_w, l_w, self.name())?, slice::<T>(s_b, l_b, self.name())?)
             };
-            let stats = match &self.given {
-                Some((mean, var)) => {
-                    Stats { mean: mean.clone(), inv_std: var.iter().map(|v| 1.0 / (v + self.eps).sqrt()).collect() }
-                }
-                None => {
-                    let n = (b * hw) as f64;
-                    let (mean, inv_std) = (0..c)
-                        .into_par_iter()
-                        .map(|ci| {
+            // Per channel, in one task: the statistics, then its planes normalised while
+            // they are still in cache (the channel's `b` planes are at most a few hundred
+            // KB here).
+            let mut y = Vec::with_capacity(x.len());
+            let y_out = SharedMut::new(&mut y.spare_capacity_mut()[..x.len()]);
+            let n = (b * hw) as f64;
+            let (mean, inv_std): (Vec<f64>, Vec<f64>) = (0..c)
+                .into_par_iter()
+                .map(|ci| -> candle_core::Result<(f64, f64)> {
+                    let (mean, inv_std) = match &self.given {
+                        Some((mean, var)) => (mean[ci], 1.0 / (var[ci] + self.eps).sqrt()),
+                        None => {
                             let mean = planes(x, b, c, hw, ci).map(plane_sum).sum::<f64>() / n;
                             // Two passes (deviations from the mean), as a one-pass Σx² loses
                             // the variance of large-mean channels to cancellation.
                             let m = T::from_f64(mean);
                             let ss: f64 = planes(x, b, c, hw, ci).map(|p| squared_deviation(p, m)).sum();
                             (mean, 1.0 / (ss / n + self.eps).sqrt())
-                        })
-                        .unzip();
-                    Stats { mean, inv_std }
-                }
-            };
-            let mut y = Vec::with_capacity(x.len());
-            // Written in full, plane by plane (`normalise` writes every element): not
-            // zero-filled first.
-            y.spare_capacity_mut()[..x.len()].par_chunks_mut(hw.max(1)).enumerate().for_each(|(p, out)| {
-                let ci = p % c;
-                let scale = wide(gamma[ci]) * stats.inv_std[ci];
-                let (scale, shift) = (T::from_f64(scale), T::from_f64(wide(beta[ci]) - stats.mean[ci] * scale));
-                normalise(&x[p * hw..][..hw], residual.map(|r| &r[p * hw..][..hw]), out, scale, shift, self.relu);
-            });
-            // SAFETY: the chunks cover all `x.len()` elements (`b c` planes of `hw`), each
-            // written in full above, within the reserved capacity.
+                        }
+                    };
+                    let scale = wide(gamma[ci]) * inv_std;
+                    let (scale, shift) = (T::from_f64(scale), T::from_f64(wide(beta[ci]) - mean * scale));
+                    for bi in 0..b {
+                        let o = (bi * c + ci) * hw;
+                        // SAFETY: plane (bi, ci) is written by this task alone, and only here.
+                        #[allow(unsafe_code)]
+                        let out = unsafe { y_out.segment(o, hw)? };
+                        normalise(&x[o..][..hw], residual.map(|r| &r[o..][..hw]), out, scale, shift, self.relu);
+                    }
+                    Ok((mean, inv_std))
+                })
+                .collect::<candle_core::Result<Vec<_>>>()?
+                .into_iter()
+                .unzip();
+            let stats = Stats { mean, inv_std };
+            // SAFETY: the tasks wrote every plane (`b c` planes of `hw`, `normalise` writes
+            // every element), all `x.len()` elements, within the reserved capacity.
             #[allow(unsafe_code)]
             unsafe {
                 y.set_len(x.len())
@@ -541,21 +549,6 @@ impl CustomOp3 for BatchNormBwd {
             let y = slice::<T>(s_y, l_y, self.name())?;
             let dy = slice::<T>(s_g, l_g, self.name())?;
             let n = x.len();
-            // Per channel: Σ dy' and Σ dy' (x - mean) (then x̂ = (x - mean) inv_std).
-            let sums: Vec<(f64, f64)> = (0..c)
-                .into_par_iter()
-                .map(|ci| {
-                    let m = T::from_f64(self.mean[ci]);
-                    let (mut sd, mut sdx) = (0.0, 0.0);
-                    for bi in 0..b {
-                        let o = (bi * c + ci) * hw;
-                        let (u, v) = grad_sums(&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw], m, self.relu);
-                        sd += u;
-                        sdx += v;
-                    }
-                    (sd, sdx * self.inv_std[ci])
-                })
-                .collect();
             let extra = if self.residual { n } else { 0 };
             let total = n + extra + 2 * c;
             let count = (b * hw) as f64;
@@ -564,36 +557,49 @@ impl CustomOp3 for BatchNormBwd {
             let mut out = Vec::with_capacity(total);
             let (dx, rest) = out.spare_capacity_mut()[..total].split_at_mut(n);
             let (dres, rest) = rest.split_at_mut(extra);
-            let plane = |p: usize, dxp: &mut [MaybeUninit<T>], dr: Option<&mut [MaybeUninit<T>]>| {
-                let ci = p % c;
-                let (m, is, (sd, sdx)) = (self.mean[ci], self.inv_std[ci], sums[ci]);
-                let k = self.weight[ci] * is;
-                // dx = k (dy' - Σdy'/N - x̂ Σdy'x̂/N) = a dy' + b x + c0 (train), k dy' (eval).
-                let (a, bx, c0) = if self.batch {
-                    let bx = -k * is * sdx / count;
-                    (k, bx, -k * sd / count - bx * m)
-                } else {
-                    (k, 0.0, 0.0)
-                };
-                let (a, bx, c0) = (T::from_f64(a), T::from_f64(bx), T::from_f64(c0));
-                let o = p * hw;
-                input_grad(&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw], dxp, dr, (a, bx, c0), self.relu);
-            };
-            let hw1 = hw.max(1);
-            if self.residual {
-                dx.par_chunks_mut(hw1)
-                    .zip(dres.par_chunks_mut(hw1))
-                    .enumerate()
-                    .for_each(|(p, (d, r))| plane(p, d, Some(r)));
-            } else {
-                dx.par_chunks_mut(hw1).enumerate().for_each(|(p, d)| plane(p, d, None));
-            }
+            let (dx, dres) = (SharedMut::new(dx), SharedMut::new(dres));
+            // Per channel, in one task: Σ dy' and Σ dy' (x - mean) (then x̂ = (x - mean)
+            // inv_std), then the channel's `dx` while its planes are still in cache.
+            let sums: Vec<(f64, f64)> = (0..c)
+                .into_par_iter()
+                .map(|ci| -> candle_core::Result<(f64, f64)> {
+                    let (m, is) = (self.mean[ci], self.inv_std[ci]);
+                    let (mut sd, mut sdx) = (0.0, 0.0);
+                    for bi in 0..b {
+                        let o = (bi * c + ci) * hw;
+                        let (u, v) = grad_sums(&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw], T::from_f64(m), self.relu);
+                        sd += u;
+                        sdx += v;
+                    }
+                    let sdx = sdx * is;
+                    let k = self.weight[ci] * is;
+                    // dx = k (dy' - Σdy'/N - x̂ Σdy'x̂/N) = a dy' + b x + c0 (train), k dy' (eval).
+                    let (a, bx, c0) = if self.batch {
+                        let bx = -k * is * sdx / count;
+                        (k, bx, -k * sd / count - bx * m)
+                    } else {
+                        (k, 0.0, 0.0)
+                    };
+                    let coef = (T::from_f64(a), T::from_f64(bx), T::from_f64(c0));
+                    for bi in 0..b {
+                        let o = (bi * c + ci) * hw;
+                        // SAFETY: plane (bi, ci) of `dx` (and of `dres`) is written by this
+                        // task alone, and only here.
+                        #[allow(unsafe_code)]
+                        let (dxp, dr) = unsafe {
+                            (dx.segment(o, hw)?, if self.residual { Some(dres.segment(o, hw)?) } else { None })
+                        };
+                        input_grad(&x[o..o + hw], &y[o..o + hw], &dy[o..o + hw], dxp, dr, coef, self.relu);
+                    }
+                    Ok((sd, sdx))
+                })
+                .collect::<candle_core::Result<_>>()?;
             for (ci, &(sd, sdx)) in sums.iter().enumerate() {
                 rest[ci].write(T::from_f64(sdx));
                 rest[c + ci].write(T::from_f64(sd));
             }
-            // SAFETY: the chunks cover `dx` (and `dres`) in full, `b c` planes of `hw` each
-            // written in full above, and the loop wrote the `2 c` sums: all `total`
+            // SAFETY: the tasks wrote every plane of `dx` (and `dres`), `b c` planes of `hw`
+            // each written in full, and the loop wrote the `2 c` sums: all `total`
             // elements, within the reserved capacity.
             #[allow(unsafe_code)]
             unsafe {
