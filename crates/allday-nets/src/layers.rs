@@ -2,7 +2,9 @@
 
 use crate::error::Result;
 use crate::params::{Builder, InitKind};
-use allday_ops::{BatchNormOutput, ConvSpec, NormStats, batch_norm2d, batch_norm2d_add_relu, conv2d, conv2d_elu};
+use allday_ops::{
+    BatchNormOutput, ConvSpec, NormStats, batch_norm2d, batch_norm2d_add_relu, conv2d, conv2d_batch_norm, conv2d_elu,
+};
 use candle_core::{Tensor, Var};
 
 /// `nn.Conv2d` with its init rule, run by `allday_ops::conv2d` (the fast CPU path unless
@@ -73,6 +75,16 @@ impl Conv {
     /// The convolution, then ELU(alpha), as one fused op.
     pub fn forward_elu(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
         Ok(conv2d_elu(x, &self.weight, self.bias.as_ref(), self.spec, alpha)?)
+    }
+
+    /// The convolution, then `norm` (and ReLU when `relu`): one fused op for a convolution
+    /// without bias (ResNet's), whose output is then no graph node; two ops otherwise.
+    pub fn forward_norm(&self, norm: &Norm, x: &Tensor, train: bool, relu: bool) -> Result<Tensor> {
+        if self.bias.is_some() {
+            return norm.run(&self.forward(x)?, train, relu);
+        }
+        let (w, b, stats) = (&norm.weight, &norm.bias, norm.stats(train));
+        norm.update(conv2d_batch_norm(x, &self.weight, self.spec, w, b, stats, BN_EPS, relu)?)
     }
 }
 

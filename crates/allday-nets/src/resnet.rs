@@ -89,15 +89,19 @@ impl Block {
 
     fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         let skip = match &self.downsample {
-            Some((conv, bn)) => bn.forward(&conv.forward(x)?, train)?,
+            Some((conv, bn)) => conv.forward_norm(bn, x, train, false)?,
             None => x.clone(),
         };
         let mut y = x.clone();
         let last = self.convs.len() - 1;
         for (i, (conv, bn)) in self.convs.iter().enumerate() {
-            let z = conv.forward(&y)?;
-            // The last batch norm, the skip connection and the ReLU are one fused op.
-            y = if i != last { bn.forward_relu(&z, train)? } else { bn.forward_add_relu(&z, &skip, train)? };
+            // The last batch norm, the skip connection and the ReLU are one fused op; the
+            // other batch norms are fused with their convolution.
+            y = if i != last {
+                conv.forward_norm(bn, &y, train, true)?
+            } else {
+                bn.forward_add_relu(&conv.forward(&y)?, &skip, train)?
+            };
         }
         Ok(y)
     }
@@ -201,7 +205,7 @@ impl ResnetEncoder {
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Vec<Tensor>> {
         self.check_input(x, "x")?;
         let x = x.affine(1.0 / INPUT_STD, -INPUT_MEAN / INPUT_STD)?;
-        let f0 = self.bn1.forward_relu(&self.conv1.forward(&x)?, train)?;
+        let f0 = self.conv1.forward_norm(&self.bn1, &x, train, true)?;
         let mut y = max_pool2d(&f0, MaxPool2d::RESNET_STEM)?;
         let mut feats = vec![f0];
         for layer in &self.layers {

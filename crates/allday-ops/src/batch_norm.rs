@@ -50,8 +50,20 @@ pub struct BatchNormOutput {
 
 fn validate(x: &Tensor, weight: &Tensor, bias: &Tensor, stats: NormStats<'_>, eps: f64) -> Result<usize> {
     let d = check::tensor(x, "x", 4, "[B,C,H,W]")?;
+    validate_dims([d[0], d[1], d[2], d[3]], x, [(weight, "weight"), (bias, "bias")], stats, eps)
+}
+
+/// [`validate`] for an input of dims `d` and the dtype of `x` (an input not yet computed:
+/// a fused convolution's output), with the affine parameters under their callers' names.
+pub(crate) fn validate_dims<'a>(
+    d: [usize; 4],
+    x: &Tensor,
+    affine: [(&'a Tensor, &'static str); 2],
+    stats: NormStats<'a>,
+    eps: f64,
+) -> Result<usize> {
     let c = d[1];
-    let mut per_channel = vec![(weight, "weight"), (bias, "bias")];
+    let mut per_channel = affine.to_vec();
     match stats {
         NormStats::Running { mean, var } => per_channel.extend([(mean, "mean"), (var, "var")]),
         NormStats::Batch if d[0] * d[2] * d[3] < 2 => {
@@ -175,30 +187,14 @@ fn fused(
     eps: f64,
     relu: bool,
 ) -> Result<BatchNormOutput> {
-    let given = match stats {
-        NormStats::Batch => None,
-        NormStats::Running { mean, var } => Some((host_vec(mean)?, host_vec(var)?)),
-    };
-    let computed = Arc::new(OnceLock::new());
-    let batch = given.is_none();
-    let op = BatchNormOp { eps, relu, residual: residual.is_some(), given, stats: computed.clone() };
+    let op = BatchNormOp::new(stats, eps, relu, residual.is_some())?;
     let x = x.contiguous()?;
     let y = match residual {
         // (x, residual, [weight | bias]): a custom op takes at most three inputs.
-        Some(r) => x.apply_op3(&r.contiguous()?, &Tensor::cat(&[weight, bias], 0)?, op)?,
-        None => x.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op)?,
+        Some(r) => x.apply_op3(&r.contiguous()?, &Tensor::cat(&[weight, bias], 0)?, op.clone())?,
+        None => x.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op.clone())?,
     };
-    let batch_stats = match (batch, computed.get()) {
-        (true, Some(s)) => {
-            let n = (x.elem_count() / s.mean.len()) as f64;
-            let var: Vec<f64> = s.inv_std.iter().map(|is| (1.0 / (is * is) - eps) * n / (n - 1.0)).collect();
-            let to = |v: &[f64]| Tensor::new(v, x.device())?.to_dtype(x.dtype());
-            Some((to(&s.mean)?, to(&var)?))
-        }
-        (true, None) => return Err(OpsError::invalid("x", "batch statistics were not computed")),
-        _ => None,
-    };
-    Ok(BatchNormOutput { y, batch_stats })
+    Ok(BatchNormOutput { y, batch_stats: op.batch_stats(&x)? })
 }
 
 /// `v` in f64 (the statistics and reductions accumulate in f64).
@@ -384,7 +380,8 @@ struct Stats {
 
 /// `(x, weight, bias) -> y`, or `(x, residual, [weight | bias]) -> y` when `residual`; the
 /// statistics it normalised with are kept for the backward.
-struct BatchNormOp {
+#[derive(Clone)]
+pub(crate) struct BatchNormOp {
     eps: f64,
     relu: bool,
     residual: bool,
@@ -414,6 +411,119 @@ fn planes_of(l: &Layout, op: &str) -> candle_core::Result<(usize, usize, usize)>
 /// The `b` planes of channel `ci` in a `[B, C, HW]` buffer.
 fn planes<T: Copy>(data: &[T], b: usize, c: usize, hw: usize, ci: usize) -> impl Iterator<Item = &[T]> {
     (0..b).map(move |bi| &data[(bi * c + ci) * hw..][..hw])
+}
+
+impl BatchNormOp {
+    /// The op normalising with `stats` (copied to the host when given).
+    pub(crate) fn new(stats: NormStats<'_>, eps: f64, relu: bool, residual: bool) -> Result<Self> {
+        let given = match stats {
+            NormStats::Batch => None,
+            NormStats::Running { mean, var } => Some((host_vec(mean)?, host_vec(var)?)),
+        };
+        Ok(BatchNormOp { eps, relu, residual, given, stats: Arc::new(OnceLock::new()) })
+    }
+
+    /// With batch statistics, once the op has run forward on `x`: the batch mean and the
+    /// unbiased batch variance, `[C]` each, in the dtype of `x` (for the running update).
+    pub(crate) fn batch_stats(&self, x: &Tensor) -> Result<Option<(Tensor, Tensor)>> {
+        if self.given.is_some() {
+            return Ok(None);
+        }
+        let Some(s) = self.stats.get() else {
+            return Err(OpsError::invalid("x", "batch statistics were not computed"));
+        };
+        let n = (x.elem_count() / s.mean.len()) as f64;
+        let var: Vec<f64> = s.inv_std.iter().map(|is| (1.0 / (is * is) - self.eps) * n / (n - 1.0)).collect();
+        let to = |v: &[f64]| Tensor::new(v, x.device())?.to_dtype(x.dtype());
+        Ok(Some((to(&s.mean)?, to(&var)?)))
+    }
+
+    /// `y` of the planes `(b, c, hw)` of `x` (plus `residual`), with `gamma` / `beta`;
+    /// sets the statistics it normalised with.
+    pub(crate) fn normalise_planes<T: Real>(
+        &self,
+        x: &[T],
+        residual: Option<&[T]>,
+        gamma: &[T],
+        beta: &[T],
+        (b, c, hw): (usize, usize, usize),
+    ) -> candle_core::Result<Vec<T>> {
+        // Per channel, in one task: the statistics, then its planes normalised while
+        // they are still in cache (the channel's `b` planes are at most a few hundred
+        // KB here).
+        let mut y = Vec::with_capacity(x.len());
+        let y_out = SharedMut::new(&mut y.spare_capacity_mut()[..x.len()]);
+        let n = (b * hw) as f64;
+        let (mean, inv_std): (Vec<f64>, Vec<f64>) = (0..c)
+            .into_par_iter()
+            .map(|ci| -> candle_core::Result<(f64, f64)> {
+                let (mean, inv_std) = match &self.given {
+                    Some((mean, var)) => (mean[ci], 1.0 / (var[ci] + self.eps).sqrt()),
+                    None => {
+                        let mean = planes(x, b, c, hw, ci).map(plane_sum).sum::<f64>() / n;
+                        // Two passes (deviations from the mean), as a one-pass Σx² loses
+                        // the variance of large-mean channels to cancellation.
+                        let m = T::from_f64(mean);
+                        let ss: f64 = planes(x, b, c, hw, ci).map(|p| squared_deviation(p, m)).sum();
+                        (mean, 1.0 / (ss / n + self.eps).sqrt())
+                    }
+                };
+                let scale = wide(gamma[ci]) * inv_std;
+                let (scale, shift) = (T::from_f64(scale), T::from_f64(wide(beta[ci]) - mean * scale));
+                for bi in 0..b {
+                    let o = (bi * c + ci) * hw;
+                    // SAFETY: plane (bi, ci) is written by this task alone, and only here.
+                    #[allow(unsafe_code)]
+                    let out = unsafe { y_out.segment(o, hw)? };
+                    normalise(&x[o..][..hw], residual.map(|r| &r[o..][..hw]), out, scale, shift, self.relu);
+                }
+                Ok((mean, inv_std))
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?
+            .into_iter()
+            .unzip();
+        let stats = Stats { mean, inv_std };
+        // SAFETY: the tasks wrote every plane (`b c` planes of `hw`, `normalise` writes
+        // every element), all `x.len()` elements, within the reserved capacity.
+        #[allow(unsafe_code)]
+        unsafe {
+            y.set_len(x.len())
+        };
+        // The first forward of this op value sets the statistics; an op is applied once.
+        let _ = self.stats.set(stats);
+        Ok(y)
+    }
+
+    /// The gradients of the op's input `x` (the tensor it normalised), of the residual
+    /// (when `residual`) and of the packed `[weight | bias]`, from its output `res`, its
+    /// upstream gradient and its `weight`.
+    pub(crate) fn grads(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Tensor, Option<Tensor>, Tensor)> {
+        let Some(stats) = self.stats.get() else { bail!("batch-norm2d: backward before forward") };
+        let c = stats.mean.len();
+        let bwd = BatchNormBwd {
+            relu: self.relu,
+            residual: self.residual,
+            batch: self.given.is_none(),
+            weight: weight.to_dtype(DType::F64)?.to_vec1::<f64>()?,
+            mean: stats.mean.clone(),
+            inv_std: stats.inv_std.clone(),
+        };
+        let all = x.apply_op3_no_bwd(res, &grad.contiguous()?, &bwd)?;
+        let n = x.elem_count();
+        let dx = all.narrow(0, 0, n)?.reshape(x.shape())?;
+        let (dres, params) = if self.residual {
+            (Some(all.narrow(0, n, n)?.reshape(x.shape())?), all.narrow(0, 2 * n, 2 * c)?)
+        } else {
+            (None, all.narrow(0, n, 2 * c)?)
+        };
+        Ok((dx, dres, params))
+    }
 }
 
 impl CustomOp3 for BatchNormOp {
@@ -448,49 +558,7 @@ impl CustomOp3 for BatchNormOp {
             } else {
                 (None, slice::<T>(s_w, l_w, self.name())?, slice::<T>(s_b, l_b, self.name())?)
             };
-            // Per channel, in one task: the statistics, then its planes normalised while
-            // they are still in cache (the channel's `b` planes are at most a few hundred
-            // KB here).
-            let mut y = Vec::with_capacity(x.len());
-            let y_out = SharedMut::new(&mut y.spare_capacity_mut()[..x.len()]);
-            let n = (b * hw) as f64;
-            let (mean, inv_std): (Vec<f64>, Vec<f64>) = (0..c)
-                .into_par_iter()
-                .map(|ci| -> candle_core::Result<(f64, f64)> {
-                    let (mean, inv_std) = match &self.given {
-                        Some((mean, var)) => (mean[ci], 1.0 / (var[ci] + self.eps).sqrt()),
-                        None => {
-                            let mean = planes(x, b, c, hw, ci).map(plane_sum).sum::<f64>() / n;
-                            // Two passes (deviations from the mean), as a one-pass Σx² loses
-                            // the variance of large-mean channels to cancellation.
-                            let m = T::from_f64(mean);
-                            let ss: f64 = planes(x, b, c, hw, ci).map(|p| squared_deviation(p, m)).sum();
-                            (mean, 1.0 / (ss / n + self.eps).sqrt())
-                        }
-                    };
-                    let scale = wide(gamma[ci]) * inv_std;
-                    let (scale, shift) = (T::from_f64(scale), T::from_f64(wide(beta[ci]) - mean * scale));
-                    for bi in 0..b {
-                        let o = (bi * c + ci) * hw;
-                        // SAFETY: plane (bi, ci) is written by this task alone, and only here.
-                        #[allow(unsafe_code)]
-                        let out = unsafe { y_out.segment(o, hw)? };
-                        normalise(&x[o..][..hw], residual.map(|r| &r[o..][..hw]), out, scale, shift, self.relu);
-                    }
-                    Ok((mean, inv_std))
-                })
-                .collect::<candle_core::Result<Vec<_>>>()?
-                .into_iter()
-                .unzip();
-            let stats = Stats { mean, inv_std };
-            // SAFETY: the tasks wrote every plane (`b c` planes of `hw`, `normalise` writes
-            // every element), all `x.len()` elements, within the reserved capacity.
-            #[allow(unsafe_code)]
-            unsafe {
-                y.set_len(x.len())
-            };
-            // The first forward of this op value sets the statistics; an op is applied once.
-            let _ = self.stats.set(stats);
+            let y = self.normalise_planes(x, residual, gamma, beta, (b, c, hw))?;
             Ok((T::to_cpu_storage_owned(y), l_x.shape().clone()))
         })
     }
@@ -503,26 +571,14 @@ impl CustomOp3 for BatchNormOp {
         res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let Some(stats) = self.stats.get() else { bail!("{}: backward before forward", self.name()) };
-        let c = stats.mean.len();
         // The weight: the second input, or the first half of the packed parameters.
-        let weight = if self.residual { third.narrow(0, 0, c)? } else { second.clone() };
-        let bwd = BatchNormBwd {
-            relu: self.relu,
-            residual: self.residual,
-            batch: self.given.is_none(),
-            weight: weight.to_dtype(DType::F64)?.to_vec1::<f64>()?,
-            mean: stats.mean.clone(),
-            inv_std: stats.inv_std.clone(),
-        };
-        let all = x.apply_op3_no_bwd(res, &grad.contiguous()?, &bwd)?;
-        let n = x.elem_count();
-        let dx = all.narrow(0, 0, n)?.reshape(x.shape())?;
+        let weight = if self.residual { third.narrow(0, 0, third.dim(0)? / 2)? } else { second.clone() };
+        let c = weight.dim(0)?;
+        let (dx, dres, params) = self.grads(x, &weight, res, grad)?;
         if self.residual {
-            let dres = all.narrow(0, n, n)?.reshape(x.shape())?;
-            return Ok((Some(dx), Some(dres), Some(all.narrow(0, 2 * n, 2 * c)?)));
+            return Ok((Some(dx), dres, Some(params)));
         }
-        Ok((Some(dx), Some(all.narrow(0, n, c)?), Some(all.narrow(0, n + c, c)?)))
+        Ok((Some(dx), Some(params.narrow(0, 0, c)?), Some(params.narrow(0, c, c)?)))
     }
 }
 

@@ -55,12 +55,12 @@ impl ConvSpec {
         ConvSpec { stride: 1, padding, mode: ConvPadding::Reflect }
     }
 
-    fn out_len(&self, n: usize, k: usize) -> usize {
+    pub(crate) fn out_len(&self, n: usize, k: usize) -> usize {
         (n + 2 * self.padding - k) / self.stride + 1
     }
 }
 
-fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) -> Result<()> {
+pub(crate) fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) -> Result<()> {
     let d = check::tensor(x, "x", 4, "[B,Cin,H,W]")?;
     let wd = check::tensor(weight, "weight", 4, "[Cout,Cin,k,k]")?;
     if wd[1] != d[1] || wd[2] != wd[3] {
@@ -178,7 +178,7 @@ pub fn conv2d_composed(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec:
 
 /// The fused convolution without bias: `(x, weight) -> y`, then ELU(alpha) when `elu`.
 #[derive(Clone, Copy)]
-struct ConvOp {
+pub(crate) struct ConvOp {
     k: usize,
     spec: ConvSpec,
     elu: Option<f64>,
@@ -203,12 +203,17 @@ struct ConvWeightGrad {
 }
 
 impl ConvOp {
-    fn shape(&self, x: [usize; 4], cout: usize) -> ConvShape {
+    /// The convolution without bias or ELU by a `k x k` kernel.
+    pub(crate) fn plain(k: usize, spec: ConvSpec) -> Self {
+        ConvOp { k, spec, elu: None }
+    }
+
+    pub(crate) fn shape(&self, x: [usize; 4], cout: usize) -> ConvShape {
         let [b, c, h, w] = x;
         ConvShape { b, c, h, w, cout, k: self.k, spec: self.spec }
     }
 
-    fn out_shape(&self, s: &ConvShape) -> Shape {
+    pub(crate) fn out_shape(&self, s: &ConvShape) -> Shape {
         Shape::from((s.b, s.cout, self.spec.out_len(s.h, s.k), self.spec.out_len(s.w, s.k)))
     }
 
@@ -232,7 +237,7 @@ impl ConvOp {
 
     /// The gradients of input (if it is tracked) and weight; the bias gradient with the
     /// weight's when `bias`.
-    fn grads(
+    pub(crate) fn grads(
         &self,
         x: &Tensor,
         weight: &Tensor,

@@ -6,6 +6,7 @@ mod batch_norm;
 mod channel_min;
 pub mod check;
 mod conv;
+mod conv_batch_norm;
 mod conv_direct;
 mod conv_kernels;
 mod cpu;
@@ -35,6 +36,7 @@ pub use batch_norm::{
 };
 pub use channel_min::{min_over_channels, min_over_channels_composed};
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
+pub use conv_batch_norm::{conv2d_batch_norm, conv2d_batch_norm_composed};
 #[doc(hidden)]
 pub use conv_direct::set_direct_conv;
 #[doc(hidden)]
