@@ -8,9 +8,10 @@
 //! (docs/benchmarks.md, round 7).
 //!
 //! [`backward`] runs candle's backward with a collector installed on the calling thread.
-//! While it is installed, the fused convolutions give the gradient of a weight that is a
-//! variable to the collector instead of returning it to candle; the collector keeps the
-//! first gradient as it is and adds later ones (a weight used by several convolutions).
+//! While it is installed, the fused convolutions give the gradient of a weight (or an
+//! input) that is a variable to the collector instead of returning it to candle; the
+//! collector keeps the first gradient as it is and adds later ones (a weight used by
+//! several convolutions).
 //! When candle is done, the collected gradients are merged into its store, added to any
 //! gradient candle also computed for the same variable (a weight-decay term, say). The
 //! result is the store `loss.backward()` returns, to rounding.
@@ -100,8 +101,9 @@ pub fn backward(loss: &Tensor) -> crate::Result<GradStore> {
     Ok(grads)
 }
 
-/// Gives `grad`, the gradient of `weight`, to the collector when one is installed and
-/// `weight` is a variable; otherwise gives it back, for candle to accumulate.
+/// Gives `grad`, the gradient of `weight` (any leaf a fused op differentiates), to the
+/// collector when one is installed and `weight` is a variable; otherwise gives it back,
+/// for candle to accumulate.
 pub(crate) fn hand_over(weight: &Tensor, grad: Tensor) -> candle_core::Result<Option<Tensor>> {
     if !weight.is_variable() {
         return Ok(Some(grad));

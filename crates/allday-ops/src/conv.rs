@@ -253,7 +253,10 @@ impl ConvOp {
         let (cout, cin, k, _) = weight.dims4()?;
         let dx = if x.track_op() {
             let (b, c, h, w) = x.dims4()?;
-            Some(weight.apply_op2_no_bwd(&grad, &ConvInputGrad { op: *self, x_dims: [b, c, h, w] })?)
+            let dx = weight.apply_op2_no_bwd(&grad, &ConvInputGrad { op: *self, x_dims: [b, c, h, w] })?;
+            // An input that is a variable (an image being optimised, a benchmark's input)
+            // is a leaf like the weight: its gradient can bypass candle's accumulation too.
+            crate::backward::hand_over(x, dx)?
         } else {
             None
         };
