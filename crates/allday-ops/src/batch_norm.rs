@@ -448,6 +448,15 @@ impl BatchNormOp {
         beta: &[T],
         (b, c, hw): (usize, usize, usize),
     ) -> candle_core::Result<Vec<T>> {
+        if x.len() != b * c * hw || residual.is_some_and(|r| r.len() != x.len()) || gamma.len() != c || beta.len() != c
+        {
+            bail!(
+                "batch-norm2d: {} values (residual {:?}) for planes {:?}",
+                x.len(),
+                residual.map(<[T]>::len),
+                (b, c, hw)
+            )
+        }
         // Per channel, in one task: the statistics, then its planes normalised while
         // they are still in cache (the channel's `b` planes are at most a few hundred
         // KB here).
