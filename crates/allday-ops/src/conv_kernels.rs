@@ -253,11 +253,22 @@ fn gather_rows_impl<T: Real>(x: &[T], s: &ConvShape, g: &Geometry, t: Tile, firs
                 match g.runs[j] {
                     Some((f, len, c0)) => {
                         read(src, &mut d[..f], &cols[..f]);
-                        if g.stride == 1 {
-                            d[f..f + len].copy_from_slice(&src[c0..c0 + len]);
-                        } else {
-                            for (dv, sv) in d[f..f + len].iter_mut().zip(src[c0..].iter().step_by(g.stride)) {
-                                *dv = *sv;
+                        match g.stride {
+                            1 => d[f..f + len].copy_from_slice(&src[c0..c0 + len]),
+                            // The even elements of pairs (a de-interleave, which vectorises;
+                            // `step_by` does not); the last one alone, as its pair may end
+                            // past the row.
+                            2 => {
+                                let (body, last) = d[f..f + len].split_at_mut(len - 1);
+                                for (dv, pair) in body.iter_mut().zip(src[c0..].chunks_exact(2)) {
+                                    *dv = pair[0];
+                                }
+                                last[0] = src[c0 + 2 * (len - 1)];
+                            }
+                            _ => {
+                                for (dv, sv) in d[f..f + len].iter_mut().zip(src[c0..].iter().step_by(g.stride)) {
+                                    *dv = *sv;
+                                }
                             }
                         }
                         read(src, &mut d[f + len..], &cols[f + len..]);
@@ -293,14 +304,25 @@ fn scatter_channel_impl<T: Real>(
                 let sv = &src[(oh - t.r0) * wo..][..wo];
                 match g.runs[j] {
                     Some((f, len, c0)) => {
-                        // Stride 1 as a plain slice zip: `step_by` keeps this loop scalar.
-                        if g.stride == 1 {
-                            for (dv, gv) in drow[c0..c0 + len].iter_mut().zip(&sv[f..f + len]) {
-                                *dv += *gv;
+                        // Strides 1 and 2 as plain slice zips: `step_by` keeps this loop
+                        // scalar. At stride 2 the even elements of pairs, the last alone
+                        // (its pair may end past the row).
+                        match g.stride {
+                            1 => {
+                                for (dv, gv) in drow[c0..c0 + len].iter_mut().zip(&sv[f..f + len]) {
+                                    *dv += *gv;
+                                }
                             }
-                        } else {
-                            for (dv, gv) in drow[c0..].iter_mut().step_by(g.stride).zip(&sv[f..f + len]) {
-                                *dv += *gv;
+                            2 => {
+                                for (pair, gv) in drow[c0..].chunks_exact_mut(2).zip(&sv[f..f + len - 1]) {
+                                    pair[0] += *gv;
+                                }
+                                drow[c0 + 2 * (len - 1)] += sv[f + len - 1];
+                            }
+                            _ => {
+                                for (dv, gv) in drow[c0..].iter_mut().step_by(g.stride).zip(&sv[f..f + len]) {
+                                    *dv += *gv;
+                                }
                             }
                         }
                         for (gv, cv) in sv[..f].iter().zip(&cols[..f]).chain(sv[f + len..].iter().zip(&cols[f + len..]))
