@@ -209,7 +209,14 @@ fn build_band(src: &Source<'_>, d: &Direct, item: usize, first: usize, rows: usi
             };
             pad_row(&plane[sy * w..][..w], p, src.reflect, dst);
             dst[w + 2 * p..].fill(0.0);
-            if d.stride > 1 {
+            if d.stride == 2 {
+                // Column pairs dealt to the two phases (a de-interleave, which vectorises;
+                // the general loop divides by the stride per element).
+                let (even, odd) = out.split_at_mut(d.wph);
+                for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(line[..rl].chunks_exact(2)) {
+                    (*e, *o) = (pair[0], pair[1]);
+                }
+            } else if d.stride > 1 {
                 for (pc, v) in line[..rl].iter().enumerate() {
                     out[(pc % d.stride) * d.wph + pc / d.stride] = *v;
                 }
