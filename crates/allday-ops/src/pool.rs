@@ -56,6 +56,25 @@ impl MaxPool2d {
 }
 
 /// The larger of `a` and `b`, NaN if either is (PyTorch's max pooling propagates NaN).
+/// The first maximum of the 3x3 window at `base` (row stride `w`), as
+/// [`MaxPool2d::argmax`] finds it, or `None` when the window holds a NaN (whose first
+/// occurrence the general scan returns).
+#[inline(always)]
+fn argmax3<T: Real>(src: &[T], w: usize, base: usize) -> Option<usize> {
+    let window = &src[base..=base + 2 * w + 2];
+    // `b` replaces `a` only when strictly larger: the earlier of equal maxima wins, in any
+    // grouping that keeps the order, so rows reduce independently (a short dependency
+    // chain) and then combine.
+    let pick = |a: (usize, T), b: (usize, T)| if b.1 > a.1 { b } else { a };
+    let row = |o: usize| pick(pick((o, window[o]), (o + 1, window[o + 1])), (o + 2, window[o + 2]));
+    let (best, _) = pick(pick(row(0), row(w)), row(2 * w));
+    // A NaN anywhere makes the sum NaN (so may infinities of both signs: the general scan
+    // then decides, which is only slower).
+    let row_sum = |o: usize| window[o] + window[o + 1] + window[o + 2];
+    let sum = row_sum(0) + row_sum(w) + row_sum(2 * w);
+    (!sum.is_nan()).then_some(base + best)
+}
+
 #[inline(always)]
 fn nan_max<T: Real>(a: T, b: T) -> T {
     if a > b || a.is_nan() { a } else { b }
@@ -100,11 +119,17 @@ impl PlaneKernel for MaxPool2d {
         }
     }
 
+    /// Windows of 3x3 inside the plane (nearly all of the stem's) take an unrolled scan
+    /// ([`argmax3`]); the others, and any window holding a NaN, the general one.
     fn backward<T: Real>(&self, src: &[T], h: usize, w: usize, grad_dst: &[T], grad_src: &mut [T]) {
         let wo = self.out_len(w);
         for (oi, row) in grad_dst.chunks_exact(wo).enumerate() {
+            let (r0, r1) = self.window(oi, h);
+            let full_rows = self.kernel == 3 && r1 - r0 == 3;
             for (oj, &g) in row.iter().enumerate() {
-                grad_src[self.argmax(src, h, w, oi, oj)] += g;
+                let (c0, c1) = self.window(oj, w);
+                let fast = if full_rows && c1 - c0 == 3 { argmax3(src, w, r0 * w + c0) } else { None };
+                grad_src[fast.unwrap_or_else(|| self.argmax(src, h, w, oi, oj))] += g;
             }
         }
     }
@@ -208,5 +233,38 @@ mod tests {
             }
             assert!(nans > 0, "the case must contain NaN windows");
         }
+    }
+
+    /// The unrolled 3x3 scan picks the general scan's window position on every window of
+    /// values drawn from a set with ties, infinities and NaN.
+    #[test]
+    fn unrolled_scan_equals_the_general_one() {
+        let values = [f32::NEG_INFINITY, -1.0, 0.0, 0.0, 2.0, 2.0, f32::INFINITY, f32::NAN];
+        let pool = MaxPool2d::RESNET_STEM;
+        // Output (1, 1) of a 4x5 plane reads the full window of rows 1..4, columns 1..4.
+        let (h, w) = (4, 5);
+        let mut state = 12345u64;
+        let mut fast_cases = 0;
+        for case in 0..20_000 {
+            let src: Vec<f32> = (0..h * w)
+                .map(|_| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    values[(state >> 33) as usize % values.len()]
+                })
+                .collect();
+            let window: Vec<f32> = (1..4).flat_map(|r| src[r * w + 1..r * w + 4].to_vec()).collect();
+            match argmax3(&src, w, w + 1) {
+                Some(fast) => {
+                    fast_cases += 1;
+                    assert_eq!(fast, pool.argmax(&src, h, w, 1, 1), "case {case}: {window:?}");
+                }
+                None => assert!(
+                    window.iter().any(|v| v.is_nan())
+                        || window.contains(&f32::INFINITY) && window.contains(&f32::NEG_INFINITY),
+                    "case {case}: fell back without a NaN: {window:?}"
+                ),
+            }
+        }
+        assert!(fast_cases > 1000, "the unrolled scan decided only {fast_cases} windows");
     }
 }
