@@ -4,8 +4,8 @@
 //! `zeros_like`: for each weight it writes a zero tensor, then adds the op's gradient to it
 //! into a third buffer. For a training step that is four full passes over every weight
 //! (ResNet-18: 11 M values, 45 MB) where PyTorch keeps the first gradient as it is. On this
-//! project's 2-core machine it was 9-14 % of the encoder's forward + backward
-//! (docs/benchmarks.md, round 7).
+//! project's 2-core machine, handing the weights' gradients over saved 2-7 % of the
+//! encoder's forward + backward (docs/benchmarks.md, round 7).
 //!
 //! [`backward`] runs candle's backward with a collector installed on the calling thread.
 //! While it is installed, the fused convolutions give the gradient of a weight (or an
