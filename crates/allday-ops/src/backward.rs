@@ -42,8 +42,8 @@ use crate::switch::ForcedChoice;
 /// Whether [`backward`] installs the collector: unset = yes.
 static HAND_OVER: ForcedChoice = ForcedChoice::new("ALLDAY_WEIGHT_GRADS", "direct", "candle");
 
-/// Forces [`backward`] to hand the weight gradients over (`Some(true)`) or to leave them
-/// to candle (`Some(false)`); `None` restores the default (hand over) or the environment's
+/// Forces [`backward`] to hand the variables' gradients over (`Some(true)`) or to leave
+/// them to candle (`Some(false)`); `None` restores the default (hand over) or the environment's
 /// choice. For A/B timing in one process.
 #[doc(hidden)]
 pub fn set_direct_weight_grads(choice: Option<bool>) {
@@ -83,8 +83,9 @@ impl Drop for Installed {
 }
 
 /// The gradients of `loss` with respect to every variable it depends on, as
-/// `loss.backward()`, with the fused convolutions' weight gradients kept out of candle's
-/// zero-and-add accumulation (see the module docs).
+/// `loss.backward()`, with the fused convolutions' gradients of variables (weights, and
+/// inputs that are variables) kept out of candle's zero-and-add accumulation (see the
+/// module docs).
 pub fn backward(loss: &Tensor) -> crate::Result<GradStore> {
     if HAND_OVER.get() == Some(false) {
         return Ok(loss.backward()?);
