@@ -27,7 +27,8 @@
 //! let loss = conv2d(x.as_tensor(), w.as_tensor(), None, ConvSpec::zeros(1, 0))?.sum_all()?;
 //! let grads = backward(&loss)?;
 //! // d(sum 0.5 x)/dw = sum x.
-//! assert_eq!(grads.get(w.as_tensor()).unwrap().flatten_all()?.to_vec1::<f32>()?, [10.0]);
+//! let dw = grads.get(w.as_tensor()).ok_or("no gradient for w")?;
+//! assert_eq!(dw.flatten_all()?.to_vec1::<f32>()?, [10.0]);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 

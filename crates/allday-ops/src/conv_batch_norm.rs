@@ -31,7 +31,8 @@ use crate::error::Result;
 /// let w = Tensor::new(&[[[[2f32]]]], &Device::Cpu)?; // 1x1: doubles x
 /// let (g, b) = (Tensor::new(&[1f32], &Device::Cpu)?, Tensor::new(&[0f32], &Device::Cpu)?);
 /// let out = conv2d_batch_norm(&x, &w, ConvSpec::zeros(1, 0), &g, &b, NormStats::Batch, 1e-5, true)?;
-/// assert_eq!(out.batch_stats.unwrap().0.to_vec1::<f32>()?, [8.0]); // mean of 2x
+/// let mean = out.batch_stats.as_ref().map(|(m, _)| m.to_vec1::<f32>()).transpose()?;
+/// assert_eq!(mean, Some(vec![8.0])); // mean of 2x
 /// assert_eq!(out.y.flatten_all()?.to_vec1::<f32>()?[0], 0.0); // below the mean: rectified
 /// # Ok::<(), allday_ops::OpsError>(())
 /// ```
