@@ -1,24 +1,27 @@
-//! Direct convolution for wide layers (f32, AVX-512): no patch matrix, no GEMM.
+//! Direct convolution for wide layers (f32, AVX-512 or AVX2 + FMA): no patch matrix, no GEMM.
 //!
 //! im2col + GEMM gathers `C k k` patch rows per output pixel and runs a GEMM whose `M` is
 //! the output channel count. With few channels (the depth decoder's full-resolution
 //! levels, 16-32 channels, its 1-channel disparity heads, the 3- or 6-channel stem) the
 //! gather dominates and the GEMM's micro-kernel runs mostly empty, and the input
 //! gradient's col2im scatter costs twice the forward. Here the output is computed in
-//! register tiles of 8 output channels x 3 rows x 16 columns: per kernel tap, 3 row vectors
-//! of a padded input band are loaded and each is multiplied by 8 broadcast weights (24
-//! independent FMA chains, 11 loads per 24 FMAs). The padded band (the input rows a few
+//! register tiles of 8 output channels x 3 rows x 16 columns (AVX-512): per kernel tap, 3
+//! row vectors of a padded input band are loaded and each is multiplied by 8 broadcast
+//! weights (24 independent FMA chains, 11 loads per 24 FMAs). With AVX2's 16 registers of
+//! 8 lanes the tile is 4 channels x 3 rows x 8 columns (12 chains, 7 loads per 12 FMAs).
+//! The padded band (the input rows a few
 //! output rows read, padded by zeros or reflection, each row a whole number of vectors
 //! wide) is built per task in an L2-sized scratch buffer, so no padded copy of the whole
 //! input exists. At stride 2 each band row is stored as two phases (even and odd columns),
-//! so that a tap of 16 neighbouring outputs is still one contiguous load.
+//! so that a tap of a vector of neighbouring outputs is still one contiguous load.
 //!
 //! The input gradient of a stride-1 convolution is itself a stride-1 convolution: of `dy`
 //! zero-padded by `k - 1 - p` with the weight transposed and flipped. With reflection
 //! padding the gradient reaching the padded input (`dy` padded by `k - 1`) is folded back
 //! onto the positions the padding reflected.
 //!
-//! Runs for f32 on CPUs with AVX-512 (others take im2col + GEMM, the portable path), for
+//! Runs for f32 on CPUs with AVX-512F or AVX2 + FMA (others take im2col + GEMM, the
+//! portable path), for
 //! the shapes where it measured faster ([`applies`]). The weight gradient stays on
 //! im2col + GEMM: a direct version measured 2x slower (docs/benchmarks.md, round 5).
 #![allow(unsafe_code)]
@@ -32,11 +35,11 @@ use crate::switch::ForcedChoice;
 use candle_core::{Result, bail};
 use rayon::prelude::*;
 
-/// Lanes of one vector (f32 in a 512-bit register).
-const LANES: usize = 16;
+/// Output columns from which the direct kernel measured faster than im2col + GEMM.
+const MIN_COLUMNS: usize = 64;
 /// Output rows of a register tile.
 const ROWS: usize = 3;
-/// Output channels of a register tile.
+/// Output channels of a channel block (an AVX-512 tile; AVX2 runs it as tiles of 4).
 const MAX_CO: usize = 8;
 /// Target elements of one task's padded input band (384 KiB of f32: inside L2).
 const BAND_ELEMS: usize = 96 * 1024;
@@ -53,15 +56,72 @@ pub fn set_direct_conv(choice: Option<bool>) {
     POLICY.set(choice);
 }
 
-/// Whether the CPU runs the kernel (AVX-512F).
-fn supported() -> bool {
+/// The vector instruction set a register tile runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    /// 16 lanes, tiles of up to 8 channels.
+    Avx512,
+    /// AVX2 + FMA: 8 lanes, tiles of up to 4 channels.
+    Avx2,
+}
+
+impl Isa {
+    /// f32 lanes of one vector.
+    fn lanes(self) -> usize {
+        match self {
+            Isa::Avx512 => 16,
+            Isa::Avx2 => 8,
+        }
+    }
+}
+
+/// The instruction sets this CPU runs the kernel with, widest first.
+fn supported_isas() -> Vec<Isa> {
+    let mut isas = Vec::new();
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx512f")
+        if std::is_x86_feature_detected!("avx512f") {
+            isas.push(Isa::Avx512);
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            isas.push(Isa::Avx2);
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+    isas
+}
+
+static ISA_CHOICE: ForcedChoice = ForcedChoice::new("ALLDAY_DIRECT_ISA", "avx2", "avx512");
+
+/// Which register tiles the direct kernel runs: `None` = the widest the CPU has (the
+/// default; also `ALLDAY_DIRECT_ISA` unset), `Some(true)` = AVX2's (`ALLDAY_DIRECT_ISA=avx2`),
+/// `Some(false)` = AVX-512's (`=avx512`). Where the CPU lacks the one asked for, the
+/// convolutions take im2col + GEMM. For tests and experiments (the AVX2 tiles on an
+/// AVX-512 CPU); results do not depend on it beyond rounding.
+#[doc(hidden)]
+pub fn set_direct_conv_avx2(choice: Option<bool>) {
+    ISA_CHOICE.set(choice);
+}
+
+/// The instruction set the kernel runs on: the widest the CPU has, unless
+/// [`set_direct_conv_avx2`] asks for one; None where the CPU lacks the one asked for, or
+/// has neither.
+fn isa() -> Option<Isa> {
+    static SUPPORTED: std::sync::OnceLock<Vec<Isa>> = std::sync::OnceLock::new();
+    let supported = SUPPORTED.get_or_init(supported_isas);
+    match ISA_CHOICE.get() {
+        None => supported.first().copied(),
+        Some(avx2) => {
+            let wanted = if avx2 { Isa::Avx2 } else { Isa::Avx512 };
+            supported.contains(&wanted).then_some(wanted)
+        }
+    }
+}
+
+/// [`isa`], or an error where the CPU has neither AVX-512F nor AVX2 + FMA.
+fn the_isa() -> Result<Isa> {
+    match isa() {
+        Some(isa) => Ok(isa),
+        None => bail!("direct conv: the CPU lacks the instruction set (AVX-512F, or AVX2 + FMA) it needs"),
     }
 }
 
@@ -75,7 +135,7 @@ pub(crate) enum Pass {
 /// Whether `pass` of `s` (element type `T`) takes this path.
 ///
 /// Measured against im2col + GEMM per layer (`examples/conv_shapes`, docs/benchmarks.md):
-/// the direct forward wins from 64 output columns up (4 or more vectors a row; the
+/// the direct forward wins from 64 output columns up (4 or more AVX-512 vectors a row; the
 /// narrower layers, ResNet's layers 2-4 and the decoder's deep levels, have 128-512
 /// channels, where im2col + GEMM measured faster), for kernels of 3x3 and up, and at
 /// stride 2 only for the 7x7 stem (ResNet's 3x3/2 and 1x1/2 layers were faster on the
@@ -85,7 +145,7 @@ pub(crate) enum Pass {
 /// 128, GEMM + col2im was faster).
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let forced = POLICY.get();
-    if forced == Some(false) || !is_f32::<T>() || !supported() {
+    if forced == Some(false) || !is_f32::<T>() || isa().is_none() {
         return false;
     }
     let stride = s.spec.stride;
@@ -94,7 +154,7 @@ pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     }
     let wo = (s.w + 2 * s.spec.padding - s.k) / stride + 1;
     let measured_faster =
-        wo >= 4 * LANES && s.k >= 3 && (stride == 1 || s.k >= 5) && (pass == Pass::Forward || s.cout <= 64);
+        wo >= MIN_COLUMNS && s.k >= 3 && (stride == 1 || s.k >= 5) && (pass == Pass::Forward || s.cout <= 64);
     forced == Some(true) || measured_faster
 }
 
@@ -113,9 +173,10 @@ struct Source<'a> {
 /// into `cout` planes.
 ///
 /// A band row holds one padded input row as `stride` phases of `wph` columns, phase `q`
-/// holding the padded columns `q, q + stride, ..`: the taps of 16 neighbouring outputs,
-/// `stride` columns apart in the row, are then 16 neighbours of one phase.
+/// holding the padded columns `q, q + stride, ..`: the taps of a vector of neighbouring
+/// outputs, `stride` columns apart in the row, are then neighbours in one phase.
 struct Direct {
+    isa: Isa,
     k: usize,
     stride: usize,
     cout: usize,
@@ -126,13 +187,14 @@ struct Direct {
 }
 
 impl Direct {
-    fn new(src: &Source<'_>, k: usize, stride: usize, cout: usize) -> Result<Self> {
+    fn new(isa: Isa, src: &Source<'_>, k: usize, stride: usize, cout: usize) -> Result<Self> {
         let (hp, wpad) = (src.h + 2 * src.pad, src.w + 2 * src.pad);
         if hp < k || wpad < k || stride == 0 {
             bail!("direct conv: {}x{} padded by {} is smaller than the kernel {k}", src.h, src.w, src.pad)
         }
         let (ho, wo) = ((hp - k) / stride + 1, (wpad - k) / stride + 1);
-        Ok(Direct { k, stride, cout, ho, wo, wph: wo.next_multiple_of(LANES) + (k - 1) / stride })
+        let wph = wo.next_multiple_of(isa.lanes()) + (k - 1) / stride;
+        Ok(Direct { isa, k, stride, cout, ho, wo, wph })
     }
 
     /// Elements of one band row (all phases).
@@ -278,8 +340,17 @@ fn run(src: Source<'_>, b: usize, wb: &[f32], d: &Direct, bias: Option<&[f32]>, 
             }
             let init: [f32; MAX_CO] =
                 std::array::from_fn(|l| bias.map_or(0.0, |bv| if l < n { bv[co0 + l] } else { 0.0 }));
-            let tile =
-                Tile { band, band_rows, wph: d.wph, stride: d.stride, c: src.c, k, w: &wb[co0 * ckk..][..n * ckk], wo };
+            let tile = Tile {
+                isa: d.isa,
+                band,
+                band_rows,
+                wph: d.wph,
+                stride: d.stride,
+                c: src.c,
+                k,
+                w: &wb[co0 * ckk..][..n * ckk],
+                wo,
+            };
             tile.run(n, t.y1 - t.y0, &init, &mut planes[..n]);
             if let Some(alpha) = elu {
                 for plane in &mut planes[..n] {
@@ -294,6 +365,7 @@ fn run(src: Source<'_>, b: usize, wb: &[f32], d: &Direct, bias: Option<&[f32]>, 
 
 /// The register-tile sweep of one channel block over one band.
 struct Tile<'a> {
+    isa: Isa,
     band: &'a [f32],
     band_rows: usize,
     wph: usize,
@@ -311,7 +383,7 @@ impl Tile<'_> {
     fn run(&self, n: usize, rows: usize, init: &[f32; MAX_CO], planes: &mut [&mut [f32]]) {
         // The kernel's reads stay inside the band and its writes inside the planes: a tile
         // of output rows r..r + R reads band rows < (r + R - 1) stride + k <= band_rows,
-        // in each phase the columns < wo.next_multiple_of(16) + (k - 1) / stride = wph,
+        // in each phase the columns < wo.next_multiple_of(lanes) + (k - 1) / stride = wph,
         // and writes the columns < wo of rows r..r + R <= rows.
         // Checked, not debug-asserted: the kernel's accesses are unchecked.
         assert!(self.band.len() >= self.c * self.band_rows * self.stride * self.wph, "direct conv: band too short");
@@ -324,30 +396,36 @@ impl Tile<'_> {
         assert!((rows - 1) * self.stride + self.k <= self.band_rows, "direct conv: band has too few rows");
         #[cfg(target_arch = "x86_64")]
         {
+            let width = self.isa.lanes();
             let mut r = 0;
             while r < rows {
                 let rr = ROWS.min(rows - r);
                 let mut x0 = 0;
                 while x0 < self.wo {
-                    let lanes = LANES.min(self.wo - x0);
-                    // SAFETY: `run` is only reached when the CPU has AVX-512F (`applies`);
-                    // the bounds are those above.
-                    unsafe { self.dispatch(n, rr, r, x0, lanes, init, planes) };
-                    x0 += LANES;
+                    let lanes = width.min(self.wo - x0);
+                    // SAFETY: `self.isa` came from `supported_isas` (the CPU has it); the
+                    // bounds are those above.
+                    unsafe {
+                        match self.isa {
+                            Isa::Avx512 => self.dispatch_avx512(n, rr, r, x0, lanes, init, planes),
+                            Isa::Avx2 => self.dispatch_avx2(n, rr, r, x0, lanes, init, planes),
+                        }
+                    }
+                    x0 += width;
                 }
                 r += rr;
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
         unreachable!(
-            "the direct kernel runs only where `applies` found AVX-512 ({n}, {rows}, {init:?}, {})",
+            "the direct kernel runs only where `supported_isas` found AVX-512 or AVX2 ({n}, {rows}, {init:?}, {})",
             planes.len()
         );
     }
 
     #[cfg(target_arch = "x86_64")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn dispatch(
+    unsafe fn dispatch_avx512(
         &self,
         n: usize,
         rows: usize,
@@ -360,7 +438,7 @@ impl Tile<'_> {
         macro_rules! go {
             ($($co:literal, $r:literal);*) => {
                 match (n, rows) {
-                    $(($co, $r) => unsafe { self.kernel::<$co, $r>(r, x0, lanes, init, planes) },)*
+                    $(($co, $r) => unsafe { self.kernel_avx512::<$co, $r>(r, x0, lanes, init, planes) },)*
                     _ => unreachable!("channel blocks are 8, 4, 2 or 1 wide and tiles 1-3 rows high"),
                 }
             };
@@ -368,11 +446,101 @@ impl Tile<'_> {
         go!(8, 3; 8, 2; 8, 1; 4, 3; 4, 2; 4, 1; 2, 3; 2, 2; 2, 1; 1, 3; 1, 2; 1, 1)
     }
 
-    /// One `CO x R x 16` register tile at output row `r`, column `x0` (`lanes` of its 16
-    /// columns are outputs).
+    /// A block of `n` channels as AVX2 tiles of up to 4 channels.
+    #[cfg(target_arch = "x86_64")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn dispatch_avx2(
+        &self,
+        n: usize,
+        rows: usize,
+        r: usize,
+        x0: usize,
+        lanes: usize,
+        init: &[f32; MAX_CO],
+        planes: &mut [&mut [f32]],
+    ) {
+        macro_rules! go {
+            ($co0:expr, $($co:literal, $r:literal);*) => {
+                match ((n - $co0).min(4), rows) {
+                    $(($co, $r) => unsafe { self.kernel_avx2::<$co, $r>(r, x0, lanes, $co0, n, init, planes) },)*
+                    _ => unreachable!("AVX2 tiles are 4, 2 or 1 wide and 1-3 rows high"),
+                }
+            };
+        }
+        for co0 in (0..n).step_by(4) {
+            go!(co0, 4, 3; 4, 2; 4, 1; 2, 3; 2, 2; 2, 1; 1, 3; 1, 2; 1, 1)
+        }
+    }
+
+    /// One `CO x R x 8` AVX2 register tile: channels `co0..co0 + CO` of a block of `n`, at
+    /// output row `r`, column `x0` (`lanes` of its 8 columns are outputs).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn kernel_avx2<const CO: usize, const R: usize>(
+        &self,
+        r: usize,
+        x0: usize,
+        lanes: usize,
+        co0: usize,
+        n: usize,
+        init: &[f32; MAX_CO],
+        planes: &mut [&mut [f32]],
+    ) {
+        use std::arch::x86_64::*;
+        let mut acc = [[_mm256_setzero_ps(); R]; CO];
+        for (co, a) in acc.iter_mut().enumerate() {
+            *a = [_mm256_set1_ps(init[co0 + co]); R];
+        }
+        let (k, s, wph) = (self.k, self.stride, self.wph);
+        let (rl, plane) = (s * wph, self.band_rows * s * wph);
+        let band = self.band.as_ptr();
+        // SAFETY: co0 < n, inside the block's weights.
+        let w = unsafe { self.w.as_ptr().add(co0) };
+        let mut taps = [0usize; 7];
+        for (j, t) in taps.iter_mut().enumerate().take(k) {
+            *t = (j % s) * wph + j / s;
+        }
+        for ci in 0..self.c {
+            for i in 0..k {
+                // SAFETY: inside the band (see `run`).
+                let row = unsafe { band.add(ci * plane + (r * s + i) * rl + x0) };
+                for (j, &tap) in taps[..k].iter().enumerate() {
+                    let mut xs = [_mm256_setzero_ps(); R];
+                    for (t, v) in xs.iter_mut().enumerate() {
+                        // SAFETY: inside the band (see `run`).
+                        *v = unsafe { _mm256_loadu_ps(row.add(t * s * rl + tap)) };
+                    }
+                    // SAFETY: the block's weights hold `c k k n` values, co0 + CO <= n.
+                    let wv = unsafe { w.add(((ci * k + i) * k + j) * n) };
+                    for (co, a) in acc.iter_mut().enumerate() {
+                        let b = _mm256_set1_ps(unsafe { *wv.add(co) });
+                        for t in 0..R {
+                            a[t] = _mm256_fmadd_ps(b, xs[t], a[t]);
+                        }
+                    }
+                }
+            }
+        }
+        let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+        for (co, a) in acc.iter().enumerate() {
+            for (t, v) in a.iter().enumerate() {
+                // SAFETY: lanes < wo - x0 of row r + t < rows of a `rows x wo` plane.
+                let dst = unsafe { planes[co0 + co].as_mut_ptr().add((r + t) * self.wo + x0) };
+                if lanes == 8 {
+                    unsafe { _mm256_storeu_ps(dst, *v) };
+                } else {
+                    unsafe { _mm256_maskstore_ps(dst, mask, *v) };
+                }
+            }
+        }
+    }
+
+    /// One `CO x R x 16` AVX-512 register tile at output row `r`, column `x0` (`lanes` of
+    /// its 16 columns are outputs).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn kernel<const CO: usize, const R: usize>(
+    unsafe fn kernel_avx512<const CO: usize, const R: usize>(
         &self,
         r: usize,
         x0: usize,
@@ -416,7 +584,7 @@ impl Tile<'_> {
                 }
             }
         }
-        let mask: __mmask16 = if lanes == LANES { !0 } else { (1u16 << lanes) - 1 };
+        let mask: __mmask16 = if lanes == 16 { !0 } else { (1u16 << lanes) - 1 };
         for (co, a) in acc.iter().enumerate() {
             for (t, v) in a.iter().enumerate() {
                 // SAFETY: lanes < wo - x0 of row r + t < rows of a `rows x wo` plane.
@@ -434,9 +602,21 @@ pub(crate) fn forward(
     elu: Option<f32>,
     s: &ConvShape,
 ) -> Result<Vec<f32>> {
+    forward_with(the_isa()?, x, weight, bias, elu, s)
+}
+
+/// [`forward`] on the instruction set `isa`.
+fn forward_with(
+    isa: Isa,
+    x: &[f32],
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    elu: Option<f32>,
+    s: &ConvShape,
+) -> Result<Vec<f32>> {
     let src =
         Source { data: x, c: s.c, h: s.h, w: s.w, pad: s.spec.padding, reflect: s.spec.mode == ConvPadding::Reflect };
-    let d = Direct::new(&src, s.k, s.spec.stride, s.cout)?;
+    let d = Direct::new(isa, &src, s.k, s.spec.stride, s.cout)?;
     let (c, k) = (s.c, s.k);
     let wb = block_weights(s.cout, c, k, |co, ci, i, j| weight[((co * c + ci) * k + i) * k + j]);
     run(src, s.b, &wb, &d, bias, elu)
@@ -444,6 +624,11 @@ pub(crate) fn forward(
 
 /// The input gradient: `weight` `[Cout,C,k,k]`, `dy` `[B,Cout,Ho,Wo]` -> `[B,C,H,W]`.
 pub(crate) fn input_grad(weight: &[f32], dy: &[f32], s: &ConvShape) -> Result<Vec<f32>> {
+    input_grad_with(the_isa()?, weight, dy, s)
+}
+
+/// [`input_grad`] on the instruction set `isa`.
+fn input_grad_with(isa: Isa, weight: &[f32], dy: &[f32], s: &ConvShape) -> Result<Vec<f32>> {
     let (k, p, c, cout) = (s.k, s.spec.padding, s.c, s.cout);
     let reflect = s.spec.mode == ConvPadding::Reflect;
     let (ho, wo) = (s.h + 2 * p + 1 - k, s.w + 2 * p + 1 - k);
@@ -451,7 +636,7 @@ pub(crate) fn input_grad(weight: &[f32], dy: &[f32], s: &ConvShape) -> Result<Ve
     // input, folded below.
     let pad = if reflect { k - 1 } else { k - 1 - p };
     let src = Source { data: dy, c: cout, h: ho, w: wo, pad, reflect: false };
-    let d = Direct::new(&src, k, 1, c)?;
+    let d = Direct::new(isa, &src, k, 1, c)?;
     let wb = block_weights(c, cout, k, |ci, co, i, j| weight[((co * c + ci) * k + (k - 1 - i)) * k + (k - 1 - j)]);
     let g = run(src, s.b, &wb, &d, None, None)?;
     if !reflect {
@@ -527,12 +712,16 @@ mod tests {
     }
 
     /// Every register-tile shape (8, 4, 2, 1 channels; 1-3 rows; full and partial vectors),
-    /// both paddings, strides 1 and 2, kernels 1 to 7, against plain loops.
+    /// both paddings, strides 1 and 2, kernels 1 to 7, against plain loops, on every
+    /// instruction set this CPU has (none on a CPU without AVX2 + FMA: the portable path).
     #[test]
     fn forward_and_input_gradient_equal_plain_loops() {
-        if !supported() {
-            return;
+        for isa in supported_isas() {
+            forward_and_input_gradient_equal_plain_loops_on(isa);
         }
+    }
+
+    fn forward_and_input_gradient_equal_plain_loops_on(isa: Isa) {
         let cases = [
             // (b, c, h, w, cout, k, stride, reflect)
             (2, 3, 7, 37, 15, 3, 1, true),
@@ -552,9 +741,11 @@ mod tests {
             let (x, wt, bias) = (values(b * c * h * w, 1), values(cout * c * k * k, 2), values(cout, 3));
             let dy = values(b * cout * ho * wo, 4);
             let (y_want, dx_want) = naive(&x, &wt, &bias, &dy, &s);
-            assert_near(&forward(&x, &wt, Some(&bias), None, &s).unwrap(), &y_want, &format!("case {n}: y"));
+            let y = forward_with(isa, &x, &wt, Some(&bias), None, &s).unwrap();
+            assert_near(&y, &y_want, &format!("{isa:?} case {n}: y"));
             if stride == 1 {
-                assert_near(&input_grad(&wt, &dy, &s).unwrap(), &dx_want, &format!("case {n}: dx"));
+                let dx = input_grad_with(isa, &wt, &dy, &s).unwrap();
+                assert_near(&dx, &dx_want, &format!("{isa:?} case {n}: dx"));
             }
         }
     }

@@ -38,7 +38,7 @@ pub use channel_min::{min_over_channels, min_over_channels_composed};
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
 pub use conv_batch_norm::{conv2d_batch_norm, conv2d_batch_norm_composed};
 #[doc(hidden)]
-pub use conv_direct::set_direct_conv;
+pub use conv_direct::{set_direct_conv, set_direct_conv_avx2};
 #[doc(hidden)]
 pub use conv_kernels::{set_conv_tiling, set_pixel_major_patch_grad};
 pub use error::{OpsError, Result};

@@ -1,9 +1,13 @@
 //! With the direct kernel forced onto every stride-1 (and stride-2 forward) f32
 //! convolution, the fast convolution still equals candle's own: outputs, ELU outputs and
 //! the gradients of input, weight and bias over random shapes whose rows span partial and
-//! whole vectors. A separate test binary, because the kernel choice is process-wide.
+//! whole vectors, with the AVX-512 tiles and with the AVX2 ones (on a CPU that lacks the
+//! set asked for, the convolution takes im2col + GEMM and must equal candle's all the
+//! same). A separate test binary, because the kernel choice is process-wide.
 
-use allday_ops::{SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed, set_direct_conv};
+use allday_ops::{
+    SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed, set_direct_conv, set_direct_conv_avx2,
+};
 use allday_testkit::assert_close;
 use candle_core::{DType, Device, Tensor, Var};
 use proptest::prelude::*;
@@ -13,14 +17,16 @@ mod common;
 const DEV: Device = Device::Cpu;
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(40))]
+    #![proptest_config(ProptestConfig::with_cases(64))]
 
     #[test]
     fn direct_equals_composed(seed in 0u64..1000, b in prop::sample::select(vec![1usize, 3]), cin in 1usize..7,
                               cout in 1usize..12, h in 5usize..12, w in 5usize..40,
                               k in prop::sample::select(vec![1usize, 3, 5, 7]), stride in 1usize..3,
-                              reflect in proptest::bool::ANY, with_bias in proptest::bool::ANY, elu in proptest::bool::ANY) {
+                              reflect in proptest::bool::ANY, with_bias in proptest::bool::ANY, elu in proptest::bool::ANY,
+                              avx2 in proptest::bool::ANY) {
         set_direct_conv(Some(true));
+        set_direct_conv_avx2(Some(avx2));
         let Some(spec) = common::same_padded_spec(h, w, k, stride, reflect) else {
             return Err(TestCaseError::reject("candle's convolution cannot run this shape"));
         };
