@@ -8,7 +8,7 @@
 //! register tiles of 8 output channels x 3 rows x 16 columns (AVX-512): per kernel tap, 3
 //! row vectors of a padded input band are loaded and each is multiplied by 8 broadcast
 //! weights (24 independent FMA chains, 11 loads per 24 FMAs). With AVX2's 16 registers of
-//! 8 lanes the tile is 4 channels x 3 rows x 8 columns (12 chains, 7 loads per 12 FMAs).
+//! 8 lanes the tile is 4 channels x 2 rows x 8 columns (8 chains, 6 loads per 8 FMAs).
 //! The padded band (the input rows a few
 //! output rows read, padded by zeros or reflection, each row a whole number of vectors
 //! wide) is built per task in an L2-sized scratch buffer, so no padded copy of the whole
@@ -37,8 +37,8 @@ use rayon::prelude::*;
 
 /// Output columns from which the direct kernel measured faster than im2col + GEMM.
 const MIN_COLUMNS: usize = 64;
-/// Output rows of a register tile.
-const ROWS: usize = 3;
+/// Output channels up to which the AVX2 tiles measured faster than im2col + GEMM.
+const AVX2_MAX_COUT: usize = 4;
 /// Output channels of a channel block (an AVX-512 tile; AVX2 runs it as tiles of 4).
 const MAX_CO: usize = 8;
 /// Target elements of one task's padded input band (384 KiB of f32: inside L2).
@@ -71,6 +71,16 @@ impl Isa {
         match self {
             Isa::Avx512 => 16,
             Isa::Avx2 => 8,
+        }
+    }
+
+    /// Output rows of a register tile: 3 with 32 registers; 2 with AVX2's 16 (at 3, the
+    /// 12 accumulators, 3 row vectors and a broadcast left the compiler no register
+    /// spare: it spilled an accumulator and shuffled the rest every tap).
+    fn rows(self) -> usize {
+        match self {
+            Isa::Avx512 => 3,
+            Isa::Avx2 => 2,
         }
     }
 }
@@ -143,6 +153,11 @@ pub(crate) enum Pass {
 /// more than a small kernel saves). The direct input gradient wins where, in addition,
 /// the output has at most 64 channels (the transposed convolution's input channels; at
 /// 128, GEMM + col2im was faster).
+///
+/// The AVX2 tiles, timed on an AVX-512 CPU against its GEMM (`ALLDAY_DIRECT_ISA=avx2`),
+/// won only on the disparity heads (1 output channel, where the GEMM runs emptiest) and
+/// were up to 30 % slower on the 16-64-channel layers, so with AVX2 the rule adds: at
+/// most [`AVX2_MAX_COUT`] output channels.
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let forced = POLICY.get();
     if forced == Some(false) || !is_f32::<T>() || isa().is_none() {
@@ -155,6 +170,7 @@ pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let wo = (s.w + 2 * s.spec.padding - s.k) / stride + 1;
     let measured_faster =
         wo >= MIN_COLUMNS && s.k >= 3 && (stride == 1 || s.k >= 5) && (pass == Pass::Forward || s.cout <= 64);
+    let measured_faster = measured_faster && (isa() == Some(Isa::Avx512) || s.cout <= AVX2_MAX_COUT);
     forced == Some(true) || measured_faster
 }
 
@@ -206,7 +222,9 @@ impl Direct {
     /// the number of bands.
     fn bands(&self, src: &Source<'_>) -> (usize, usize) {
         let per_row = (src.c * self.row_len() * self.stride).max(1);
-        let rows = (BAND_ELEMS / per_row).saturating_sub(self.k.div_ceil(self.stride)).max(ROWS) / ROWS * ROWS;
+        let tile_rows = self.isa.rows();
+        let rows =
+            (BAND_ELEMS / per_row).saturating_sub(self.k.div_ceil(self.stride)).max(tile_rows) / tile_rows * tile_rows;
         let rows = rows.clamp(1, self.ho);
         (rows, self.ho.div_ceil(rows))
     }
@@ -399,7 +417,7 @@ impl Tile<'_> {
             let width = self.isa.lanes();
             let mut r = 0;
             while r < rows {
-                let rr = ROWS.min(rows - r);
+                let rr = self.isa.rows().min(rows - r);
                 let mut x0 = 0;
                 while x0 < self.wo {
                     let lanes = width.min(self.wo - x0);
@@ -463,12 +481,12 @@ impl Tile<'_> {
             ($co0:expr, $($co:literal, $r:literal);*) => {
                 match ((n - $co0).min(4), rows) {
                     $(($co, $r) => unsafe { self.kernel_avx2::<$co, $r>(r, x0, lanes, $co0, n, init, planes) },)*
-                    _ => unreachable!("AVX2 tiles are 4, 2 or 1 wide and 1-3 rows high"),
+                    _ => unreachable!("AVX2 tiles are 4, 2 or 1 wide and 1-2 rows high"),
                 }
             };
         }
         for co0 in (0..n).step_by(4) {
-            go!(co0, 4, 3; 4, 2; 4, 1; 2, 3; 2, 2; 2, 1; 1, 3; 1, 2; 1, 1)
+            go!(co0, 4, 2; 4, 1; 2, 2; 2, 1; 1, 2; 1, 1)
         }
     }
 
