@@ -155,9 +155,9 @@ pub(crate) enum Pass {
 /// 128, GEMM + col2im was faster).
 ///
 /// The AVX2 tiles, timed on an AVX-512 CPU against its GEMM (`ALLDAY_DIRECT_ISA=avx2`),
-/// won only on the disparity heads (1 output channel, where the GEMM runs emptiest) and
-/// were up to 30 % slower on the 16-64-channel layers, so with AVX2 the rule adds: at
-/// most [`AVX2_MAX_COUT`] output channels.
+/// won clearly only on the disparity heads (1 output channel, where the GEMM runs
+/// emptiest), were level with it on the 7x7 stems and up to 32 % slower on the 16-96
+/// channel layers, so with AVX2 the rule adds: at most [`AVX2_MAX_COUT`] output channels.
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let forced = POLICY.get();
     if forced == Some(false) || !is_f32::<T>() || isa().is_none() {
