@@ -381,6 +381,78 @@ fn run(src: Source<'_>, b: usize, wb: &[f32], d: &Direct, bias: Option<&[f32]>, 
     Ok(out)
 }
 
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64 as simd;
+
+/// Defines a register-tile kernel, a method of [`Tile`], on one instruction set (the two
+/// differ only in their vector intrinsics): `$name::<CO, R>(r, x0, lanes, co0, n, ..)`
+/// computes channels `co0..co0 + CO` of a block of `n` (weights `[c][k][k][n]`) over `R`
+/// output rows from row `r` and one vector of columns from `x0`, of which `lanes` are
+/// outputs. Per kernel tap it loads `R` row vectors of the band and multiplies each by
+/// `CO` broadcast weights into `CO x R` accumulators.
+macro_rules! register_tile {
+    ($(#[$doc:meta])* $name:ident, $feature:literal, $zero:ident, $splat:ident, $load:ident, $fmadd:ident,
+     $store:ident) => {
+        $(#[$doc])*
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn $name<const CO: usize, const R: usize>(
+            &self,
+            r: usize,
+            x0: usize,
+            lanes: usize,
+            co0: usize,
+            n: usize,
+            init: &[f32; MAX_CO],
+            planes: &mut [&mut [f32]],
+        ) {
+            let mut acc = [[simd::$zero(); R]; CO];
+            for (co, a) in acc.iter_mut().enumerate() {
+                *a = [simd::$splat(init[co0 + co]); R];
+            }
+            let (k, s, wph) = (self.k, self.stride, self.wph);
+            let (rl, plane) = (s * wph, self.band_rows * s * wph);
+            let band = self.band.as_ptr();
+            // SAFETY: co0 < n, inside the block's weights.
+            let w = unsafe { self.w.as_ptr().add(co0) };
+            // Each tap's offset in a band row, computed once (a division in the loop cost
+            // more than the loads it addresses).
+            let mut taps = [0usize; 7];
+            for (j, t) in taps.iter_mut().enumerate().take(k) {
+                *t = (j % s) * wph + j / s;
+            }
+            for ci in 0..self.c {
+                for i in 0..k {
+                    // SAFETY: inside the band (see `run`).
+                    let row = unsafe { band.add(ci * plane + (r * s + i) * rl + x0) };
+                    for (j, &tap) in taps[..k].iter().enumerate() {
+                        let mut xs = [simd::$zero(); R];
+                        for (t, v) in xs.iter_mut().enumerate() {
+                            // SAFETY: inside the band (see `run`).
+                            *v = unsafe { simd::$load(row.add(t * s * rl + tap)) };
+                        }
+                        // SAFETY: the block's weights hold `c k k n` values, co0 + CO <= n.
+                        let wv = unsafe { w.add(((ci * k + i) * k + j) * n) };
+                        for (co, a) in acc.iter_mut().enumerate() {
+                            let b = simd::$splat(unsafe { *wv.add(co) });
+                            for t in 0..R {
+                                a[t] = simd::$fmadd(b, xs[t], a[t]);
+                            }
+                        }
+                    }
+                }
+            }
+            for (co, a) in acc.iter().enumerate() {
+                for (t, v) in a.iter().enumerate() {
+                    // SAFETY: lanes < wo - x0 of row r + t < rows of a `rows x wo` plane.
+                    unsafe { $store(planes[co0 + co].as_mut_ptr().add((r + t) * self.wo + x0), lanes, *v) };
+                }
+            }
+        }
+    };
+}
+
 /// The register-tile sweep of one channel block over one band.
 struct Tile<'a> {
     isa: Isa,
@@ -423,12 +495,7 @@ impl Tile<'_> {
                     let lanes = width.min(self.wo - x0);
                     // SAFETY: `self.isa` came from `supported_isas` (the CPU has it); the
                     // bounds are those above.
-                    unsafe {
-                        match self.isa {
-                            Isa::Avx512 => self.dispatch_avx512(n, rr, r, x0, lanes, init, planes),
-                            Isa::Avx2 => self.dispatch_avx2(n, rr, r, x0, lanes, init, planes),
-                        }
-                    }
+                    unsafe { self.dispatch(n, rr, r, x0, lanes, init, planes) };
                     x0 += width;
                 }
                 r += rr;
@@ -441,9 +508,11 @@ impl Tile<'_> {
         );
     }
 
+    /// A block of `n` channels as register tiles of `isa`: one AVX-512 tile, or AVX2 tiles
+    /// of up to 4 channels.
     #[cfg(target_arch = "x86_64")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn dispatch_avx512(
+    unsafe fn dispatch(
         &self,
         n: usize,
         rows: usize,
@@ -454,160 +523,63 @@ impl Tile<'_> {
         planes: &mut [&mut [f32]],
     ) {
         macro_rules! go {
-            ($($co:literal, $r:literal);*) => {
-                match (n, rows) {
-                    $(($co, $r) => unsafe { self.kernel_avx512::<$co, $r>(r, x0, lanes, init, planes) },)*
-                    _ => unreachable!("channel blocks are 8, 4, 2 or 1 wide and tiles 1-3 rows high"),
+            ($kernel:ident, $width:literal, $co0:expr, $($co:literal, $r:literal);*) => {
+                match ((n - $co0).min($width), rows) {
+                    $(($co, $r) => unsafe { self.$kernel::<$co, $r>(r, x0, lanes, $co0, n, init, planes) },)*
+                    _ => unreachable!("tiles of 8, 4, 2 or 1 channels and 1-3 rows"),
                 }
             };
         }
-        go!(8, 3; 8, 2; 8, 1; 4, 3; 4, 2; 4, 1; 2, 3; 2, 2; 2, 1; 1, 3; 1, 2; 1, 1)
-    }
-
-    /// A block of `n` channels as AVX2 tiles of up to 4 channels.
-    #[cfg(target_arch = "x86_64")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn dispatch_avx2(
-        &self,
-        n: usize,
-        rows: usize,
-        r: usize,
-        x0: usize,
-        lanes: usize,
-        init: &[f32; MAX_CO],
-        planes: &mut [&mut [f32]],
-    ) {
-        macro_rules! go {
-            ($co0:expr, $($co:literal, $r:literal);*) => {
-                match ((n - $co0).min(4), rows) {
-                    $(($co, $r) => unsafe { self.kernel_avx2::<$co, $r>(r, x0, lanes, $co0, n, init, planes) },)*
-                    _ => unreachable!("AVX2 tiles are 4, 2 or 1 wide and 1-2 rows high"),
-                }
-            };
-        }
-        for co0 in (0..n).step_by(4) {
-            go!(co0, 4, 2; 4, 1; 2, 2; 2, 1; 1, 2; 1, 1)
-        }
-    }
-
-    /// One `CO x R x 8` AVX2 register tile: channels `co0..co0 + CO` of a block of `n`, at
-    /// output row `r`, column `x0` (`lanes` of its 8 columns are outputs).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn kernel_avx2<const CO: usize, const R: usize>(
-        &self,
-        r: usize,
-        x0: usize,
-        lanes: usize,
-        co0: usize,
-        n: usize,
-        init: &[f32; MAX_CO],
-        planes: &mut [&mut [f32]],
-    ) {
-        use std::arch::x86_64::*;
-        let mut acc = [[_mm256_setzero_ps(); R]; CO];
-        for (co, a) in acc.iter_mut().enumerate() {
-            *a = [_mm256_set1_ps(init[co0 + co]); R];
-        }
-        let (k, s, wph) = (self.k, self.stride, self.wph);
-        let (rl, plane) = (s * wph, self.band_rows * s * wph);
-        let band = self.band.as_ptr();
-        // SAFETY: co0 < n, inside the block's weights.
-        let w = unsafe { self.w.as_ptr().add(co0) };
-        let mut taps = [0usize; 7];
-        for (j, t) in taps.iter_mut().enumerate().take(k) {
-            *t = (j % s) * wph + j / s;
-        }
-        for ci in 0..self.c {
-            for i in 0..k {
-                // SAFETY: inside the band (see `run`).
-                let row = unsafe { band.add(ci * plane + (r * s + i) * rl + x0) };
-                for (j, &tap) in taps[..k].iter().enumerate() {
-                    let mut xs = [_mm256_setzero_ps(); R];
-                    for (t, v) in xs.iter_mut().enumerate() {
-                        // SAFETY: inside the band (see `run`).
-                        *v = unsafe { _mm256_loadu_ps(row.add(t * s * rl + tap)) };
-                    }
-                    // SAFETY: the block's weights hold `c k k n` values, co0 + CO <= n.
-                    let wv = unsafe { w.add(((ci * k + i) * k + j) * n) };
-                    for (co, a) in acc.iter_mut().enumerate() {
-                        let b = _mm256_set1_ps(unsafe { *wv.add(co) });
-                        for t in 0..R {
-                            a[t] = _mm256_fmadd_ps(b, xs[t], a[t]);
-                        }
-                    }
-                }
+        match self.isa {
+            Isa::Avx512 => {
+                go!(kernel_avx512, 8, 0, 8, 3; 8, 2; 8, 1; 4, 3; 4, 2; 4, 1; 2, 3; 2, 2; 2, 1; 1, 3; 1, 2; 1, 1)
             }
-        }
-        let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-        for (co, a) in acc.iter().enumerate() {
-            for (t, v) in a.iter().enumerate() {
-                // SAFETY: lanes < wo - x0 of row r + t < rows of a `rows x wo` plane.
-                let dst = unsafe { planes[co0 + co].as_mut_ptr().add((r + t) * self.wo + x0) };
-                if lanes == 8 {
-                    unsafe { _mm256_storeu_ps(dst, *v) };
-                } else {
-                    unsafe { _mm256_maskstore_ps(dst, mask, *v) };
+            Isa::Avx2 => {
+                for co0 in (0..n).step_by(4) {
+                    go!(kernel_avx2, 4, co0, 4, 2; 4, 1; 2, 2; 2, 1; 1, 2; 1, 1)
                 }
             }
         }
     }
 
-    /// One `CO x R x 16` AVX-512 register tile at output row `r`, column `x0` (`lanes` of
-    /// its 16 columns are outputs).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn kernel_avx512<const CO: usize, const R: usize>(
-        &self,
-        r: usize,
-        x0: usize,
-        lanes: usize,
-        init: &[f32; MAX_CO],
-        planes: &mut [&mut [f32]],
-    ) {
-        use std::arch::x86_64::*;
-        let mut acc = [[_mm512_setzero_ps(); R]; CO];
-        for (co, a) in acc.iter_mut().enumerate() {
-            *a = [_mm512_set1_ps(init[co]); R];
-        }
-        let (k, s, wph) = (self.k, self.stride, self.wph);
-        let (rl, plane) = (s * wph, self.band_rows * s * wph);
-        let band = self.band.as_ptr();
-        let w = self.w.as_ptr();
-        // Each tap's offset in a band row, computed once (a division in the loop cost more
-        // than the loads it addresses).
-        let mut taps = [0usize; 7];
-        for (j, t) in taps.iter_mut().enumerate().take(k) {
-            *t = (j % s) * wph + j / s;
-        }
-        for ci in 0..self.c {
-            for i in 0..k {
-                // SAFETY: inside the band (see `run`).
-                let row = unsafe { band.add(ci * plane + (r * s + i) * rl + x0) };
-                for (j, &tap) in taps[..k].iter().enumerate() {
-                    let mut xs = [_mm512_setzero_ps(); R];
-                    for (t, v) in xs.iter_mut().enumerate() {
-                        // SAFETY: inside the band (see `run`).
-                        *v = unsafe { _mm512_loadu_ps(row.add(t * s * rl + tap)) };
-                    }
-                    // SAFETY: the block's weights hold `c k k CO` values.
-                    let wv = unsafe { w.add(((ci * k + i) * k + j) * CO) };
-                    for (co, a) in acc.iter_mut().enumerate() {
-                        let b = _mm512_set1_ps(unsafe { *wv.add(co) });
-                        for t in 0..R {
-                            a[t] = _mm512_fmadd_ps(b, xs[t], a[t]);
-                        }
-                    }
-                }
-            }
-        }
-        let mask: __mmask16 = if lanes == 16 { !0 } else { (1u16 << lanes) - 1 };
-        for (co, a) in acc.iter().enumerate() {
-            for (t, v) in a.iter().enumerate() {
-                // SAFETY: lanes < wo - x0 of row r + t < rows of a `rows x wo` plane.
-                unsafe { _mm512_mask_storeu_ps(planes[co].as_mut_ptr().add((r + t) * self.wo + x0), mask, *v) };
-            }
+    register_tile!(
+        /// One `CO x R x 16` AVX-512 register tile.
+        kernel_avx512, "avx512f", _mm512_setzero_ps, _mm512_set1_ps, _mm512_loadu_ps, _mm512_fmadd_ps, store_avx512
+    );
+
+    register_tile!(
+        /// One `CO x R x 8` AVX2 register tile.
+        kernel_avx2, "avx2,fma", _mm256_setzero_ps, _mm256_set1_ps, _mm256_loadu_ps, _mm256_fmadd_ps, store_avx2
+    );
+}
+
+/// Stores the first `lanes` of `v` at `dst`.
+///
+/// # Safety
+/// The CPU has AVX-512F, and `dst..dst + lanes` is writable.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn store_avx512(dst: *mut f32, lanes: usize, v: simd::__m512) {
+    let mask: simd::__mmask16 = if lanes >= 16 { !0 } else { (1u16 << lanes) - 1 };
+    // SAFETY: the caller's.
+    unsafe { simd::_mm512_mask_storeu_ps(dst, mask, v) }
+}
+
+/// Stores the first `lanes` of `v` at `dst`.
+///
+/// # Safety
+/// The CPU has AVX2, and `dst..dst + lanes` is writable.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn store_avx2(dst: *mut f32, lanes: usize, v: simd::__m256) {
+    use simd::*;
+    // SAFETY: the caller's.
+    unsafe {
+        if lanes >= 8 {
+            _mm256_storeu_ps(dst, v)
+        } else {
+            let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+            _mm256_maskstore_ps(dst, mask, v)
         }
     }
 }
