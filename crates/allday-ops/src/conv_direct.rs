@@ -8,12 +8,12 @@
 //! register tiles of 8 output channels x 3 rows x 16 columns (AVX-512): per kernel tap, 3
 //! row vectors of a padded input band are loaded and each is multiplied by 8 broadcast
 //! weights (24 independent FMA chains, 11 loads per 24 FMAs). With AVX2's 16 registers of
-//! 8 lanes the tile is 4 channels x 2 rows x 8 columns (8 chains, 6 loads per 8 FMAs).
-//! The padded band (the input rows a few
-//! output rows read, padded by zeros or reflection, each row a whole number of vectors
-//! wide) is built per task in an L2-sized scratch buffer, so no padded copy of the whole
-//! input exists. At stride 2 each band row is stored as two phases (even and odd columns),
-//! so that a tap of a vector of neighbouring outputs is still one contiguous load.
+//! 8 lanes the tile is 4 channels x 2 rows x 8 columns (8 chains, 6 loads per 8 FMAs). The
+//! padded band (the input rows a few output rows read, padded by zeros or reflection, each
+//! row a whole number of vectors wide) is built per task in an L2-sized scratch buffer, so
+//! no padded copy of the whole input exists. At stride 2 each band row is stored as two
+//! phases (even and odd columns), so that a tap of a vector of neighbouring outputs is
+//! still one contiguous load.
 //!
 //! The input gradient of a stride-1 convolution is itself a stride-1 convolution: of `dy`
 //! zero-padded by `k - 1 - p` with the weight transposed and flipped. With reflection
@@ -21,9 +21,9 @@
 //! onto the positions the padding reflected.
 //!
 //! Runs for f32 on CPUs with AVX-512F or AVX2 + FMA (others take im2col + GEMM, the
-//! portable path), for
-//! the shapes where it measured faster ([`applies`]). The weight gradient stays on
-//! im2col + GEMM: a direct version measured 2x slower (docs/benchmarks.md, round 5).
+//! portable path), for the shapes where it measured faster ([`applies`]; with AVX2 only,
+//! that is the disparity heads). The weight gradient stays on im2col + GEMM: a direct
+//! version measured 2x slower (docs/benchmarks.md, round 5).
 #![allow(unsafe_code)]
 
 use crate::conv::ConvPadding;
