@@ -160,9 +160,9 @@ pub(crate) enum Pass {
 /// channel layers, so with AVX2 the rule adds: at most [`AVX2_MAX_COUT`] output channels.
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let forced = POLICY.get();
-    if forced == Some(false) || !is_f32::<T>() || isa().is_none() {
+    let Some(isa) = isa().filter(|_| forced != Some(false) && is_f32::<T>()) else {
         return false;
-    }
+    };
     let stride = s.spec.stride;
     if s.spec.padding >= s.k || s.k > 7 || stride > 2 || (pass == Pass::InputGrad && stride != 1) {
         return false;
@@ -170,7 +170,7 @@ pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let wo = (s.w + 2 * s.spec.padding - s.k) / stride + 1;
     let measured_faster =
         wo >= MIN_COLUMNS && s.k >= 3 && (stride == 1 || s.k >= 5) && (pass == Pass::Forward || s.cout <= 64);
-    let measured_faster = measured_faster && (isa() == Some(Isa::Avx512) || s.cout <= AVX2_MAX_COUT);
+    let measured_faster = measured_faster && (isa == Isa::Avx512 || s.cout <= AVX2_MAX_COUT);
     forced == Some(true) || measured_faster
 }
 
