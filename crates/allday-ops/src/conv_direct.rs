@@ -160,7 +160,10 @@ pub(crate) enum Pass {
 /// channel layers, so with AVX2 the rule adds: at most [`AVX2_MAX_COUT`] output channels.
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let forced = POLICY.get();
-    let Some(isa) = isa().filter(|_| forced != Some(false) && is_f32::<T>()) else {
+    if forced == Some(false) || !is_f32::<T>() {
+        return false;
+    }
+    let Some(isa) = isa() else {
         return false;
     };
     let stride = s.spec.stride;
