@@ -9,7 +9,7 @@ use crate::config::Config;
 use crate::error::{AlldayError, Result};
 use crate::evaluate::{Evaluation, Predictor, evaluate_synth};
 use crate::run::Event;
-use crate::session::{Preparation, train_session};
+use crate::session::{Preparation, Split, open_dataset, train_session};
 use crate::study::{evaluate_checkpoint, render_street, test_split, write_report};
 use allday_eval::{DepthErrors, markdown_table};
 use allday_synth::Condition;
@@ -186,8 +186,12 @@ pub fn ablate(
     let test = test_split(&first, &first.data.path)?;
     let constant = night(&evaluate_synth(Predictor::ConstantDepth, &first, &test, device)?)
         .ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
+    let train = open_dataset(&first, Split::Train)?;
+    let prior = crate::evaluate::layout_prior(train.as_ref())?;
+    let layout = night(&evaluate_synth(Predictor::LayoutPrior(&prior), &first, &test, device)?)
+        .ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
     let path = options.dir.join("table.md");
-    write_report(&path, &table(options, &rows, &constant))?;
+    write_report(&path, &table(options, &rows, &constant, &layout))?;
     Ok(path)
 }
 
@@ -197,9 +201,15 @@ fn errors_of(a: &[f64; 7]) -> DepthErrors {
 
 /// The study's Markdown: the table, the budget per run, which models beat constant depth,
 /// the seed spread, and which of the paper's orderings held.
-pub fn table(options: &AblateOptions, rows: &[(Variant, RunResult)], constant: &DepthErrors) -> String {
+pub fn table(
+    options: &AblateOptions,
+    rows: &[(Variant, RunResult)],
+    constant: &DepthErrors,
+    layout: &DepthErrors,
+) -> String {
     let mut named: Vec<(&str, DepthErrors)> = rows.iter().map(|(v, r)| (v.label, errors_of(&r.errors))).collect();
     named.push(("constant depth", *constant));
+    named.push(("layout prior (training truth)", *layout));
     let mut md = format!(
         "# Ablation (the paper's Table 2) on the synthetic night street\n\n\
          Trained on the night sequence only, evaluated on its night test split, {PROTOCOL} (median scaling). \
@@ -209,10 +219,19 @@ pub fn table(options: &AblateOptions, rows: &[(Variant, RunResult)], constant: &
         options.seed + 1,
         markdown_table(&named)
     );
-    md.push_str("| run | steps | training minutes | beats constant depth (Abs Rel) |\n|---|---:|---:|---|\n");
+    md.push_str(
+        "| run | steps | training minutes | beats constant depth (Abs Rel) | beats the layout prior |\n|---|---:|---:|---|---|\n",
+    );
     for (v, r) in rows {
-        let beats = if r.errors[0] < constant.abs_rel { "yes" } else { "no" };
-        md.push_str(&format!("| {} | {} | {:.1} | {beats} |\n", v.label, r.steps, r.minutes));
+        let yes = |reference: f64| if r.errors[0] < reference { "yes" } else { "no" };
+        md.push_str(&format!(
+            "| {} | {} | {:.1} | {} | {} |\n",
+            v.label,
+            r.steps,
+            r.minutes,
+            yes(constant.abs_rel),
+            yes(layout.abs_rel)
+        ));
     }
     let find = |name: &str| rows.iter().find(|(v, _)| v.name == name).map(|(_, r)| r.errors);
     if let (Some(a), Some(b)) = (find("full-s1"), find("full-s1-seed2")) {

@@ -10,7 +10,7 @@ use crate::data::{Dataset, SynthDataset, load_batch};
 use crate::error::{AlldayError, Result};
 use crate::run::predict_depth;
 use allday_eval::{DepthErrors, DepthMap, EvalConfig, evaluate_image, markdown_table};
-use allday_geometry::{Padding, reconstruct, transformation_from_parameters};
+use allday_geometry::{Padding, reconstruct};
 use allday_nets::{DepthNet, MotionNet};
 use candle_core::{Device, Tensor};
 use nalgebra::Isometry3;
@@ -30,6 +30,63 @@ pub enum Predictor<'a> {
     /// The same depth everywhere: after median scaling, the ground truth's median — the
     /// yardstick a trained model must beat.
     ConstantDepth,
+    /// One fixed depth map for every image, `[H*W]` row-major: the per-pixel median of
+    /// the training split's true depth ([`layout_prior`]). It uses truth, so it is a
+    /// reference, never a method: a model that beats constant depth but not this has
+    /// learnt the street's layout, not to read the image.
+    LayoutPrior(&'a [f32]),
+}
+
+/// The layout prior of `data` (a training split): per pixel, the median of the finite,
+/// positive true depths over its samples; pixels never valid get the median of all.
+pub fn layout_prior(data: &dyn Dataset) -> Result<Vec<f32>> {
+    let mut columns: Vec<Vec<f32>> = Vec::new();
+    for index in 0..data.len() {
+        let Some(truth) = data.depth_truth(index)? else { continue };
+        if columns.is_empty() {
+            columns = vec![Vec::new(); truth.len()];
+        }
+        if truth.len() != columns.len() {
+            return Err(AlldayError::Invalid {
+                arg: "data",
+                reason: format!("sample {index}: {} depth pixels, earlier samples {}", truth.len(), columns.len()),
+            });
+        }
+        for (column, &d) in columns.iter_mut().zip(&truth) {
+            if d.is_finite() && d > 0.0 {
+                column.push(d);
+            }
+        }
+    }
+    if columns.is_empty() {
+        return Err(AlldayError::Invalid { arg: "data", reason: "no sample has depth ground truth".into() });
+    }
+    let median = |v: &mut Vec<f32>| -> Option<f32> {
+        if v.is_empty() {
+            return None;
+        }
+        let mid = v.len() / 2;
+        Some(*v.select_nth_unstable_by(mid, f32::total_cmp).1)
+    };
+    let mut prior: Vec<Option<f32>> = columns.iter_mut().map(median).collect();
+    let mut all: Vec<f32> = prior.iter().flatten().copied().collect();
+    let fallback = median(&mut all)
+        .ok_or_else(|| AlldayError::Invalid { arg: "data", reason: "no valid true depth in any sample".into() })?;
+    Ok(prior.iter_mut().map(|p| p.unwrap_or(fallback)).collect())
+}
+
+/// The depth `predictor` gives for row `row` of a batch whose network prediction (if
+/// any) is `depth`, `w*h` values.
+fn predicted_plane(predictor: Predictor<'_>, depth: Option<&Tensor>, row: usize, w: usize, h: usize) -> Result<Vec<f32>> {
+    match (predictor, depth) {
+        (Predictor::Networks { .. }, Some(d)) => plane(d, row),
+        (Predictor::LayoutPrior(prior), _) if prior.len() == w * h => Ok(prior.to_vec()),
+        (Predictor::LayoutPrior(prior), _) => Err(AlldayError::Invalid {
+            arg: "layout prior",
+            reason: format!("{} pixels, the evaluation's images have {w}x{h}", prior.len()),
+        }),
+        _ => Ok(vec![1.0; w * h]),
+    }
 }
 
 /// The four protocols: (name, config).
@@ -242,9 +299,9 @@ fn accumulate_heads(
     motion_truths: &[(usize, u64, u64, Isometry3<f64>)],
 ) -> Result<()> {
     let (target, source) = (&batch.inputs[0], &batch.inputs[next]);
-    let m = motion.forward(target, source, false)?;
+    let m = crate::method::motion_to_source(motion, target, source, 1, true, false)?;
     // T_{next <- target}: it carries target points into the next frame.
-    let pose = transformation_from_parameters(&m.axisangle.squeeze(1)?, &m.translation.squeeze(1)?, false)?;
+    let pose = m.pose;
     let predicted = allday_geometry::se3::from_tensor(&pose)?;
     for ((truth, condition), pred) in motion_truths.iter().zip(conditions).zip(&predicted) {
         let (seq, t, n, gt) = *truth;
@@ -335,15 +392,12 @@ pub fn evaluate_dataset(
         let (_, _, h, w) = batch.inputs[0].dims4()?;
         let depth = match predictor {
             Predictor::Networks { depth, .. } => Some(predict_depth(depth, &batch.inputs[0], config)?),
-            Predictor::ConstantDepth => None,
+            Predictor::ConstantDepth | Predictor::LayoutPrior(_) => None,
         };
         for (row, &index) in chunk.iter().enumerate() {
             let Some(truth) = data.depth_truth(index)? else { continue };
             samples += 1;
-            let pred = match &depth {
-                Some(d) => plane(d, row)?,
-                None => vec![1.0; w * h],
-            };
+            let pred = predicted_plane(predictor, depth.as_ref(), row, w, h)?;
             score_image(&mut errors, &truth, &pred, w, h)?;
         }
     }
@@ -372,16 +426,13 @@ pub fn evaluate_synth(
         let (_, _, h, w) = batch.inputs[0].dims4()?;
         let depth = match predictor {
             Predictor::Networks { depth, .. } => Some(predict_depth(depth, &batch.inputs[0], config)?),
-            Predictor::ConstantDepth => None,
+            Predictor::ConstantDepth | Predictor::LayoutPrior(_) => None,
         };
         for (row, &index) in chunk.iter().enumerate() {
             let condition = data.condition(index)?.to_string();
             let entry = by_condition.entry(condition).or_insert_with(|| (vec![Vec::new(); protocols.len()], 0));
             entry.1 += 1;
-            let pred = match &depth {
-                Some(d) => plane(d, row)?,
-                None => vec![1.0; w * h],
-            };
+            let pred = predicted_plane(predictor, depth.as_ref(), row, w, h)?;
             score_image(&mut entry.0, &truths[row].depth, &pred, w, h)?;
         }
         if let (Predictor::Networks { motion, .. }, Some(d), Some(next)) = (predictor, &depth, next) {

@@ -570,9 +570,13 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 "val" => allday::data::SynthSplit::Val,
                 other => return Err(format!("`--split`: expected test or val, got {other:?}").into()),
             };
-            use allday::evaluate::{Predictor, evaluate_dataset, evaluate_synth, markdown};
+            use allday::evaluate::{Predictor, evaluate_dataset, evaluate_synth, layout_prior, markdown};
             let offsets = allday::session::offsets(&c);
-            let (model, constant) = if c.data.source == allday::config::DataSource::Robotcar {
+            // The layout prior needs the training split's truth; without it, the table has none.
+            let prior = allday::session::open_dataset(&c, allday::session::Split::Train)
+                .and_then(|train| layout_prior(train.as_ref()))
+                .ok();
+            let (model, constant, layout) = if c.data.source == allday::config::DataSource::Robotcar {
                 // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth.
                 let split = if which == allday::data::SynthSplit::Test {
                     allday::session::Split::Test
@@ -587,22 +591,34 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 (
                     evaluate_dataset(networks, &c, &dataset, "robotcar", &device)?,
                     evaluate_dataset(Predictor::ConstantDepth, &c, &dataset, "robotcar", &device)?,
+                    prior
+                        .as_deref()
+                        .map(|p| evaluate_dataset(Predictor::LayoutPrior(p), &c, &dataset, "robotcar", &device))
+                        .transpose()?,
                 )
             } else {
                 let model = allday::study::evaluate_checkpoint(&c, Some(&checkpoint), &c.data.path, which, &device)?;
                 let dataset =
                     allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
-                (model, evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?)
+                (
+                    model,
+                    evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?,
+                    prior.as_deref().map(|p| evaluate_synth(Predictor::LayoutPrior(p), &c, &dataset, &device)).transpose()?,
+                )
             };
+            let mut rows = vec![("model", &model), ("constant depth", &constant)];
+            if let Some(l) = &layout {
+                rows.push(("layout prior (training truth)", l));
+            }
             let md = format!(
                 "# Evaluation of {}\n\nSplit `{split}` of {}.\n\n{}",
                 checkpoint.display(),
                 c.data.path.display(),
-                markdown(&[("model", &model), ("constant depth", &constant)])
+                markdown(&rows)
             );
             std::fs::write(&out, &md).map_err(|e| format!("{}: {e}", out.display()))?;
             let json = out.with_extension("json");
-            let body = serde_json::json!({ "checkpoint": checkpoint, "split": split, "model": model, "constant_depth": constant });
+            let body = serde_json::json!({ "checkpoint": checkpoint, "split": split, "model": model, "constant_depth": constant, "layout_prior": layout });
             std::fs::write(&json, serde_json::to_string_pretty(&body)?)
                 .map_err(|e| format!("{}: {e}", json.display()))?;
             println!("{md}");

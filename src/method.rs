@@ -20,6 +20,8 @@ pub struct Batch<'a> {
     pub target_input: &'a Tensor,
     /// Source frames for the networks (t-1, t+1).
     pub source_inputs: &'a [Tensor],
+    /// Each source's frame offset from the target (-1, +1): its temporal side.
+    pub source_offsets: &'a [i32],
     /// Target frame for the loss.
     pub target_loss: &'a Tensor,
     /// Source frames for the loss, same order.
@@ -42,6 +44,53 @@ pub struct Losses {
     pub sparsity: f64,
 }
 
+/// What the motion network says about one source: the ego-motion and the dense heads.
+pub struct SourceMotion {
+    /// T_{s<-t} `[B,4,4]`: carries target camera points into the source camera.
+    pub pose: Tensor,
+    /// Residual flow on the target's grid, per scale (when the network has the head).
+    pub flow: Option<Vec<Tensor>>,
+    /// Lighting change on the target's grid (when the network has the head).
+    pub lighting: Option<allday_lighting::LightingChange>,
+}
+
+/// The motion from `target` to the source `offset` frames away, with Monodepth2's pose
+/// convention: the network reads the pair in temporal order, and a previous frame's
+/// transform is inverted. Fed (target, source) for both neighbours, the pose has to infer
+/// the direction of motion from the input order alone; it did not learn to, and the two
+/// sources' translation gradients cancelled (issue 22). The dense heads (`dense`) stay on
+/// the target's grid: for a later source they come from the same pass, for an earlier one
+/// from a second, target-first pass.
+pub fn motion_to_source(
+    motion: &MotionNet,
+    target: &Tensor,
+    source: &Tensor,
+    offset: i32,
+    dense: bool,
+    train: bool,
+) -> Result<SourceMotion> {
+    let pose = |(aa, t): (Tensor, Tensor), invert: bool| -> Result<Tensor> {
+        Ok(transformation_from_parameters(&aa.squeeze(1)?, &t.squeeze(1)?, invert)?)
+    };
+    match offset {
+        0 => Err(AlldayError::Invalid { arg: "source_offsets", reason: "a source cannot be the target (offset 0)".into() }),
+        o if o > 0 => {
+            let m = motion.forward(target, source, train)?;
+            Ok(SourceMotion { pose: pose((m.axisangle, m.translation), false)?, flow: m.flow, lighting: m.lighting })
+        }
+        _ => {
+            let pose = pose(motion.pose(source, target, train)?, true)?;
+            let (flow, lighting) = if dense {
+                let m = motion.forward(target, source, train)?;
+                (m.flow, m.lighting)
+            } else {
+                (None, None)
+            };
+            Ok(SourceMotion { pose, flow, lighting })
+        }
+    }
+}
+
 /// The paper's loss for `batch` with the repairs `config` switches on; `train` selects
 /// batch statistics (and their running update) over the running statistics.
 pub fn training_loss(
@@ -53,10 +102,11 @@ pub fn training_loss(
     train: bool,
 ) -> Result<Losses> {
     let (_, _, h, w) = batch.target_input.dims4()?;
-    if batch.source_inputs.len() != batch.source_loss.len() || batch.source_inputs.is_empty() {
+    let sources = batch.source_inputs.len();
+    if batch.source_loss.len() != sources || batch.source_offsets.len() != sources || sources == 0 {
         return Err(AlldayError::Invalid {
             arg: "batch",
-            reason: "need one loss image per source, and at least one source".into(),
+            reason: "need one loss image and one offset per source, and at least one source".into(),
         });
     }
     let baseline = config.repairs.lighting == LightingMode::Off && !config.repairs.residual_flow;
@@ -73,11 +123,13 @@ pub fn training_loss(
             sparsity: f64::NAN,
         });
     }
+    let dense = config.repairs.residual_flow || config.repairs.lighting != LightingMode::Off;
     let motions = batch
         .source_inputs
         .iter()
-        .map(|s| motion.forward(batch.target_input, s, train))
-        .collect::<std::result::Result<Vec<_>, _>>()?;
+        .zip(batch.source_offsets)
+        .map(|(s, &offset)| motion_to_source(motion, batch.target_input, s, offset, dense, train))
+        .collect::<Result<Vec<_>>>()?;
     // The unwarped sources' errors (auto-masking) are the same at every scale: computed
     // once, where Monodepth2 recomputes them per scale. Their noise is drawn per scale.
     let identity = if config.repairs.auto_masking {
@@ -96,14 +148,14 @@ pub fn training_loss(
         let depth = disp_to_depth(&full, config.model.min_depth, config.model.max_depth)?;
         let mut reprojection = Vec::new();
         for (m, source) in motions.iter().zip(batch.source_loss) {
-            let pose = transformation_from_parameters(&m.axisangle.squeeze(1)?, &m.translation.squeeze(1)?, false)?;
+            let pose = &m.pose;
             let flow = match (&m.flow, config.repairs.residual_flow) {
                 // reconstruct takes the offset as [B,H,W,2], pixels, x first.
                 (Some(f), true) => Some(allday_flow::upsample_flow(&f[s], h, w)?.permute((0, 2, 3, 1))?),
                 _ => None,
             };
             let padding = if baseline { Padding::Border } else { Padding::Zeros };
-            let rec = reconstruct(source, &depth, batch.k, batch.inv_k, &pose, flow.as_ref(), padding)?;
+            let rec = reconstruct(source, &depth, batch.k, batch.inv_k, pose, flow.as_ref(), padding)?;
             let warped = match (&m.lighting, config.repairs.lighting) {
                 (Some(l), mode) if mode != LightingMode::Off => l.apply(&rec.image)?,
                 _ => rec.image,
@@ -159,6 +211,40 @@ mod tests {
             .sum()
     }
 
+    fn close(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+    }
+
+    #[test]
+    fn the_pose_reads_pairs_in_temporal_order_and_dense_heads_target_first() {
+        // Issue 22: with (target, source) for both neighbours the pose never learned the
+        // direction of motion. This pins Monodepth2's convention: the earlier frame first,
+        // the previous source's transform inverted; the heads on the target's grid.
+        let dev = Device::Cpu;
+        let (h, w) = (64, 64);
+        let mut rng = SeededRng::new(5);
+        let img = |rng: &mut SeededRng| rng.uniform((2, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap();
+        let (prev, target, next) = (img(&mut rng), img(&mut rng), img(&mut rng));
+        let motion = MotionNet::new(MotionNetConfig::default(), &dev, 9).unwrap();
+        let pose_of = |a: &Tensor, b: &Tensor, invert: bool| {
+            let (aa, t) = motion.pose(a, b, false).unwrap();
+            transformation_from_parameters(&aa.squeeze(1).unwrap(), &t.squeeze(1).unwrap(), invert).unwrap()
+        };
+        let earlier = motion_to_source(&motion, &target, &prev, -1, true, false).unwrap();
+        let later = motion_to_source(&motion, &target, &next, 1, true, false).unwrap();
+        assert!(close(&earlier.pose, &pose_of(&prev, &target, true)) < 1e-6, "t-1: not inv(T(prev, target))");
+        assert!(close(&later.pose, &pose_of(&target, &next, false)) < 1e-6, "t+1: not T(target, next)");
+        // The reverted convention is distinguishable: (target, prev) gives another pose.
+        assert!(close(&earlier.pose, &pose_of(&target, &prev, false)) > 1e-6);
+        let heads = motion.forward(&target, &prev, false).unwrap();
+        let (flow, light) = (earlier.flow.unwrap(), earlier.lighting.unwrap());
+        assert_eq!(close(&flow[0], &heads.flow.unwrap()[0]), 0.0, "t-1 flow is not target-first");
+        assert_eq!(close(&light.contrast, &heads.lighting.unwrap().contrast), 0.0, "t-1 lighting is not target-first");
+        let bare = motion_to_source(&motion, &target, &prev, -1, false, false).unwrap();
+        assert!(bare.flow.is_none() && bare.lighting.is_none());
+        assert!(motion_to_source(&motion, &target, &prev, 0, true, false).is_err());
+    }
+
     #[test]
     fn repairs_switch_the_computation_and_heads_learn_only_when_on() {
         let dev = Device::Cpu;
@@ -172,6 +258,7 @@ mod tests {
         let batch = Batch {
             target_input: &t,
             source_inputs: &sources,
+            source_offsets: &[-1, 1],
             target_loss: &t,
             source_loss: &sources,
             k: &kt,

@@ -8,7 +8,7 @@
 
 use crate::config::Config;
 use crate::error::{AlldayError, Result};
-use crate::evaluate::{Evaluation, Predictor, evaluate_synth, markdown};
+use crate::evaluate::{Evaluation, Predictor, evaluate_synth, layout_prior, markdown};
 use crate::run::{Event, StopReason, validate};
 use crate::session::{Preparation, Split, open_dataset, train_session};
 use crate::study::{abs_rel, depth_strip, evaluate_checkpoint, first_of, render_street, test_split, write_report};
@@ -117,7 +117,9 @@ pub fn quickstart(
         if left_s < 20.0 && !first_chunk {
             break;
         }
-        let chunk_min = (left_s / 60.0).clamp(0.25, (options.minutes / 4.0).max(2.0));
+        // Chunks of a sixth of the budget (at least 1.5 minutes): the learning curve gets
+        // five or more points in the default 10 minutes.
+        let chunk_min = (left_s / 60.0).clamp(0.25, (options.minutes / 6.0).max(1.5));
         let mut run = config.clone();
         run.run.max_minutes = chunk_min;
         on_event(QuickstartEvent::Phase("training"));
@@ -180,6 +182,8 @@ fn report(
     };
     let (e_trained, e_untrained) = (eval(&trained)?, eval(&untrained)?);
     let e_constant = evaluate_synth(Predictor::ConstantDepth, config, test, device)?;
+    let prior = layout_prior(open_dataset(config, Split::Train)?.as_ref())?;
+    let e_prior = evaluate_synth(Predictor::LayoutPrior(&prior), config, test, device)?;
     let val = open_dataset(config, Split::Val)?;
     let (v_trained, v_untrained) =
         (validate(&trained, val.as_ref(), device)?, validate(&untrained, val.as_ref(), device)?);
@@ -203,33 +207,8 @@ fn report(
     }
     let steps = state.as_ref().map_or(0, |s| s.step);
     let train_min = state.as_ref().map_or(0.0, |s| s.elapsed_s / 60.0);
-    let constant_night = abs_rel(&e_constant, "night", HEADLINE);
-    let latest = progress.last().and_then(|r| r.night_abs_rel);
-    let first_below =
-        progress.iter().find(|r| matches!((r.night_abs_rel, constant_night), (Some(a), Some(c)) if a < c));
     let f3 = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
-    let verdict = match (latest, constant_night) {
-        (Some(a), Some(c)) if a < c => format!(
-            "After {steps} steps ({train_min:.1} training minutes) the model **beats constant depth at night** \
-             (Abs Rel {a:.3} vs {c:.3}); it was first below it after {} steps.",
-            first_below.map_or(steps, |r| r.steps)
-        ),
-        (Some(a), Some(c)) => format!(
-            "After {steps} steps ({train_min:.1} training minutes) the model does **not** beat constant depth at night \
-             (Abs Rel {a:.3} vs {c:.3}){}. A Monodepth2-style model trained from scratch needs thousands of steps for \
-             that (PyTorch's own, at 128x64 batch 4 on this machine, was still worse than constant depth after 1,337 \
-             steps); run `allday quickstart --minutes 60` (it continues from here) and watch the progress table.",
-            match first_below {
-                Some(r) => format!(
-                    "; an early evaluation after {} steps was below it ({}), which did not last",
-                    r.steps,
-                    f3(r.night_abs_rel)
-                ),
-                None => String::new(),
-            }
-        ),
-        _ => "No night test frames were evaluated.".into(),
-    };
+    let verdict = verdict(&e_trained, &e_constant, &e_prior, steps, train_min);
     let mut md = format!(
         "# allday quick-start report\n\n\
          The full model (lighting transform, residual flow, denoised loss images) trained from scratch on a \
@@ -239,7 +218,8 @@ fn report(
          ## Validation photometric loss\n\nOn the validation frames ({vn}), networks in eval mode, raw frames as loss images.\n\n\
          | Model | photometric loss |\n|---|---:|\n| trained | {vt:.4} |\n| untrained | {vu:.4} |\n\n\
          The trained network's validation photometric loss is {relative:.1} % below the untrained one's.\n\n\
-         ## Test metrics\n\nMedian-scaled, ground truth from the renderer.\n\n",
+         ## Test metrics\n\nMedian-scaled, ground truth from the renderer. The layout prior uses the training \
+         split's truth: it is a reference, not a method.\n\n",
         w = config.data.width,
         h = config.data.height,
         b = config.data.batch_size,
@@ -254,17 +234,25 @@ fn report(
         vt = v_trained.photometric,
         vu = v_untrained.photometric,
     );
-    md.push_str(&markdown(&[("trained", &e_trained), ("untrained", &e_untrained), ("constant depth", &e_constant)]));
-    md.push_str("## Learning progress (night test split)\n\n| steps | training minutes | Abs Rel night | Abs Rel day | constant depth, night |\n|---:|---:|---:|---:|---:|\n");
+    md.push_str(&markdown(&[
+        ("trained", &e_trained),
+        ("untrained", &e_untrained),
+        ("constant depth", &e_constant),
+        ("layout prior (training truth)", &e_prior),
+    ]));
+    let reference = |e: &Evaluation, condition: &str| f3(abs_rel(e, condition, HEADLINE));
+    md.push_str(&format!(
+        "## Learning progress (test split, Abs Rel, {HEADLINE})\n\n\
+         References: constant depth {} by day, {} at night; the layout prior (one fixed map, the per-pixel \
+         median of the training frames' true depth) {} by day, {} at night.\n\n\
+         | steps | training minutes | day | night |\n|---:|---:|---:|---:|\n",
+        reference(&e_constant, "day"),
+        reference(&e_constant, "night"),
+        reference(&e_prior, "day"),
+        reference(&e_prior, "night"),
+    ));
     for r in progress {
-        md.push_str(&format!(
-            "| {} | {:.1} | {} | {} | {} |\n",
-            r.steps,
-            r.minutes,
-            f3(r.night_abs_rel),
-            f3(r.day_abs_rel),
-            f3(constant_night)
-        ));
+        md.push_str(&format!("| {} | {:.1} | {} | {} |\n", r.steps, r.minutes, f3(r.day_abs_rel), f3(r.night_abs_rel)));
     }
     md.push_str(&format!("\n## Loss curve\n\n![loss](loss.svg)\n\n## Depth\n\n{images}"));
     md.push_str(&format!(
@@ -275,4 +263,25 @@ fn report(
     let path = out.join("report.md");
     write_report(&path, &md)?;
     Ok(path)
+}
+
+/// One sentence per condition: the trained model's Abs Rel against constant depth and the
+/// layout prior, as ratios.
+fn verdict(trained: &Evaluation, constant: &Evaluation, prior: &Evaluation, steps: usize, minutes: f64) -> String {
+    let mut out = format!("After {steps} steps ({minutes:.1} training minutes), test Abs Rel ({HEADLINE}):");
+    for condition in ["day", "night"] {
+        let (Some(a), Some(c), Some(p)) =
+            (abs_rel(trained, condition, HEADLINE), abs_rel(constant, condition, HEADLINE), abs_rel(prior, condition, HEADLINE))
+        else {
+            continue;
+        };
+        out.push_str(&format!(
+            " {condition} **{a:.3}** = {:.2}x constant depth ({c:.3}), {:.2}x the layout prior ({p:.3});",
+            a / c,
+            a / p
+        ));
+    }
+    out.pop();
+    out.push('.');
+    out
 }

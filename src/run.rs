@@ -111,10 +111,11 @@ pub fn learning_rate_at(config: &Config, epoch: usize) -> f64 {
     if epoch >= o.decay_epoch { o.learning_rate * o.decay_factor } else { o.learning_rate }
 }
 
-fn as_batch(b: &TensorBatch) -> Batch<'_> {
+fn as_batch<'a>(b: &'a TensorBatch, offsets: &'a [i32]) -> Batch<'a> {
     Batch {
         target_input: &b.inputs[0],
         source_inputs: &b.inputs[1..],
+        source_offsets: offsets,
         target_loss: &b.loss_images[0],
         source_loss: &b.loss_images[1..],
         k: &b.k,
@@ -136,6 +137,7 @@ pub fn validate(trainer: &Trainer, data: &dyn Dataset, device: &Device) -> Resul
         return Err(AlldayError::Invalid { arg: "data", reason: "no validation samples".into() });
     }
     let stream = allday_ops::SeededRng::new(0);
+    let offsets = crate::session::offsets(config);
     let (mut photometric, mut samples, mut errors) = (0.0, 0, Vec::new());
     let indices: Vec<usize> = (0..data.len()).collect();
     for chunk in indices.chunks(config.data.batch_size.max(1)) {
@@ -143,7 +145,7 @@ pub fn validate(trainer: &Trainer, data: &dyn Dataset, device: &Device) -> Resul
         let losses = crate::method::training_loss(
             &trainer.depth,
             &trainer.motion,
-            &as_batch(&batch),
+            &as_batch(&batch, &offsets[1..]),
             config,
             &mut trainer.streams().loss(0),
             false,
@@ -295,6 +297,7 @@ pub fn train(
     let mut last_validation = None;
     let mut stop_reason = StopReason::Finished;
     let batch_size = config.data.batch_size;
+    let source_offsets = crate::session::offsets(config)[1..].to_vec();
     let streams = trainer.streams().clone();
     let train_set = data.train;
 
@@ -342,7 +345,7 @@ pub fn train(
             trainer.set_learning_rate(lr);
             let batch =
                 rx.recv().map_err(|_| AlldayError::Invalid { arg: "loader", reason: "stopped early".into() })??;
-            let report = trainer.step(&as_batch(&batch))?;
+            let report = trainer.step(&as_batch(&batch, &source_offsets))?;
             if report.skipped {
                 nan_streak += 1;
                 skipped += 1;

@@ -224,6 +224,7 @@ mod tests {
         let batch = Batch {
             target_input: &imgs[1],
             source_inputs: &sources,
+            source_offsets: &[-1, 1],
             target_loss: &imgs[1],
             source_loss: &sources,
             k: &kt,

@@ -33,6 +33,7 @@ impl RandomBatch {
         Batch {
             target_input: &self.target,
             source_inputs: &self.sources,
+            source_offsets: &[-1, 1],
             target_loss: &self.target,
             source_loss: &self.sources,
             k: &self.k,

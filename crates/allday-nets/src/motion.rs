@@ -1,4 +1,4 @@
-//! The paper's MotionNet: a 2-frame encoder reading (target, source) with the pose head
+//! The paper's MotionNet: a 2-frame encoder reading a pair of frames, with the pose head
 //! and the switchable residual-flow and lighting heads.
 
 use crate::error::{NetsError, Result};
@@ -48,9 +48,12 @@ pub struct MotionOutput {
     pub lighting: Option<LightingChange>,
 }
 
-/// The paper's MotionNet. It always reads `cat(I_t, I_s)`, target first, and predicts
-/// T_{s<-t} directly for both sources, so its flow and lighting maps live on the target's
-/// pixel grid. Names: `encoder.*` (torchvision), `pose.net.*`, `flow.*`, `lighting.*`.
+/// The paper's MotionNet. It reads `cat(I_a, I_b)` and predicts T_{b<-a}, with its flow
+/// and lighting maps on the first frame's pixel grid. The caller chooses the order: the
+/// trainer reads pairs in temporal order for the pose (Monodepth2's convention; the
+/// previous frame's transform is inverted), so the pose never has to tell the direction
+/// of motion from the order of its inputs, and target first for the dense heads.
+/// Names: `encoder.*` (torchvision), `pose.net.*`, `flow.*`, `lighting.*`.
 #[derive(Clone, Debug)]
 pub struct MotionNet {
     params: Params,
@@ -85,28 +88,45 @@ impl MotionNet {
     /// Predicts T_{s<-t}, the residual flow and the lighting change for the pair
     /// (`target`, `source`), both `[B,3,H,W]` in [0, 1].
     pub fn forward(&self, target: &Tensor, source: &Tensor, train: bool) -> Result<MotionOutput> {
-        let d = check::tensor(target, "target", 4, "[B,3,H,W]")?;
-        if d[1] != 3 {
-            return Err(NetsError::invalid("target", format!("expected 3 channels, got {}", d[1])));
-        }
-        if source.dims() != d {
-            return Err(OpsError::Shape {
-                arg: "source",
-                expected: format!("{d:?} (shape of `target`)"),
-                got: source.dims().to_vec(),
-            }
-            .into());
-        }
-        let pair = Tensor::cat(&[target, source], 1)?;
+        let pair = Self::pair(target, source)?;
         if self.flow.is_some() || self.lighting.is_some() {
             self.encoder.check_decodable(&pair, "target")?;
         }
         let feats = self.encoder.forward(&pair, train)?;
-        let (aa, t) = self.pose.forward(&feats[4])?;
-        let b = d[0];
+        let (axisangle, translation) = self.pose_of(&feats[4], target.dim(0)?)?;
         let flow = self.flow.as_ref().map(|f| f.forward(&feats)).transpose()?;
         let lighting = self.lighting.as_ref().map(|l| l.forward(&feats[4])).transpose()?;
-        Ok(MotionOutput { axisangle: aa.reshape((b, 1, 3))?, translation: t.reshape((b, 1, 3))?, flow, lighting })
+        Ok(MotionOutput { axisangle, translation, flow, lighting })
+    }
+
+    /// Only the pose of [`MotionNet::forward`] — axis-angle and translation of
+    /// T_{second<-first}, `[B,1,3]` each — without running the dense heads.
+    pub fn pose(&self, first: &Tensor, second: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
+        let pair = Self::pair(first, second)?;
+        let feats = self.encoder.forward(&pair, train)?;
+        self.pose_of(&feats[4], first.dim(0)?)
+    }
+
+    fn pose_of(&self, deepest: &Tensor, b: usize) -> Result<(Tensor, Tensor)> {
+        let (aa, t) = self.pose.forward(deepest)?;
+        Ok((aa.reshape((b, 1, 3))?, t.reshape((b, 1, 3))?))
+    }
+
+    /// `cat(a, b)` along channels, after checking both are `[B,3,H,W]` of one shape.
+    fn pair(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+        let d = check::tensor(a, "target", 4, "[B,3,H,W]")?;
+        if d[1] != 3 {
+            return Err(NetsError::invalid("target", format!("expected 3 channels, got {}", d[1])));
+        }
+        if b.dims() != d {
+            return Err(OpsError::Shape {
+                arg: "source",
+                expected: format!("{d:?} (shape of `target`)"),
+                got: b.dims().to_vec(),
+            }
+            .into());
+        }
+        Ok(Tensor::cat(&[a, b], 1)?)
     }
 
     /// The parameters.
