@@ -5,7 +5,7 @@
 use crate::color::Rgb;
 use crate::config::Condition;
 use crate::pattern::{band, fbm, hash, keep, pulse};
-use crate::street::{CarPart, Finish, KERB_OFFSET, Material, ROAD_HALF_WIDTH, Street};
+use crate::street::{CarPart, Finish, KERB_OFFSET, LANE_OFFSET, Material, ROAD_HALF_WIDTH, Street};
 use nalgebra::Point3;
 
 /// How a surface point reflects and emits light.
@@ -66,7 +66,7 @@ fn ground(street: &Street, sp: &SurfacePoint) -> Surface {
     let patches = fbm(x, y, seed ^ 0x11, 0.15, 4, w);
     let grain = fbm(x, y, seed ^ 0x12, 3.0, 5, w);
     let base = if al > ROAD_HALF_WIDTH { 0.15 } else { 0.12 };
-    let asphalt = grey_noise(base, 0.55, patches + 0.8 * grain);
+    let asphalt = grey_noise(base, 0.55, patches + 0.8 * grain) * road_wear(s, l, x, y, seed, w);
     // Markings: dashed centre line (3 m every 9 m) and solid edge lines.
     let centre = band(l, -0.06, 0.06, w) * pulse(s, 9.0, 3.0, w);
     let edge = band(al, ROAD_HALF_WIDTH - 0.2, ROAD_HALF_WIDTH - 0.08, w);
@@ -74,6 +74,45 @@ fn ground(street: &Street, sp: &SurfacePoint) -> Surface {
     let worn = 0.6 + 0.1 * fbm(x, y, seed ^ 0x13, 1.0, 4, w);
     let albedo = asphalt.lerp(Rgb::grey(worn), paint);
     Surface { albedo, emission: Rgb::BLACK, specular: 0.02, shininess: 8.0 }
+}
+
+/// Coarse wear of the carriageway and parking strips, as a factor on the asphalt's albedo:
+/// patched repairs, tyre tracks, stains and manhole covers. They are metres wide, so they
+/// keep their contrast at low resolution, where the asphalt's grain is band-limited away
+/// and the road was nearly invisible to the photometric loss (issue 22: at 128x64 a road
+/// placed at 100 m warped almost as well as the true one).
+fn road_wear(s: f64, l: f64, x: f64, y: f64, seed: u32, w: f64) -> f32 {
+    // Repairs: in 45 % of the 6 m x 3.5 m cells, a 1.5-4.5 m x 1-2.5 m rectangle of
+    // fresher (darker) or older (lighter) asphalt.
+    let (cs, cl) = ((s / 6.0).floor(), (l / 3.5).floor());
+    let mut repairs = 0.0f32;
+    for (ds, dl) in [(0.0, 0.0), (-1.0, 0.0), (0.0, -1.0), (-1.0, -1.0)] {
+        let (i, j) = ((cs + ds) as i64, (cl + dl) as i64);
+        let h = |k: u32| hash(i, j, seed ^ 0x71 ^ k.wrapping_mul(0x9E37));
+        if h(0) > 0.45 {
+            continue;
+        }
+        let (len, wid) = (1.5 + 3.0 * h(1) as f64, 1.0 + 1.5 * h(2) as f64);
+        let s0 = (cs + ds) * 6.0 + h(3) as f64 * 6.0;
+        let l0 = (cl + dl) * 3.5 + h(4) as f64 * 3.5;
+        let cover = band(s, s0, s0 + len, w) * band(l, l0, l0 + wid, w);
+        let shade = if h(5) < 0.5 { -0.45 } else { 0.55 };
+        repairs += cover * shade;
+    }
+    // Tyre tracks: two darker bands per lane, 0.4 m wide, their darkness varying over ~10 m.
+    let mut tracks = 0.0f32;
+    for lane in [-LANE_OFFSET, LANE_OFFSET] {
+        for wheel in [-0.8, 0.8] {
+            let c = lane + wheel;
+            tracks += band(l, c - 0.2, c + 0.2, w);
+        }
+    }
+    let track_strength = 0.3 * (0.6 + 0.4 * fbm(s, l, seed ^ 0x72, 0.1, 2, w));
+    // Stains: metre-scale blotches.
+    let stains = 0.6 * fbm(x, y, seed ^ 0x73, 0.5, 4, w);
+    // Manhole covers: 0.8 m squares in the ego lane every 23 m.
+    let manhole = pulse(s + 5.0, 23.0, 0.8, w) * band(l, LANE_OFFSET - 0.9, LANE_OFFSET - 0.1, w);
+    ((1.0 + repairs) * (1.0 - track_strength * tracks.min(1.0)) * (1.0 + stains) * (1.0 - 0.5 * manhole)).max(0.05)
 }
 
 fn pavement(street: &Street, sp: &SurfacePoint) -> Surface {

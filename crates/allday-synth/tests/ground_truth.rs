@@ -45,9 +45,15 @@ fn to_chw(t: &Tensor) -> Vec<f32> {
 /// `reconstruct` (back-projection, projection, `bilinear_sample`), as `[3][H*W]` plus the
 /// pixels that count: valid truth (static, visible, in the image, not emissive) and in-bounds.
 fn warp(seq: &Sequence, t: &Frame, next: &Frame) -> (Vec<f32>, Vec<bool>) {
+    warp_with_depth(seq, t, next, &t.depth.data)
+}
+
+/// [`warp`] with `depth` (row-major, the frames' size) in place of the true depth.
+fn warp_with_depth(seq: &Sequence, t: &Frame, next: &Frame, depth: &[f32]) -> (Vec<f32>, Vec<bool>) {
     let dev = Device::Cpu;
+    let (w, h) = (t.depth.width, t.depth.height);
     let k = seq.intrinsics();
-    let depth = Tensor::from_vec(t.depth.data.clone(), (1, 1, H, W), &dev).unwrap();
+    let depth = Tensor::from_vec(depth.to_vec(), (1, 1, h, w), &dev).unwrap();
     let next_from_t = next.world_from_camera.inverse() * t.world_from_camera;
     let pose = se3::to_tensor(&[next_from_t], &dev).unwrap();
     let rec = reconstruct(
@@ -61,7 +67,7 @@ fn warp(seq: &Sequence, t: &Frame, next: &Frame) -> (Vec<f32>, Vec<bool>) {
     )
     .unwrap();
     let mask = to_chw(&rec.mask);
-    let valid = (0..W * H).map(|i| t.status.data[i] == 0 && mask[i] > 0.5).collect();
+    let valid = (0..w * h).map(|i| t.status.data[i] == 0 && mask[i] > 0.5).collect();
     (to_chw(&rec.image), valid)
 }
 
@@ -179,4 +185,45 @@ fn true_flow_is_the_rigid_reprojection_except_on_moving_cars() {
         assert!(t.moving.data.iter().zip(&t.status.data).all(|(m, s)| !m || s & status::MOVING != 0));
     }
     assert!(checked_moving, "no frame had a moving car in view");
+}
+
+/// Issue 22: at 128x64 the asphalt's grain is band-limited away, and a road placed at 100 m
+/// warped almost as well as the true one (L1 on road pixels 0.0086 vs 0.0065, ratio 1.32),
+/// so the photometric loss could not see the road. The coarse road wear must keep that
+/// ratio at 1.5 or more (clean day frames of the quick-start's street, stride 1, road
+/// pixels in the bottom quarter's central half).
+#[test]
+fn at_128x64_the_day_road_is_visible_to_the_photometric_loss() {
+    let (w, h) = (128, 64);
+    let config = SynthConfig { seed: 7, condition: Condition::Day, width: w, height: h, frames: 40, ..Default::default() };
+    let seq = Sequence::new(&config).unwrap();
+    let frames: Vec<Frame> = seq.frames().skip(10).take(25).collect();
+    let road = |f: &Frame, i: usize| {
+        let (x, y) = (i % w, i / w);
+        y >= h * 3 / 4 && (w / 4..w * 3 / 4).contains(&x) && f.object_id.data[i] == allday_synth::street::GROUND_ID
+    };
+    let (mut truth, mut far, mut pairs) = (0.0, 0.0, 0);
+    for pair in frames.windows(2).step_by(3) {
+        let (t, next) = (&pair[0], &pair[1]);
+        if t.speed < 2.0 {
+            continue;
+        }
+        let l1 = |depth: &[f32]| {
+            let (warped, valid) = warp_with_depth(&seq, t, next, depth);
+            let n = w * h;
+            mean_abs((0..n).filter(|&i| valid[i] && road(t, i)).flat_map(|i| {
+                let warped = &warped;
+                (0..3).map(move |c| warped[c * n + i] - t.clean.data[i][c])
+            }))
+        };
+        let far_road: Vec<f32> =
+            t.depth.data.iter().enumerate().map(|(i, &d)| if road(t, i) { 100.0 } else { d }).collect();
+        truth += l1(&t.depth.data);
+        far += l1(&far_road);
+        pairs += 1;
+    }
+    assert!(pairs >= 4, "only {pairs} moving pairs");
+    let ratio = far / truth;
+    eprintln!("road L1 at 128x64 over {pairs} pairs: true depth {:.4}, road at 100 m {:.4}, ratio {ratio:.2}", truth / pairs as f64, far / pairs as f64);
+    assert!(ratio >= 1.5, "the road at 100 m warps nearly as well as the truth: ratio {ratio:.2}");
 }
