@@ -90,6 +90,9 @@ pub struct LossConfig {
     pub smoothness: f64,
     /// lambda_r: residual-flow sparsity weight.
     pub sparsity: f64,
+    /// The in-bounds mask M_t (the paper's Eq. 1, its baseline included), with zero
+    /// padding; off: Monodepth2's border padding and no mask.
+    pub in_bounds_mask: bool,
 }
 
 /// Optimiser and schedule.
@@ -196,7 +199,7 @@ impl Default for RepairConfig {
 
 impl Default for LossConfig {
     fn default() -> Self {
-        LossConfig { ssim_weight: 0.85, smoothness: 1e-3, sparsity: 1e-3 }
+        LossConfig { ssim_weight: 0.85, smoothness: 1e-3, sparsity: 1e-3, in_bounds_mask: true }
     }
 }
 

@@ -109,7 +109,7 @@ pub fn training_loss(
             reason: "need one loss image and one offset per source, and at least one source".into(),
         });
     }
-    let baseline = config.repairs.lighting == LightingMode::Off && !config.repairs.residual_flow;
+    let masked = config.loss.in_bounds_mask;
     let disps = depth_net.forward(batch.target_input, train)?;
     // A diverged network (or a NaN in the input) gives non-finite disparities, which the
     // geometry would reject as bad input; here they make a non-finite loss instead, so
@@ -154,14 +154,14 @@ pub fn training_loss(
                 (Some(f), true) => Some(allday_flow::upsample_flow(&f[s], h, w)?.permute((0, 2, 3, 1))?),
                 _ => None,
             };
-            let padding = if baseline { Padding::Border } else { Padding::Zeros };
+            let padding = if masked { Padding::Zeros } else { Padding::Border };
             let rec = reconstruct(source, &depth, batch.k, batch.inv_k, pose, flow.as_ref(), padding)?;
             let warped = match (&m.lighting, config.repairs.lighting) {
                 (Some(l), mode) if mode != LightingMode::Off => l.apply(&rec.image)?,
                 _ => rec.image,
             };
             let error = photometric_error(&warped, batch.target_loss, config.loss.ssim_weight)?;
-            reprojection.push(if baseline { error } else { invalid_to_infinity(&error, &rec.mask)? });
+            reprojection.push(if masked { invalid_to_infinity(&error, &rec.mask)? } else { error });
         }
         let min = min_reprojection(&reprojection, &identity, rng)?;
         photometric.push(mean_of_finite(&min.loss)?);

@@ -277,13 +277,15 @@ class Monodepth2(nn.Module):
         s = self.ssim(pred, target).mean(1, True)
         return 0.85 * s + 0.15 * l1
 
-    def loss(self, colors):
-        """colors: dict frame_id -> list of images per scale (scale 0 = full res)."""
-        feats = self.depth_enc(colors[0][0])
+    def loss(self, colors, inputs=None):
+        """colors: dict frame_id -> list of images per scale (scale 0 = full res), the loss
+        images; inputs: the networks' (colour-jittered) frames by id, default the same."""
+        inputs = inputs if inputs is not None else {f: c[0] for f, c in colors.items()}
+        feats = self.depth_enc(inputs[0])
         outputs = self.depth_dec(feats)
         poses = {}
         for f in (-1, 1):
-            pin = [colors[f][0], colors[0][0]] if f < 0 else [colors[0][0], colors[f][0]]
+            pin = [inputs[f], inputs[0]] if f < 0 else [inputs[0], inputs[f]]
             aa, tr = self.pose_dec(self.pose_enc(torch.cat(pin, 1)))
             poses[f] = transformation_from_parameters(aa[:, 0], tr[:, 0], invert=(f < 0))
         target = colors[0][0]

@@ -15,20 +15,22 @@ pub struct Reconstruction {
     /// Where each target pixel samples the source, `[B,H,W,2]` pixels (x first), after
     /// any residual offset was added.
     pub coords: Tensor,
-    /// M_t: 1 where the rounded sampling position lies inside the source image, else 0,
+    /// M_t: 1 where every tap of the bilinear sample lies inside the source image, else 0,
     /// `[B,1,H,W]`, carrying no gradient.
     pub mask: Tensor,
 }
 
-/// M_t of the paper's Eq. 1 for `coords` `[B,H,W,2]` into a `width x height` image:
-/// 1 where `round(x)` in `0..width` and `round(y)` in `0..height`, i.e.
-/// `x in [-0.5, W - 0.5)` and `y in [-0.5, H - 0.5)`; `[B,1,H,W]`, no gradient.
+/// M_t of the paper's Eq. 1 for `coords` `[B,H,W,2]` into a `width x height` image: 1
+/// where the bilinear sample's support lies inside the image, `x in [0, W - 1]` and
+/// `y in [0, H - 1]`; `[B,1,H,W]`, no gradient. The rounded position (`[-0.5, W - 0.5)`)
+/// accepted a half-pixel band where zero padding already darkens a tap (issue 22).
 pub fn in_bounds_mask(coords: &Tensor, width: usize, height: usize) -> Result<Tensor> {
     let d = check::tensor(coords, "coords", 4, "[B,H,W,2]")?;
     check::dim_eq(d, 3, 2, "coords", "[B,H,W,2]")?;
     let c = coords.detach();
     let (x, y) = (c.narrow(3, 0, 1)?, c.narrow(3, 1, 1)?);
-    let inside = x.ge(-0.5)?.mul(&x.lt(width as f64 - 0.5)?)?.mul(&y.ge(-0.5)?)?.mul(&y.lt(height as f64 - 0.5)?)?;
+    let (xmax, ymax) = (width as f64 - 1.0, height as f64 - 1.0);
+    let inside = x.ge(0.0)?.mul(&x.le(xmax)?)?.mul(&y.ge(0.0)?)?.mul(&y.le(ymax)?)?;
     Ok(inside.to_dtype(coords.dtype())?.permute((0, 3, 1, 2))?.contiguous()?)
 }
 

@@ -299,11 +299,34 @@ fn pure_translation_shifts_by_f_t_over_d() {
 }
 
 #[test]
-fn mask_is_rounded_in_bounds() {
-    let coords = Tensor::new(&[[[[-0.5f32, 0.0], [-0.51, 0.0], [3.49, 1.49], [3.5, 0.0], [0.0, 1.5]]]], &DEV).unwrap();
+fn mask_is_the_bilinear_support_in_bounds() {
+    let coords = Tensor::new(
+        &[[[[0.0f32, 0.0], [-0.01, 0.0], [3.0, 1.0], [3.01, 0.0], [0.0, 1.01], [1.5, 0.5], [-0.5, 0.0]]]],
+        &DEV,
+    )
+    .unwrap();
     let m = in_bounds_mask(&coords, 4, 2).unwrap();
-    assert_eq!(m.dims(), &[1, 1, 1, 5]);
-    assert_eq!(values(&m).unwrap(), [1.0, 0.0, 1.0, 0.0, 0.0]);
+    assert_eq!(m.dims(), &[1, 1, 1, 7]);
+    assert_eq!(values(&m).unwrap(), [1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0]);
+}
+
+proptest! {
+    /// Where M_t is 1, zero padding never darkens the sample: a white image stays white.
+    #[test]
+    fn masked_in_samples_see_no_padding(xs in proptest::collection::vec((-1.5f32..5.5, -1.5f32..3.5), 16)) {
+        let flat: Vec<f32> = xs.iter().flat_map(|&(x, y)| [x, y]).collect();
+        let coords = Tensor::from_vec(flat, (1, 1, 16, 2), &DEV).unwrap();
+        let white = Tensor::ones((1, 3, 3, 5), DType::F32, &DEV).unwrap();
+        let sampled = values(&bilinear_sample(&white, &coords, Padding::Zeros).unwrap()).unwrap();
+        let mask = values(&in_bounds_mask(&coords, 5, 3).unwrap()).unwrap();
+        for (i, &m) in mask.iter().enumerate() {
+            if m == 1.0 {
+                for c in 0..3 {
+                    prop_assert!((sampled[c * 16 + i] - 1.0).abs() < 1e-6, "{:?}: {}", xs[i], sampled[c * 16 + i]);
+                }
+            }
+        }
+    }
 }
 
 #[test]
