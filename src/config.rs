@@ -93,6 +93,10 @@ pub struct LossConfig {
     /// The in-bounds mask M_t (the paper's Eq. 1, its baseline included), with zero
     /// padding; off: Monodepth2's border padding and no mask.
     pub in_bounds_mask: bool,
+    /// Weight of the lighting head's own fit (a deviation; 0, the paper: off): the
+    /// lighting-corrected warp against the target on every in-bounds pixel, the geometry
+    /// detached, so C and B learn where auto-masking keeps the main term from them.
+    pub lighting_fit: f64,
 }
 
 /// Optimiser and schedule.
@@ -199,7 +203,7 @@ impl Default for RepairConfig {
 
 impl Default for LossConfig {
     fn default() -> Self {
-        LossConfig { ssim_weight: 0.85, smoothness: 1e-3, sparsity: 1e-3, in_bounds_mask: true }
+        LossConfig { ssim_weight: 0.85, smoothness: 1e-3, sparsity: 1e-3, in_bounds_mask: true, lighting_fit: 0.0 }
     }
 }
 
@@ -358,6 +362,9 @@ impl Config {
         let (lo, hi) = (self.model.min_depth, self.model.max_depth);
         if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
             return bad("model.min_depth", format!("need 0 < min_depth < max_depth, got {lo} and {hi}"));
+        }
+        if !(self.loss.lighting_fit.is_finite() && self.loss.lighting_fit >= 0.0) {
+            return bad("loss.lighting_fit", format!("must be a finite weight >= 0, got {}", self.loss.lighting_fit));
         }
         if !(0.0..=1.0).contains(&self.loss.ssim_weight) {
             return bad("loss.ssim_weight", format!("must be in [0, 1], got {}", self.loss.ssim_weight));

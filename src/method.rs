@@ -141,7 +141,7 @@ pub fn training_loss(
     } else {
         Vec::new()
     };
-    let (mut photometric, mut smoothness) = (Vec::new(), Vec::new());
+    let (mut photometric, mut smoothness, mut lighting_fit) = (Vec::new(), Vec::new(), Vec::new());
     let scales = config.model.scales.min(disps.len());
     for (s, disp) in disps.iter().take(scales).enumerate() {
         let full = resize_bilinear(disp, h, w)?;
@@ -157,7 +157,14 @@ pub fn training_loss(
             let padding = if masked { Padding::Zeros } else { Padding::Border };
             let rec = reconstruct(source, &depth, batch.k, batch.inv_k, pose, flow.as_ref(), padding)?;
             let warped = match (&m.lighting, config.repairs.lighting) {
-                (Some(l), mode) if mode != LightingMode::Off => l.apply(&rec.image)?,
+                (Some(l), mode) if mode != LightingMode::Off => {
+                    if s == 0 && config.loss.lighting_fit > 0.0 {
+                        // The head's own fit: every in-bounds pixel, the geometry detached.
+                        let fit = photometric_error(&l.apply(&rec.image.detach())?, batch.target_loss, config.loss.ssim_weight)?;
+                        lighting_fit.push(mean_of_finite(&invalid_to_infinity(&fit, &rec.mask)?)?);
+                    }
+                    l.apply(&rec.image)?
+                }
                 _ => rec.image,
             };
             let error = photometric_error(&warped, batch.target_loss, config.loss.ssim_weight)?;
@@ -175,6 +182,10 @@ pub fn training_loss(
     let photo = (Tensor::stack(&photometric, 0)?.sum_all()? / n)?;
     let smooth = (Tensor::stack(&smoothness, 0)?.sum_all()? / n)?;
     let mut total = (&photo + &smooth)?;
+    if !lighting_fit.is_empty() {
+        let n = lighting_fit.len() as f64;
+        total = (total + (Tensor::stack(&lighting_fit, 0)?.sum_all()? * (config.loss.lighting_fit / n))?)?;
+    }
     let mut sparsity = 0.0;
     if config.repairs.residual_flow {
         for m in &motions {
@@ -243,6 +254,53 @@ mod tests {
         let bare = motion_to_source(&motion, &target, &prev, -1, false, false).unwrap();
         assert!(bare.flow.is_none() && bare.lighting.is_none());
         assert!(motion_to_source(&motion, &target, &prev, 0, true, false).is_err());
+    }
+
+    #[test]
+    fn the_lighting_fit_reaches_the_head_where_auto_masking_does_not_and_leaves_depth_alone() {
+        // Sources identical to the target: the unwarped source wins every pixel, so the
+        // main term sends the lighting head nothing (the night road's deadlock, issue 22).
+        let dev = Device::Cpu;
+        let (h, w) = (64, 64);
+        let t = SeededRng::new(4).uniform((1, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap();
+        let k = Intrinsics::new(50.0, 50.0, 31.5, 31.5, w, h).unwrap();
+        let (kt, ik) = (k.to_tensor(1, &dev).unwrap(), k.inverse_to_tensor(1, &dev).unwrap());
+        let sources = [t.clone(), t.clone()];
+        let batch = Batch {
+            target_input: &t,
+            source_inputs: &sources,
+            source_offsets: &[-1, 1],
+            target_loss: &t,
+            source_loss: &sources,
+            k: &kt,
+            inv_k: &ik,
+        };
+        let depth = DepthNet::new(ResnetDepth::R18, &dev, 1).unwrap();
+        let motion = MotionNet::new(MotionNetConfig::default(), &dev, 2).unwrap();
+        // Move the lighting head off its exact identity so its fit has a gradient.
+        for (name, v) in motion.params().named() {
+            if name.starts_with("lighting.out") {
+                v.set(&(v.as_tensor().ones_like().unwrap() * 0.05).unwrap()).unwrap();
+            }
+        }
+        let run = |fit: f64| {
+            let mut config = Config::preset("full").unwrap();
+            config.loss.lighting_fit = fit;
+            let losses = training_loss(&depth, &motion, &batch, &config, &mut SeededRng::new(7), true).unwrap();
+            let grads = losses.total.backward().unwrap();
+            let depth_grad: f64 = depth
+                .params()
+                .named()
+                .iter()
+                .filter_map(|(_, v)| grads.get(v.as_tensor()))
+                .map(|g| g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() as f64)
+                .sum();
+            (grads_of("lighting", &motion, &grads), depth_grad)
+        };
+        let ((light_off, depth_off), (light_on, depth_on)) = (run(0.0), run(1.0));
+        assert_eq!(light_off, 0.0, "auto-masking let the main term reach the head");
+        assert!(light_on > 0.0, "the fit sends the head no gradient");
+        assert!((depth_on - depth_off).abs() <= 1e-6 * depth_off.max(1e-12), "the fit moved depth: {depth_off} vs {depth_on}");
     }
 
     #[test]
