@@ -222,6 +222,36 @@ mod tests {
             .sum()
     }
 
+    /// A `[1,3,H,W]` target, its two sources (t-1, t+1) and intrinsics (f = 50 px).
+    struct Frames {
+        target: Tensor,
+        sources: [Tensor; 2],
+        k: Tensor,
+        inv_k: Tensor,
+    }
+
+    impl Frames {
+        fn new(target: Tensor, sources: [Tensor; 2]) -> Self {
+            let (_, _, h, w) = target.dims4().unwrap();
+            let k = Intrinsics::new(50.0, 50.0, (w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0, w, h).unwrap();
+            let dev = target.device().clone();
+            Frames { k: k.to_tensor(1, &dev).unwrap(), inv_k: k.inverse_to_tensor(1, &dev).unwrap(), target, sources }
+        }
+
+        /// The same frames as network inputs and loss images.
+        fn batch(&self) -> Batch<'_> {
+            Batch {
+                target_input: &self.target,
+                source_inputs: &self.sources,
+                source_offsets: &[-1, 1],
+                target_loss: &self.target,
+                source_loss: &self.sources,
+                k: &self.k,
+                inv_k: &self.inv_k,
+            }
+        }
+    }
+
     fn close(a: &Tensor, b: &Tensor) -> f32 {
         (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
     }
@@ -263,18 +293,8 @@ mod tests {
         let dev = Device::Cpu;
         let (h, w) = (64, 64);
         let t = SeededRng::new(4).uniform((1, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap();
-        let k = Intrinsics::new(50.0, 50.0, 31.5, 31.5, w, h).unwrap();
-        let (kt, ik) = (k.to_tensor(1, &dev).unwrap(), k.inverse_to_tensor(1, &dev).unwrap());
-        let sources = [t.clone(), t.clone()];
-        let batch = Batch {
-            target_input: &t,
-            source_inputs: &sources,
-            source_offsets: &[-1, 1],
-            target_loss: &t,
-            source_loss: &sources,
-            k: &kt,
-            inv_k: &ik,
-        };
+        let frames = Frames::new(t.clone(), [t.clone(), t]);
+        let batch = frames.batch();
         let depth = DepthNet::new(ResnetDepth::R18, &dev, 1).unwrap();
         let motion = MotionNet::new(MotionNetConfig::default(), &dev, 2).unwrap();
         // Move the lighting head off its exact identity so its fit has a gradient.
@@ -310,18 +330,8 @@ mod tests {
         let mut rng = SeededRng::new(3);
         let img = |rng: &mut SeededRng| rng.uniform((1, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap();
         let (t, a, b) = (img(&mut rng), img(&mut rng), img(&mut rng));
-        let k = Intrinsics::new(50.0, 50.0, 31.5, 31.5, w, h).unwrap();
-        let (kt, ik) = (k.to_tensor(1, &dev).unwrap(), k.inverse_to_tensor(1, &dev).unwrap());
-        let sources = [a, b];
-        let batch = Batch {
-            target_input: &t,
-            source_inputs: &sources,
-            source_offsets: &[-1, 1],
-            target_loss: &t,
-            source_loss: &sources,
-            k: &kt,
-            inv_k: &ik,
-        };
+        let frames = Frames::new(t, [a, b]);
+        let batch = frames.batch();
         let depth = DepthNet::new(ResnetDepth::R18, &dev, 1).unwrap();
         let motion = MotionNet::new(MotionNetConfig::default(), &dev, 2).unwrap();
         let mut totals = Vec::new();
