@@ -1,10 +1,10 @@
 //! `allday quickstart`: the whole method on this machine in minutes, with no download —
 //! a synthetic street rendered by day and by night, a short Neighbor2Neighbor run for the
 //! denoised loss images, the full model trained with the `quickstart` preset for the rest
-//! of the budget (in chunks, each followed by an evaluation on the night test split, so
-//! the report can say when the model first beats constant depth), then a report
-//! comparing it with the untrained network and a constant-depth predictor. Running it
-//! again continues from the last checkpoint with a fresh budget.
+//! of the budget (in chunks, each followed by an evaluation on the day and night test
+//! splits: the report's learning curve), then a report comparing it with the untrained
+//! network, a constant-depth predictor and the layout prior. Running it again continues
+//! from the last checkpoint with a fresh budget.
 
 use crate::config::Config;
 use crate::error::{AlldayError, Result};
@@ -54,7 +54,7 @@ pub enum QuickstartEvent<'a> {
     Progress(&'a ProgressRow),
 }
 
-/// The night test Abs Rel after some training.
+/// The test Abs Rel by day and at night after some training.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProgressRow {
     /// Steps taken.
