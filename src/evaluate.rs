@@ -37,11 +37,17 @@ pub enum Predictor<'a> {
     LayoutPrior(&'a [f32]),
 }
 
+/// Samples [`layout_prior`] reads at most, evenly spaced (its memory is samples x pixels).
+pub const LAYOUT_PRIOR_SAMPLES: usize = 256;
+
 /// The layout prior of `data` (a training split): per pixel, the median of the finite,
-/// positive true depths over its samples; pixels never valid get the median of all.
+/// positive true depths over its samples (at most [`LAYOUT_PRIOR_SAMPLES`], evenly
+/// spaced); pixels never valid get the median of all.
 pub fn layout_prior(data: &dyn Dataset) -> Result<Vec<f32>> {
     let mut columns: Vec<Vec<f32>> = Vec::new();
-    for index in 0..data.len() {
+    let n = data.len();
+    let picks = n.min(LAYOUT_PRIOR_SAMPLES);
+    for index in (0..picks).map(|i| i * n / picks) {
         let Some(truth) = data.depth_truth(index)? else { continue };
         if columns.is_empty() {
             columns = vec![Vec::new(); truth.len()];
@@ -530,6 +536,34 @@ mod tests {
         assert_eq!(ate.snippets, 4);
         assert!(ate.t_mean < 1e-12 && ate.r_mean < 1e-12);
         assert!(trajectory_error(Vec::new()).unwrap().is_none());
+    }
+
+    /// Three 2x1 "images" of depth truth; sample() is never called by the prior.
+    struct Truths(Vec<Vec<f32>>);
+
+    impl Dataset for Truths {
+        fn len(&self) -> usize {
+            self.0.len()
+        }
+        fn sample(&self, _: usize) -> std::result::Result<crate::data::Sample, crate::data::DataError> {
+            unreachable!("the layout prior reads only depth truth")
+        }
+        fn depth_truth(&self, index: usize) -> std::result::Result<Option<Vec<f32>>, crate::data::DataError> {
+            Ok(Some(self.0[index].clone()))
+        }
+    }
+
+    #[test]
+    fn the_layout_prior_is_the_per_pixel_median_of_valid_truth() {
+        // Pixel 0: 4, 1, 9 -> 4. Pixel 1: only 7 is valid (0 and NaN are not) -> 7.
+        let data = Truths(vec![vec![4.0, 0.0], vec![1.0, f32::NAN], vec![9.0, 7.0]]);
+        assert_eq!(layout_prior(&data).unwrap(), vec![4.0, 7.0]);
+        // A pixel never valid takes the median of the others (the upper middle of 2, 6).
+        let data = Truths(vec![vec![2.0, 0.0, 6.0], vec![2.0, 0.0, 6.0]]);
+        assert_eq!(layout_prior(&data).unwrap(), vec![2.0, 6.0, 6.0]);
+        let ragged = Truths(vec![vec![1.0, 2.0], vec![1.0]]);
+        assert!(layout_prior(&ragged).unwrap_err().to_string().contains("sample 1"));
+        assert!(layout_prior(&Truths(Vec::new())).is_err());
     }
 
     #[test]

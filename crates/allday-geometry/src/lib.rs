@@ -16,5 +16,5 @@ pub use keyframes::{Triplet, keyframes_by_distance, travelled_distance, triplets
 pub use projection::{
     PROJECTION_EPS, backproject, pixel_grid, project, transformation_from_parameters, warp_coords, warp_coords_composed,
 };
-pub use reconstruct::{Reconstruction, in_bounds_mask, reconstruct};
+pub use reconstruct::{Reconstruction, SUPPORT_TOLERANCE_PX, in_bounds_mask, reconstruct};
 pub use sampler::{bilinear_sample, bilinear_sample_composed};

@@ -20,17 +20,24 @@ pub struct Reconstruction {
     pub mask: Tensor,
 }
 
+/// How far (pixels) a sampling position may lie outside `[0, W - 1] x [0, H - 1]` and
+/// still count as in bounds: float rounding of a warp to an exact border pixel, which
+/// zero padding darkens by at most this fraction.
+pub const SUPPORT_TOLERANCE_PX: f64 = 1e-3;
+
 /// M_t of the paper's Eq. 1 for `coords` `[B,H,W,2]` into a `width x height` image: 1
 /// where the bilinear sample's support lies inside the image, `x in [0, W - 1]` and
-/// `y in [0, H - 1]`; `[B,1,H,W]`, no gradient. The rounded position (`[-0.5, W - 0.5)`)
-/// accepted a half-pixel band where zero padding already darkens a tap (issue 22).
+/// `y in [0, H - 1]` (up to [`SUPPORT_TOLERANCE_PX`]); `[B,1,H,W]`, no gradient. The
+/// rounded position (`[-0.5, W - 0.5)`) accepted a half-pixel band where zero padding
+/// already darkens a tap (issue 22).
 pub fn in_bounds_mask(coords: &Tensor, width: usize, height: usize) -> Result<Tensor> {
     let d = check::tensor(coords, "coords", 4, "[B,H,W,2]")?;
     check::dim_eq(d, 3, 2, "coords", "[B,H,W,2]")?;
     let c = coords.detach();
     let (x, y) = (c.narrow(3, 0, 1)?, c.narrow(3, 1, 1)?);
-    let (xmax, ymax) = (width as f64 - 1.0, height as f64 - 1.0);
-    let inside = x.ge(0.0)?.mul(&x.le(xmax)?)?.mul(&y.ge(0.0)?)?.mul(&y.le(ymax)?)?;
+    let (lo, xmax, ymax) =
+        (-SUPPORT_TOLERANCE_PX, width as f64 - 1.0 + SUPPORT_TOLERANCE_PX, height as f64 - 1.0 + SUPPORT_TOLERANCE_PX);
+    let inside = x.ge(lo)?.mul(&x.le(xmax)?)?.mul(&y.ge(lo)?)?.mul(&y.le(ymax)?)?;
     Ok(inside.to_dtype(coords.dtype())?.permute((0, 3, 1, 2))?.contiguous()?)
 }
 

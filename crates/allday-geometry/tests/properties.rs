@@ -301,7 +301,7 @@ fn pure_translation_shifts_by_f_t_over_d() {
 #[test]
 fn mask_is_the_bilinear_support_in_bounds() {
     let coords = Tensor::new(
-        &[[[[0.0f32, 0.0], [-0.01, 0.0], [3.0, 1.0], [3.01, 0.0], [0.0, 1.01], [1.5, 0.5], [-0.5, 0.0]]]],
+        &[[[[-0.0005f32, 0.0], [-0.01, 0.0], [3.0005, 1.0], [3.01, 0.0], [0.0, 1.01], [1.5, 0.5], [-0.5, 0.0]]]],
         &DEV,
     )
     .unwrap();
@@ -311,7 +311,8 @@ fn mask_is_the_bilinear_support_in_bounds() {
 }
 
 proptest! {
-    /// Where M_t is 1, zero padding never darkens the sample: a white image stays white.
+    /// Where M_t is 1, zero padding never darkens the sample by more than the tolerance: a
+    /// white image stays white.
     #[test]
     fn masked_in_samples_see_no_padding(xs in proptest::collection::vec((-1.5f32..5.5, -1.5f32..3.5), 16)) {
         let flat: Vec<f32> = xs.iter().flat_map(|&(x, y)| [x, y]).collect();
@@ -322,7 +323,8 @@ proptest! {
         for (i, &m) in mask.iter().enumerate() {
             if m == 1.0 {
                 for c in 0..3 {
-                    prop_assert!((sampled[c * 16 + i] - 1.0).abs() < 1e-6, "{:?}: {}", xs[i], sampled[c * 16 + i]);
+                    let dark = 1.0 - sampled[c * 16 + i] as f64;
+                    prop_assert!(dark <= allday_geometry::SUPPORT_TOLERANCE_PX + 1e-6, "{:?}: {}", xs[i], sampled[c * 16 + i]);
                 }
             }
         }
