@@ -8,13 +8,14 @@
 # Usage: benches/parity.sh DATA_ROOT OUT_DIR PYTHON [STEPS] [SEEDS]
 #   DATA_ROOT: a folder of sequences (e.g. the quick-start's runs/quickstart/data)
 #   PYTHON: an interpreter with torch, torchvision, numpy and pillow
-#   STEPS: comma-separated step counts to evaluate at (default 150,300,450)
+#   STEPS: comma-separated step counts to evaluate at, multiples of the first
+#          (default 150,300,450)
 #   SEEDS: space-separated seeds (default "0 1")
 set -euo pipefail
 data=$1 out=$2 python=$3 steps=${4:-150,300,450} seeds=${5:-0 1}
 here=$(cd "$(dirname "$0")" && pwd)
 bin=${ALLDAY_BIN:-target/release/allday}
-last=${steps##*,}
+last=${steps##*,} first=${steps%%,*}
 mkdir -p "$out"
 for seed in $seeds; do
   dir="$out/ours-seed$seed"
@@ -35,7 +36,7 @@ decay_epoch = 1000
 [run]
 dir = "$dir"
 max_steps = $last
-checkpoint_every = 150
+checkpoint_every = $first
 keep_last = 20
 TOML
   start=$(date +%s)

@@ -83,7 +83,13 @@ pub fn layout_prior(data: &dyn Dataset) -> Result<Vec<f32>> {
 
 /// The depth `predictor` gives for row `row` of a batch whose network prediction (if
 /// any) is `depth`, `w*h` values.
-fn predicted_plane(predictor: Predictor<'_>, depth: Option<&Tensor>, row: usize, w: usize, h: usize) -> Result<Vec<f32>> {
+fn predicted_plane(
+    predictor: Predictor<'_>,
+    depth: Option<&Tensor>,
+    row: usize,
+    w: usize,
+    h: usize,
+) -> Result<Vec<f32>> {
     match (predictor, depth) {
         (Predictor::Networks { .. }, Some(d)) => plane(d, row),
         (Predictor::LayoutPrior(prior), _) if prior.len() == w * h => Ok(prior.to_vec()),

@@ -603,7 +603,10 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 (
                     model,
                     evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?,
-                    prior.as_deref().map(|p| evaluate_synth(Predictor::LayoutPrior(p), &c, &dataset, &device)).transpose()?,
+                    prior
+                        .as_deref()
+                        .map(|p| evaluate_synth(Predictor::LayoutPrior(p), &c, &dataset, &device))
+                        .transpose()?,
                 )
             };
             let mut rows = vec![("model", &model), ("constant depth", &constant)];

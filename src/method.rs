@@ -32,6 +32,27 @@ pub struct Batch<'a> {
     pub inv_k: &'a Tensor,
 }
 
+impl<'a> Batch<'a> {
+    /// A batch whose network inputs are also its loss images (no jitter, no denoising).
+    pub fn same_frames(
+        target: &'a Tensor,
+        sources: &'a [Tensor],
+        source_offsets: &'a [i32],
+        k: &'a Tensor,
+        inv_k: &'a Tensor,
+    ) -> Self {
+        Batch {
+            target_input: target,
+            source_inputs: sources,
+            source_offsets,
+            target_loss: target,
+            source_loss: sources,
+            k,
+            inv_k,
+        }
+    }
+}
+
 /// The loss and its parts (the parts as plain numbers for logging).
 pub struct Losses {
     /// What to differentiate.
@@ -73,7 +94,10 @@ pub fn motion_to_source(
         Ok(transformation_from_parameters(&aa.squeeze(1)?, &t.squeeze(1)?, invert)?)
     };
     match offset {
-        0 => Err(AlldayError::Invalid { arg: "source_offsets", reason: "a source cannot be the target (offset 0)".into() }),
+        0 => Err(AlldayError::Invalid {
+            arg: "source_offsets",
+            reason: "a source cannot be the target (offset 0)".into(),
+        }),
         o if o > 0 => {
             let m = motion.forward(target, source, train)?;
             Ok(SourceMotion { pose: pose((m.axisangle, m.translation), false)?, flow: m.flow, lighting: m.lighting })
@@ -160,7 +184,11 @@ pub fn training_loss(
                 (Some(l), mode) if mode != LightingMode::Off => {
                     if s == 0 && config.loss.lighting_fit > 0.0 {
                         // The head's own fit: every in-bounds pixel, the geometry detached.
-                        let fit = photometric_error(&l.apply(&rec.image.detach())?, batch.target_loss, config.loss.ssim_weight)?;
+                        let fit = photometric_error(
+                            &l.apply(&rec.image.detach())?,
+                            batch.target_loss,
+                            config.loss.ssim_weight,
+                        )?;
                         lighting_fit.push(mean_of_finite(&invalid_to_infinity(&fit, &rec.mask)?)?);
                     }
                     l.apply(&rec.image)?
@@ -240,15 +268,7 @@ mod tests {
 
         /// The same frames as network inputs and loss images.
         fn batch(&self) -> Batch<'_> {
-            Batch {
-                target_input: &self.target,
-                source_inputs: &self.sources,
-                source_offsets: &[-1, 1],
-                target_loss: &self.target,
-                source_loss: &self.sources,
-                k: &self.k,
-                inv_k: &self.inv_k,
-            }
+            Batch::same_frames(&self.target, &self.sources, &[-1, 1], &self.k, &self.inv_k)
         }
     }
 
@@ -320,7 +340,10 @@ mod tests {
         let ((light_off, depth_off), (light_on, depth_on)) = (run(0.0), run(1.0));
         assert_eq!(light_off, 0.0, "auto-masking let the main term reach the head");
         assert!(light_on > 0.0, "the fit sends the head no gradient");
-        assert!((depth_on - depth_off).abs() <= 1e-6 * depth_off.max(1e-12), "the fit moved depth: {depth_off} vs {depth_on}");
+        assert!(
+            (depth_on - depth_off).abs() <= 1e-6 * depth_off.max(1e-12),
+            "the fit moved depth: {depth_off} vs {depth_on}"
+        );
     }
 
     #[test]

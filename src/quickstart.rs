@@ -270,9 +270,11 @@ fn report(
 fn verdict(trained: &Evaluation, constant: &Evaluation, prior: &Evaluation, steps: usize, minutes: f64) -> String {
     let mut out = format!("After {steps} steps ({minutes:.1} training minutes), test Abs Rel ({HEADLINE}):");
     for condition in ["day", "night"] {
-        let (Some(a), Some(c), Some(p)) =
-            (abs_rel(trained, condition, HEADLINE), abs_rel(constant, condition, HEADLINE), abs_rel(prior, condition, HEADLINE))
-        else {
+        let (Some(a), Some(c), Some(p)) = (
+            abs_rel(trained, condition, HEADLINE),
+            abs_rel(constant, condition, HEADLINE),
+            abs_rel(prior, condition, HEADLINE),
+        ) else {
             continue;
         };
         out.push_str(&format!(

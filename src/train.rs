@@ -221,15 +221,7 @@ mod tests {
         let k = seq.intrinsics();
         let (kt, ik) = (k.to_tensor(1, &dev).unwrap(), k.inverse_to_tensor(1, &dev).unwrap());
         let sources = [imgs[0].clone(), imgs[2].clone()];
-        let batch = Batch {
-            target_input: &imgs[1],
-            source_inputs: &sources,
-            source_offsets: &[-1, 1],
-            target_loss: &imgs[1],
-            source_loss: &sources,
-            k: &kt,
-            inv_k: &ik,
-        };
+        let batch = Batch::same_frames(&imgs[1], &sources, &[-1, 1], &kt, &ik);
         let mut config = Config::preset("full").unwrap();
         config.optim.learning_rate = 5e-4;
         let mut trainer = Trainer::new(&config, &dev).unwrap();

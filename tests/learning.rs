@@ -36,7 +36,8 @@ struct Fixed {
 }
 
 fn fixed_batches(dev: &Device, batches: usize, per_batch: usize) -> (Fixed, Sequence) {
-    let config = SynthConfig { seed: 11, condition: Condition::Day, width: W, height: H, frames: 60, ..Default::default() };
+    let config =
+        SynthConfig { seed: 11, condition: Condition::Day, width: W, height: H, frames: 60, ..Default::default() };
     let seq = Sequence::new(&config).unwrap();
     let frames: Vec<Frame> = seq.frames().collect();
     let targets: Vec<usize> = (1..frames.len() - 1).filter(|&i| frames[i].speed > 2.0).step_by(2).collect();
@@ -73,15 +74,7 @@ fn a_few_dozen_steps_beat_constant_depth_and_the_pose_knows_its_direction() {
     for step in 0..steps {
         let [prev, target, next] = &fixed.batches[step % fixed.batches.len()];
         let sources = [prev.clone(), next.clone()];
-        let batch = Batch {
-            target_input: target,
-            source_inputs: &sources,
-            source_offsets: &[-1, 1],
-            target_loss: target,
-            source_loss: &sources,
-            k: &kt,
-            inv_k: &ik,
-        };
+        let batch = Batch::same_frames(target, &sources, &[-1, 1], &kt, &ik);
         let report = trainer.step(&batch).unwrap();
         assert!(!report.skipped, "step {step} skipped");
     }
@@ -105,7 +98,10 @@ fn a_few_dozen_steps_beat_constant_depth_and_the_pose_knows_its_direction() {
     let n = fixed.depths.len() as f64;
     let (model, constant) = (model / n, constant / n);
     let cosines = cosines.map(|c| c / n);
-    eprintln!("after {steps} steps: Abs Rel {model:.3} (constant depth {constant:.3}); translation cosine t-1 {:.2}, t+1 {:.2}", cosines[0], cosines[1]);
+    eprintln!(
+        "after {steps} steps: Abs Rel {model:.3} (constant depth {constant:.3}); translation cosine t-1 {:.2}, t+1 {:.2}",
+        cosines[0], cosines[1]
+    );
     assert!(cosines.iter().all(|&c| c > 0.8), "the pose does not point the way the car drives: cosines {cosines:?}");
     assert!(model < 0.75 * constant, "Abs Rel {model:.3} is not clearly below constant depth's {constant:.3}");
 }

@@ -30,14 +30,6 @@ impl RandomBatch {
 
     /// The batch, the same frames feeding the networks and the loss.
     pub fn batch(&self) -> Batch<'_> {
-        Batch {
-            target_input: &self.target,
-            source_inputs: &self.sources,
-            source_offsets: &[-1, 1],
-            target_loss: &self.target,
-            source_loss: &self.sources,
-            k: &self.k,
-            inv_k: &self.inv_k,
-        }
+        Batch::same_frames(&self.target, &self.sources, &[-1, 1], &self.k, &self.inv_k)
     }
 }

@@ -195,7 +195,8 @@ fn true_flow_is_the_rigid_reprojection_except_on_moving_cars() {
 #[test]
 fn at_128x64_the_day_road_is_visible_to_the_photometric_loss() {
     let (w, h) = (128, 64);
-    let config = SynthConfig { seed: 7, condition: Condition::Day, width: w, height: h, frames: 40, ..Default::default() };
+    let config =
+        SynthConfig { seed: 7, condition: Condition::Day, width: w, height: h, frames: 40, ..Default::default() };
     let seq = Sequence::new(&config).unwrap();
     let frames: Vec<Frame> = seq.frames().skip(10).take(25).collect();
     let road = |f: &Frame, i: usize| {
@@ -224,6 +225,10 @@ fn at_128x64_the_day_road_is_visible_to_the_photometric_loss() {
     }
     assert!(pairs >= 4, "only {pairs} moving pairs");
     let ratio = far / truth;
-    eprintln!("road L1 at 128x64 over {pairs} pairs: true depth {:.4}, road at 100 m {:.4}, ratio {ratio:.2}", truth / pairs as f64, far / pairs as f64);
+    eprintln!(
+        "road L1 at 128x64 over {pairs} pairs: true depth {:.4}, road at 100 m {:.4}, ratio {ratio:.2}",
+        truth / pairs as f64,
+        far / pairs as f64
+    );
     assert!(ratio >= 1.5, "the road at 100 m warps nearly as well as the truth: ratio {ratio:.2}");
 }
