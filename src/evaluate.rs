@@ -67,18 +67,13 @@ pub fn layout_prior(data: &dyn Dataset) -> Result<Vec<f32>> {
     if columns.is_empty() {
         return Err(AlldayError::Invalid { arg: "data", reason: "no sample has depth ground truth".into() });
     }
-    let median = |v: &mut Vec<f32>| -> Option<f32> {
-        if v.is_empty() {
-            return None;
-        }
-        let mid = v.len() / 2;
-        Some(*v.select_nth_unstable_by(mid, f32::total_cmp).1)
-    };
-    let mut prior: Vec<Option<f32>> = columns.iter_mut().map(median).collect();
-    let mut all: Vec<f32> = prior.iter().flatten().copied().collect();
-    let fallback = median(&mut all)
+    // The evaluation's own median (numpy's: the mean of the two middle values).
+    let median_of = |v: &[f32]| allday_eval::median(&mut v.iter().map(|&d| d as f64).collect::<Vec<_>>());
+    let prior: Vec<Option<f64>> = columns.iter().map(|c| median_of(c)).collect();
+    let valid: Vec<f32> = prior.iter().flatten().map(|&d| d as f32).collect();
+    let fallback = median_of(&valid)
         .ok_or_else(|| AlldayError::Invalid { arg: "data", reason: "no valid true depth in any sample".into() })?;
-    Ok(prior.iter_mut().map(|p| p.unwrap_or(fallback)).collect())
+    Ok(prior.iter().map(|p| p.unwrap_or(fallback) as f32).collect())
 }
 
 /// The depth `predictor` gives for row `row` of a batch whose network prediction (if
@@ -564,9 +559,9 @@ mod tests {
         // Pixel 0: 4, 1, 9 -> 4. Pixel 1: only 7 is valid (0 and NaN are not) -> 7.
         let data = Truths(vec![vec![4.0, 0.0], vec![1.0, f32::NAN], vec![9.0, 7.0]]);
         assert_eq!(layout_prior(&data).unwrap(), vec![4.0, 7.0]);
-        // A pixel never valid takes the median of the others (the upper middle of 2, 6).
+        // A pixel never valid takes the median of the others (numpy's: 4 for 2 and 6).
         let data = Truths(vec![vec![2.0, 0.0, 6.0], vec![2.0, 0.0, 6.0]]);
-        assert_eq!(layout_prior(&data).unwrap(), vec![2.0, 6.0, 6.0]);
+        assert_eq!(layout_prior(&data).unwrap(), vec![2.0, 4.0, 6.0]);
         let ragged = Truths(vec![vec![1.0, 2.0], vec![1.0]]);
         assert!(layout_prior(&ragged).unwrap_err().to_string().contains("sample 1"));
         assert!(layout_prior(&Truths(Vec::new())).is_err());

@@ -268,22 +268,17 @@ fn report(
 /// One sentence per condition: the trained model's Abs Rel against constant depth and the
 /// layout prior, as ratios.
 fn verdict(trained: &Evaluation, constant: &Evaluation, prior: &Evaluation, steps: usize, minutes: f64) -> String {
-    let mut out = format!("After {steps} steps ({minutes:.1} training minutes), test Abs Rel ({HEADLINE}):");
-    for condition in ["day", "night"] {
-        let (Some(a), Some(c), Some(p)) = (
-            abs_rel(trained, condition, HEADLINE),
-            abs_rel(constant, condition, HEADLINE),
-            abs_rel(prior, condition, HEADLINE),
-        ) else {
-            continue;
-        };
-        out.push_str(&format!(
-            " {condition} **{a:.3}** = {:.2}x constant depth ({c:.3}), {:.2}x the layout prior ({p:.3});",
-            a / c,
-            a / p
-        ));
-    }
-    out.pop();
-    out.push('.');
-    out
+    let parts: Vec<String> = ["day", "night"]
+        .into_iter()
+        .filter_map(|condition| {
+            let a = abs_rel(trained, condition, HEADLINE)?;
+            let (c, p) = (abs_rel(constant, condition, HEADLINE)?, abs_rel(prior, condition, HEADLINE)?);
+            Some(format!(
+                "{condition} **{a:.3}** = {:.2}x constant depth ({c:.3}), {:.2}x the layout prior ({p:.3})",
+                a / c,
+                a / p
+            ))
+        })
+        .collect();
+    format!("After {steps} steps ({minutes:.1} training minutes), test Abs Rel ({HEADLINE}): {}.", parts.join("; "))
 }
