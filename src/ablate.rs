@@ -84,8 +84,6 @@ pub fn variant_config(options: &AblateOptions, variant: &Variant) -> Result<Conf
     let base = Config::preset(variant.preset)?;
     c.preset = variant.preset.into();
     c.repairs = base.repairs;
-    c.repairs.denoiser = options.dir.join("denoiser.safetensors");
-    c.repairs.denoiser_steps = 100;
     c.seed = options.seed + variant.seed_offset;
     c.data.stride = variant.stride;
     c.data.path = options.dir.join("data");

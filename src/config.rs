@@ -72,10 +72,20 @@ pub struct RepairConfig {
     pub residual_flow: bool,
     /// Denoise the loss images with a frozen Neighbor2Neighbor model.
     pub denoising: bool,
-    /// Denoiser checkpoint; empty: train one on the training frames first and cache it.
+    /// Denoiser checkpoint; empty: the model shipped with allday (docs/denoising.md).
     pub denoiser: PathBuf,
-    /// Neighbor2Neighbor steps when the trainer trains the denoiser itself.
-    pub denoiser_steps: usize,
+    /// Neighbor2Neighbor steps fine-tuning that denoiser on the training frames before
+    /// use (saved as `<run>/denoiser.safetensors`); 0: use it as it is.
+    pub denoiser_finetune_steps: usize,
+    /// The guard: a frame whose estimated noise is low keeps its raw pixels in the loss
+    /// image, so denoising can only help (docs/denoising.md); off: every loss image is the
+    /// denoised frame.
+    pub denoise_guard: bool,
+    /// The guard's estimated noise sigma at or below which the loss image is the raw frame.
+    pub guard_raw_below: f64,
+    /// The guard's estimated noise sigma at or above which it is the denoised frame
+    /// (linear blend between).
+    pub guard_denoised_above: f64,
     /// Monodepth2's auto-masking of pixels that do not move.
     pub auto_masking: bool,
 }
@@ -195,7 +205,10 @@ impl Default for RepairConfig {
             residual_flow: true,
             denoising: true,
             denoiser: PathBuf::new(),
-            denoiser_steps: 1500,
+            denoiser_finetune_steps: 0,
+            denoise_guard: true,
+            guard_raw_below: allday_denoise::Guard::SHIPPED.raw_below,
+            guard_denoised_above: allday_denoise::Guard::SHIPPED.denoised_above,
             auto_masking: true,
         }
     }
@@ -297,13 +310,12 @@ impl Config {
     }
 
     /// The `quickstart` preset: the full model at 128x64 (the decoders' minimum height),
-    /// batch 4, the paper's learning rate, a 100-step denoiser, epochs bounded by the time
+    /// batch 4, the paper's learning rate, the shipped denoiser, epochs bounded by the time
     /// budget rather than their number.
     fn quickstart() -> Config {
         let mut c = Config { preset: "quickstart".into(), ..Config::default() };
         (c.data.width, c.data.height, c.data.batch_size) = (128, 64, 4);
         (c.optim.epochs, c.optim.decay_epoch) = (1000, 1000);
-        c.repairs.denoiser_steps = 100;
         (c.run.log_every, c.run.checkpoint_every, c.run.keep_last) = (5, 50, 2);
         c
     }
@@ -386,6 +398,21 @@ impl Config {
         }
         if !(o.decay_factor.is_finite() && o.decay_factor > 0.0 && o.decay_factor <= 1.0) {
             return bad("optim.decay_factor", format!("must be in (0, 1], got {}", o.decay_factor));
+        }
+        let rp = &self.repairs;
+        if rp.denoise_guard {
+            if !(rp.guard_raw_below.is_finite() && rp.guard_raw_below >= 0.0) {
+                return bad("repairs.guard_raw_below", format!("must be finite and >= 0, got {}", rp.guard_raw_below));
+            }
+            if !(rp.guard_denoised_above.is_finite() && rp.guard_denoised_above > rp.guard_raw_below) {
+                return bad(
+                    "repairs.guard_denoised_above",
+                    format!(
+                        "must be above repairs.guard_raw_below ({}), got {}",
+                        rp.guard_raw_below, rp.guard_denoised_above
+                    ),
+                );
+            }
         }
         let d = &self.data;
         if d.width == 0 || d.height == 0 || !d.width.is_multiple_of(32) || !d.height.is_multiple_of(32) {
@@ -487,5 +514,9 @@ mod tests {
         assert!(preset.contains("preset") && preset.contains("fast") && preset.contains("line 1"), "{preset}");
         let kind = Config::from_toml("[repairs]\nlighting = \"strong\"\n", file).unwrap_err().to_string();
         assert!(kind.contains("strong") && kind.contains("line 2"), "{kind}");
+        let guard = Config::from_toml("[repairs]\nguard_raw_below = 0.03\n", file).unwrap_err().to_string();
+        assert!(guard.contains("repairs.guard_denoised_above") && guard.contains("0.03"), "{guard}");
+        let renamed = Config::from_toml("[repairs]\ndenoiser_steps = 100\n", file).unwrap_err().to_string();
+        assert!(renamed.contains("denoiser_steps") && renamed.contains("line 2"), "{renamed}");
     }
 }

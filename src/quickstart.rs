@@ -1,12 +1,13 @@
 //! `allday quickstart`: the whole method on this machine in minutes, with no download —
-//! a synthetic street rendered by day and by night, a short Neighbor2Neighbor run for the
-//! denoised loss images, the full model trained with the `quickstart` preset for the rest
+//! a synthetic street rendered by day and by night, its loss images made by the shipped
+//! denoiser behind the guard (scored against the clean frames), the full model trained with the `quickstart` preset for the rest
 //! of the budget (in chunks, each followed by an evaluation on the day and night test
 //! splits: the report's learning curve), then a report comparing it with the untrained
 //! network, a constant-depth predictor and the layout prior. Running it again continues
 //! from the last checkpoint with a fresh budget.
 
 use crate::config::Config;
+use crate::denoised::LossImages;
 use crate::error::{AlldayError, Result};
 use crate::evaluate::{Evaluation, Predictor, evaluate_synth, layout_prior, markdown};
 use crate::run::{Event, StopReason, validate};
@@ -106,7 +107,10 @@ pub fn quickstart(
     // find them ready), so that the chunks' time limits see what is left of the budget.
     on_event(QuickstartEvent::Phase("training the denoiser and denoising the loss images"));
     let train = open_dataset(&config, Split::Train)?;
-    crate::session::prepare_loss_images(&config, train.as_ref(), device, |p| on_event(QuickstartEvent::Preparing(&p)))?;
+    let loss_images = crate::session::prepare_loss_images(&config, train.as_ref(), device, |p| {
+        on_event(QuickstartEvent::Preparing(&p))
+    })?;
+    let loss_quality = loss_image_quality(&loss_images)?;
     let progress_path = options.dir.join("progress.json");
     let mut progress = read_progress(&progress_path);
     // Evaluation of the final models takes about a minute at this size; keep it in the budget.
@@ -159,7 +163,69 @@ pub fn quickstart(
         }
     }
     on_event(QuickstartEvent::Phase("evaluating and writing the report"));
-    report(options, &config, &test, &progress, started.elapsed().as_secs_f64(), device)
+    report(options, &config, &test, &progress, &loss_quality, started.elapsed().as_secs_f64(), device)
+}
+
+/// The loss images of one condition against the renderer's clean frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LossImageQuality {
+    /// `day` or `night`.
+    pub condition: String,
+    /// Training frames of the condition.
+    pub frames: usize,
+    /// Frames the guard let the denoiser into (weight > 0).
+    pub denoised: usize,
+    /// Frames scored (at most 40, evenly spaced).
+    pub scored: usize,
+    /// Mean PSNR of the raw frames against the clean ones, dB.
+    pub raw_db: f64,
+    /// Mean PSNR of the loss images against the clean ones, dB.
+    pub loss_db: f64,
+}
+
+/// Scores the loss images of a rendered street (`<condition>/rgb/<frame>.png` beside
+/// `<condition>/clean/<frame>.png`) against its clean frames, per condition.
+pub fn loss_image_quality(loss: &LossImages) -> Result<Vec<LossImageQuality>> {
+    let condition_of = |p: &Path| {
+        p.parent().and_then(Path::parent).and_then(Path::file_name).map(|n| n.to_string_lossy().into_owned())
+    };
+    let mut rows: Vec<LossImageQuality> = Vec::new();
+    let mut groups: Vec<(String, Vec<&(PathBuf, allday_denoise::Guarded)>)> = Vec::new();
+    for entry in &loss.frames {
+        let condition = condition_of(&entry.0).unwrap_or_default();
+        match groups.iter_mut().find(|g| g.0 == condition) {
+            Some(g) => g.1.push(entry),
+            None => groups.push((condition, vec![entry])),
+        }
+    }
+    for (condition, frames) in groups {
+        let stride = frames.len().div_ceil(40).max(1);
+        let (mut raw_db, mut loss_db, mut scored) = (0.0, 0.0, 0);
+        for (raw, _) in frames.iter().step_by(stride).copied() {
+            let (Some(dir), Some(name)) = (raw.parent().and_then(Path::parent), raw.file_name()) else { continue };
+            let clean = dir.join("clean").join(name);
+            let Some(loss_file) = loss.map.get(raw) else { continue };
+            if !clean.is_file() {
+                continue;
+            }
+            let open = |p: &Path| allday_denoise::Image::open(p);
+            let truth = open(&clean)?;
+            raw_db += allday_denoise::quality::psnr(&open(raw)?, &truth)?;
+            loss_db += allday_denoise::quality::psnr(&open(loss_file)?, &truth)?;
+            scored += 1;
+        }
+        if scored > 0 {
+            rows.push(LossImageQuality {
+                denoised: frames.iter().filter(|(_, g)| g.weight > 0.0).count(),
+                frames: frames.len(),
+                condition,
+                scored,
+                raw_db: raw_db / scored as f64,
+                loss_db: loss_db / scored as f64,
+            });
+        }
+    }
+    Ok(rows)
 }
 
 fn report(
@@ -167,6 +233,7 @@ fn report(
     config: &Config,
     test: &crate::data::SynthDataset,
     progress: &[ProgressRow],
+    loss_quality: &[LossImageQuality],
     wall_s: f64,
     device: &Device,
 ) -> Result<PathBuf> {
@@ -226,10 +293,7 @@ fn report(
         lr = config.optim.learning_rate,
         seed = config.seed,
         wall = wall_s / 60.0,
-        denoiser = format_args!(
-            "Neighbor2Neighbor, {} steps on the training frames, frozen (`train/denoiser.safetensors`)",
-            config.repairs.denoiser_steps
-        ),
+        denoiser = denoiser_sentence(config, loss_quality),
         vn = v_trained.samples,
         vt = v_trained.photometric,
         vu = v_untrained.photometric,
@@ -263,6 +327,45 @@ fn report(
     let path = out.join("report.md");
     write_report(&path, &md)?;
     Ok(path)
+}
+
+/// Which denoiser made the loss images, and what it did to them.
+fn denoiser_sentence(config: &Config, quality: &[LossImageQuality]) -> String {
+    let r = &config.repairs;
+    let mut s = if r.denoiser.as_os_str().is_empty() {
+        "the Neighbor2Neighbor model shipped with allday (trained on synthetic noisy frames only)".to_string()
+    } else {
+        format!("`{}`", r.denoiser.display())
+    };
+    if r.denoiser_finetune_steps > 0 {
+        s += &format!(", fine-tuned {} steps on the training frames", r.denoiser_finetune_steps);
+    }
+    if r.denoise_guard {
+        s += &format!(
+            ", behind the guard (raw frame below estimated noise sigma {}, denoised above {})",
+            r.guard_raw_below, r.guard_denoised_above
+        );
+    }
+    let parts: Vec<String> = quality
+        .iter()
+        .map(|q| {
+            format!(
+                "{}: {} of {} frames denoised, loss images {:.2} dB against {:.2} dB for the raw frames ({:+.2} dB, PSNR \
+                 against the renderer's clean frames, {} frames)",
+                q.condition,
+                q.denoised,
+                q.frames,
+                q.loss_db,
+                q.raw_db,
+                q.loss_db - q.raw_db,
+                q.scored
+            )
+        })
+        .collect();
+    if !parts.is_empty() {
+        s += &format!(". Its loss images — {}", parts.join("; "));
+    }
+    s
 }
 
 /// One sentence per condition: the trained model's Abs Rel against constant depth and the

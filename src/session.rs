@@ -3,9 +3,10 @@
 
 use crate::config::{Config, DataSource};
 use crate::data::{Dataset, FolderDataset, SynthDataset, SynthSplit};
-use crate::denoised::{DenoisedLossImages, cache_denoised, denoiser_for};
+use crate::denoised::{DenoisedLossImages, DenoiserSource, LossImages, cache_denoised, denoiser_for};
 use crate::error::Result;
 use crate::run::{Event, RunData, Summary, train};
+use allday_denoise::Guard;
 use candle_core::Device;
 use std::sync::atomic::AtomicBool;
 
@@ -51,46 +52,42 @@ pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
     }
 }
 
-/// Names a denoiser model file for the cache index (path and size: a retrained model
-/// invalidates the cache).
-pub fn model_id(model: &std::path::Path) -> String {
-    format!("{} ({} bytes)", model.display(), std::fs::metadata(model).map(|m| m.len()).unwrap_or(0))
-}
-
 /// What the session reports besides the run's events.
 #[derive(Debug)]
 pub enum Preparation {
-    /// Training the denoiser: (step, loss).
+    /// Fine-tuning the denoiser: (step, loss).
     DenoiserStep(usize, f64),
-    /// Denoising the training frames: (done, total).
+    /// Preparing the loss images: (done, total).
     Denoised(usize, usize),
 }
 
 /// The denoising repair's preparation for `train_set`: the denoiser (`repairs.denoiser`,
-/// or one trained into `<run>/denoiser.safetensors`) and every training frame denoised
-/// into `<run>/denoised/` (both cached); returns the map from frame to denoised file.
+/// else the shipped one; fine-tuned into `<run>/denoiser.safetensors` when
+/// `repairs.denoiser_finetune_steps` asks) and every training frame's loss image through
+/// the guard into `<run>/denoised/` (both cached).
 pub fn prepare_loss_images(
     config: &Config,
     train_set: &dyn Dataset,
     device: &Device,
     mut on_prepare: impl FnMut(Preparation),
-) -> Result<std::collections::HashMap<std::path::PathBuf, std::path::PathBuf>> {
+) -> Result<LossImages> {
     let files = train_set.image_files();
-    let model = if config.repairs.denoiser.as_os_str().is_empty() {
-        config.run.dir.join("denoiser.safetensors")
-    } else {
-        config.repairs.denoiser.clone()
-    };
-    let net = denoiser_for(&model, &files, config.repairs.denoiser_steps, config.seed, device, |s, l| {
-        on_prepare(Preparation::DenoiserStep(s, l))
-    })?;
+    let r = &config.repairs;
+    let source =
+        if r.denoiser.as_os_str().is_empty() { DenoiserSource::Shipped } else { DenoiserSource::File(&r.denoiser) };
+    let finetuned = config.run.dir.join("denoiser.safetensors");
+    let (net, id) =
+        denoiser_for(&source, r.denoiser_finetune_steps, &finetuned, &files, config.seed, device, |s, l| {
+            on_prepare(Preparation::DenoiserStep(s, l))
+        })?;
+    let guard =
+        r.denoise_guard.then_some(Guard { raw_below: r.guard_raw_below, denoised_above: r.guard_denoised_above });
     let cache = config.run.dir.join("denoised");
-    cache_denoised(&net, &model_id(&model), &files, &cache, device, |d, t| on_prepare(Preparation::Denoised(d, t)))
+    cache_denoised(&net, &id, guard, &files, &cache, device, |d, t| on_prepare(Preparation::Denoised(d, t)))
 }
 
 /// Trains `config`: opens its data, prepares the denoised loss images when the denoising
-/// repair is on (the model `repairs.denoiser`, or one trained into `<run>/denoiser.safetensors`),
-/// and runs [`train`].
+/// repair is on ([`prepare_loss_images`]), and runs [`train`].
 pub fn train_session(
     config: &Config,
     resume: bool,
@@ -103,8 +100,8 @@ pub fn train_session(
     let val_set = open_dataset(config, Split::Val).ok().filter(|v| !v.is_empty());
     let denoised;
     let train_data: &dyn Dataset = if config.repairs.denoising {
-        let map = prepare_loss_images(config, train_set.as_ref(), device, &mut on_prepare)?;
-        denoised = DenoisedLossImages::new(train_set.as_ref(), map);
+        let loss_images = prepare_loss_images(config, train_set.as_ref(), device, &mut on_prepare)?;
+        denoised = DenoisedLossImages::new(train_set.as_ref(), loss_images.map);
         &denoised
     } else {
         train_set.as_ref()

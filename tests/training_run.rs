@@ -122,25 +122,35 @@ fn denoised_loss_images_feed_the_loss_and_the_cache_follows_the_model() {
     let files: Vec<PathBuf> = data.image_files().into_iter().take(6).collect();
     let net = allday::denoise::Unet::initialised_scaled(3, 1.0, &dev).unwrap();
     let cache = data_root.join("cache");
-    let map = cache_denoised(&net, "model-a", &files, &cache, &dev, |_, _| {}).unwrap();
-    assert_eq!(map.len(), 6);
+    let made = cache_denoised(&net, "model-a", None, &files, &cache, &dev, |_, _| {}).unwrap();
+    assert_eq!(made.map.len(), 6);
     let first = cache.join("000000.png");
     let written = std::fs::metadata(&first).unwrap().modified().unwrap();
     // Same files and model: nothing is recomputed.
-    cache_denoised(&net, "model-a", &files, &cache, &dev, |_, _| {}).unwrap();
+    cache_denoised(&net, "model-a", None, &files, &cache, &dev, |_, _| {}).unwrap();
     assert_eq!(std::fs::metadata(&first).unwrap().modified().unwrap(), written);
     // Another model: the cache is rebuilt.
     std::thread::sleep(std::time::Duration::from_millis(20));
-    let map = cache_denoised(&net, "model-b", &files, &cache, &dev, |_, _| {}).unwrap();
+    let made = cache_denoised(&net, "model-b", None, &files, &cache, &dev, |_, _| {}).unwrap();
     assert_ne!(std::fs::metadata(&first).unwrap().modified().unwrap(), written);
-    let all = cache_denoised(&net, "model-b", &data.image_files(), &cache, &dev, |_, _| {}).unwrap();
-    assert!(all.len() > map.len());
-    let wrapped = DenoisedLossImages::new(&data, all);
+    let all = cache_denoised(&net, "model-b", None, &data.image_files(), &cache, &dev, |_, _| {}).unwrap();
+    assert!(all.map.len() > made.map.len());
+    assert_eq!(all.denoised_count(), all.frames.len(), "without a guard every frame is denoised");
+    let wrapped = DenoisedLossImages::new(&data, all.map);
     let (raw, denoised) = (data.sample(0).unwrap(), wrapped.sample(0).unwrap());
     assert_eq!(raw.frames, denoised.frames, "the networks must see the raw frames");
     let loss = denoised.loss_frames.expect("denoised loss images");
     assert_eq!((loss.len(), loss[0].width, loss[0].height), (3, 64, 64));
     assert_ne!(loss[0].pixels, raw.frames[0].pixels, "loss images are not denoised");
+    // A guard that finds every frame clean keeps the raw pixels, and the cache follows it.
+    let clean_guard = allday::denoise::Guard { raw_below: 1.0, denoised_above: 2.0 };
+    let kept = cache_denoised(&net, "model-b", Some(clean_guard), &files, &cache, &dev, |_, _| {}).unwrap();
+    assert_eq!(kept.denoised_count(), 0);
+    let wrapped = DenoisedLossImages::new(&data, kept.map);
+    let guarded = wrapped.sample(0).unwrap();
+    assert_eq!(guarded.loss_frames.unwrap()[0].pixels, raw.frames[0].pixels, "a raw-kept loss image differs");
+    let csv = std::fs::read_to_string(cache.join("guard.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7, "guard.csv: a header and one line per frame");
     std::fs::remove_dir_all(data_root).unwrap();
 }
 

@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 mod error;
+pub mod guard;
 pub mod image;
 pub mod infer;
 pub mod loss;
@@ -10,6 +11,7 @@ pub mod train;
 pub mod unet;
 
 pub use error::{DenoiseError, Result};
+pub use guard::{Guard, Guarded, blend, noise_sigma};
 pub use image::Image;
 pub use infer::{Denoiser, denoise_folder};
 pub use loss::{N2nLoss, n2n_loss};

@@ -12,7 +12,13 @@ use allday_nets::layers::{Conv, ConvInit};
 use allday_nets::{Builder, InitKind, Params};
 use allday_ops::{MaxPool2d, max_pool2d};
 use candle_core::{DType, Device, Tensor};
+use std::collections::HashMap;
 use std::path::Path;
+
+/// Where the shipped model lives in this crate (named in errors).
+const SHIPPED_NAME: &str = "allday-denoise/models/n2n-synth.safetensors";
+/// The shipped model's safetensors bytes.
+static SHIPPED_BYTES: &[u8] = include_bytes!("../models/n2n-synth.safetensors");
 
 /// Input sides must be multiples of this (five 2x2 poolings).
 pub const SIDE_MULTIPLE: usize = 32;
@@ -135,11 +141,35 @@ impl Unet {
     /// `up5.deconv.weight`, ..., `nin_c.bias`); a `module.` prefix (DataParallel) is accepted.
     pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
         let path = path.as_ref();
-        let net = Self::build(device, N2N_INIT_SCALE)?;
         let file = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| DenoiseError::file(path, e))?;
+        Self::from_checkpoint(path, &file, device)
+    }
+
+    /// The denoiser that ships with allday: Neighbor2Neighbor trained by
+    /// `examples/train_shipped.rs` on noisy synthetic dusk and night frames only (no clean
+    /// image seen), embedded in the library. Its PSNR table is in docs/denoising.md; pair it
+    /// with [`Guard::SHIPPED`](crate::Guard::SHIPPED) for loss images.
+    pub fn shipped(device: &Device) -> Result<Self> {
+        let origin = Path::new(SHIPPED_NAME);
+        let file = candle_core::safetensors::load_buffer(SHIPPED_BYTES, &Device::Cpu)
+            .map_err(|e| DenoiseError::file(origin, e))?;
+        Self::from_checkpoint(origin, &file, device)
+    }
+
+    /// Identifies the shipped model's bytes (FNV-1a 64), so caches made with another
+    /// version are rebuilt.
+    pub fn shipped_id() -> String {
+        let hash =
+            SHIPPED_BYTES.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+        format!("{SHIPPED_NAME} (fnv1a64 {hash:016x})")
+    }
+
+    fn from_checkpoint(origin: &Path, file: &HashMap<String, Tensor>, device: &Device) -> Result<Self> {
+        let net = Self::build(device, N2N_INIT_SCALE)?;
         let prefixed = file.keys().any(|k| k.starts_with("module."));
-        net.params.load_from(
-            path,
+        net.params.load_tensors(
+            origin,
+            file,
             |k| Some(if prefixed { format!("module.{k}") } else { k.to_string() }),
             |_, t, _| Ok(t),
         )?;

@@ -194,8 +194,21 @@ impl Params {
         adapt: impl Fn(&str, Tensor, &[usize]) -> Result<Tensor>,
     ) -> Result<()> {
         let path = path.as_ref();
-        let err = |reason: String| NetsError::Checkpoint { path: path.to_path_buf(), reason };
-        let file = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| err(e.to_string()))?;
+        let file = candle_core::safetensors::load(path, &Device::Cpu)
+            .map_err(|e| NetsError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() })?;
+        self.load_tensors(path, &file, file_key, adapt)
+    }
+
+    /// [`load_from`](Self::load_from) on tensors already read (e.g. from a checkpoint
+    /// embedded in a binary); `origin` names them in errors.
+    pub fn load_tensors(
+        &self,
+        origin: &Path,
+        file: &HashMap<String, Tensor>,
+        file_key: impl Fn(&str) -> Option<String>,
+        adapt: impl Fn(&str, Tensor, &[usize]) -> Result<Tensor>,
+    ) -> Result<()> {
+        let err = |reason: String| NetsError::Checkpoint { path: origin.to_path_buf(), reason };
         let (mut missing, mut misshaped) = (Vec::new(), Vec::new());
         let mut updates = Vec::new();
         for (name, var) in self.named() {
