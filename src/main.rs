@@ -44,8 +44,8 @@ enum Command {
         /// TOML configuration (every key: README.md); default: the preset alone.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Preset when no file is given (baseline, nit, nit-dn, full, *-cpu, quickstart).
-        #[arg(long, default_value = "full")]
+        /// Preset when no file is given.
+        #[arg(long, default_value = "full", value_parser = clap::builder::PossibleValuesParser::new(allday::config::PRESETS))]
         preset: String,
         /// Overrides `data.path`.
         #[arg(long)]
@@ -72,9 +72,9 @@ enum Command {
         /// Dataset folder; default: the checkpoint's `data.path`.
         #[arg(long)]
         data: Option<PathBuf>,
-        /// test or val.
-        #[arg(long, default_value = "test")]
-        split: String,
+        /// Which split.
+        #[arg(long, value_enum, default_value_t = SplitArg::Test)]
+        split: SplitArg,
         /// Output Markdown file (JSON beside it).
         #[arg(long, default_value = "eval.md")]
         out: PathBuf,
@@ -96,14 +96,16 @@ enum Command {
         /// Metres of the camera above a flat road: makes the depth metric.
         #[arg(long)]
         camera_height: Option<f64>,
-        /// Intrinsics TOML (fx fy cx cy width height) for --camera-height; default: the
-        /// RobotCar camera resized to each image.
+        /// Intrinsics TOML (fx fy cx cy width height) for --camera-height; without it, the
+        /// image's folder-dataset sequence's, or for a checkpoint trained on RobotCar or the
+        /// synthetic street the RobotCar camera; otherwise --camera-height is an error.
         #[arg(long)]
         intrinsics: Option<PathBuf>,
         /// Also write the lighting maps C, B and the residual flow of consecutive frames.
         #[arg(long)]
         pairs: bool,
-        /// Images, folders or lists.
+        /// Images (PNG, JPEG; 8 or 16 bit), folders (walked recursively: outputs mirror the
+        /// images' paths under them) or .txt lists.
         #[arg(required = true)]
         inputs: Vec<PathBuf>,
     },
@@ -156,6 +158,53 @@ enum Command {
     },
 }
 
+/// `eval --split`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum SplitArg {
+    /// The test split.
+    Test,
+    /// The validation split.
+    Val,
+}
+
+impl SplitArg {
+    fn name(self) -> &'static str {
+        match self {
+            SplitArg::Test => "test",
+            SplitArg::Val => "val",
+        }
+    }
+}
+
+/// `robotcar prepare --demosaic`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum DemosaicArg {
+    /// Edge-directed green, colour-difference red and blue (the default).
+    EdgeAware,
+    /// The SDK's bilinear kernels.
+    Bilinear,
+}
+
+/// `robotcar ground-truth --poses`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum PosesArg {
+    /// `vo/vo.csv`.
+    Vo,
+    /// `gps/ins.csv`.
+    Ins,
+    /// `rtk.csv` (the RTK release).
+    Rtk,
+}
+
+/// `robotcar ground-truth --mode`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum ModeArg {
+    /// Interpolated poses, no chaining across VO gaps, each scan with its own time.
+    Corrected,
+    /// The Python SDK's behaviour, for cross-checks.
+    Sdk,
+}
+
 /// How prepared images are made (shared by `prepare` and `ground-truth`, whose intrinsics follow them).
 #[derive(clap::Args, Clone)]
 struct PrepareArgs {
@@ -203,9 +252,9 @@ enum RobotcarCommand {
         out: PathBuf,
         #[command(flatten)]
         image: PrepareArgs,
-        /// Demosaicing: edge-aware (default) or bilinear (the SDK's).
-        #[arg(long, default_value = "edge-aware")]
-        demosaic: String,
+        /// Demosaicing: edge-aware, or bilinear (the SDK's).
+        #[arg(long, value_enum, default_value_t = DemosaicArg::EdgeAware)]
+        demosaic: DemosaicArg,
         /// Frames: all, paper-test, or a file of timestamps.
         #[arg(long, default_value = "all")]
         frames: String,
@@ -226,12 +275,12 @@ enum RobotcarCommand {
         /// Frames: paper-test (default), all, or a file of timestamps.
         #[arg(long, default_value = "paper-test")]
         frames: String,
-        /// Pose source: vo, ins or rtk.
-        #[arg(long, default_value = "vo")]
-        poses: String,
-        /// corrected (default) or sdk (zero-order hold, scan/pose off-by-one, the SDK's bounds).
-        #[arg(long, default_value = "corrected")]
-        mode: String,
+        /// Pose source.
+        #[arg(long, value_enum, default_value_t = PosesArg::Vo)]
+        poses: PosesArg,
+        /// corrected, or sdk (zero-order hold, scan/pose off-by-one, the SDK's bounds).
+        #[arg(long, value_enum, default_value_t = ModeArg::Corrected)]
+        mode: ModeArg,
         /// Seconds of scans before the image.
         #[arg(long, default_value_t = 10.0)]
         before: f64,
@@ -290,9 +339,9 @@ enum DenoiseCommand {
     },
     /// Denoise every image of a folder into another (already written files are kept).
     Apply {
-        /// The model.
+        /// The model; default: the one shipped with allday (docs/denoising.md).
         #[arg(long)]
-        model: PathBuf,
+        model: Option<PathBuf>,
         /// Input folder.
         #[arg(long)]
         input: PathBuf,
@@ -346,33 +395,17 @@ impl TrainBar {
     fn prepare(&mut self, p: &Preparation) {
         match p {
             Preparation::DenoiserStep(step, loss) => {
-                self.bar.set_message(format!("denoiser step {} loss {loss:.5}", step + 1));
+                self.bar.set_message(format!("denoiser fine-tuning step {} loss {loss:.5}", step + 1));
                 self.bar.tick();
             }
             Preparation::Denoised(done, total) => {
                 if *done == 1 {
-                    self.bar = bar(*total as u64, "denoising the loss images");
+                    self.bar = bar(*total as u64, "preparing the loss images");
                 }
                 self.bar.set_position(*done as u64);
             }
         }
     }
-}
-
-/// Image files named by `inputs`: files, folders (sorted) and `.txt` lists.
-fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
-    let mut out = Vec::new();
-    for input in inputs {
-        if input.is_dir() {
-            out.extend(allday::denoise::image::image_paths(input)?);
-        } else if input.extension().is_some_and(|e| e == "txt") {
-            let text = std::fs::read_to_string(input).map_err(|e| format!("{}: {e}", input.display()))?;
-            out.extend(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(PathBuf::from));
-        } else {
-            out.push(input.clone());
-        }
-    }
-    Ok(out)
 }
 
 fn checkpoint_config(checkpoint: &Path) -> Result<Config, Box<dyn std::error::Error>> {
@@ -395,12 +428,9 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
     };
     match command {
         RobotcarCommand::Prepare { traversal, lut, out, image, demosaic, frames } => {
-            let demosaic = match demosaic.as_str() {
-                "edge-aware" => Demosaic::EdgeAware,
-                "bilinear" => Demosaic::Bilinear,
-                other => {
-                    return Err(format!("--demosaic: unknown method `{other}`, expected edge-aware or bilinear").into());
-                }
+            let demosaic = match demosaic {
+                DemosaicArg::EdgeAware => Demosaic::EdgeAware,
+                DemosaicArg::Bilinear => Demosaic::Bilinear,
             };
             let config = image.config(demosaic)?;
             let traversal = Traversal::open(&traversal)?;
@@ -444,10 +474,9 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
         } => {
             let config = image.config(Demosaic::EdgeAware)?;
             let traversal = Traversal::open(&traversal)?;
-            let (mode, pixels) = match mode.as_str() {
-                "corrected" => (PoseMode::Corrected, PixelRule::Corrected),
-                "sdk" => (PoseMode::SdkCompat, PixelRule::SdkCompat),
-                other => return Err(format!("--mode: unknown `{other}`, expected corrected or sdk").into()),
+            let (mode, pixels) = match mode {
+                ModeArg::Corrected => (PoseMode::Corrected, PixelRule::Corrected),
+                ModeArg::Sdk => (PoseMode::SdkCompat, PixelRule::SdkCompat),
             };
             if !(before.is_finite() && after.is_finite() && before >= 0.0 && after >= 0.0) {
                 return Err("--before / --after: must be non-negative seconds".into());
@@ -467,7 +496,11 @@ fn robotcar(command: RobotcarCommand) -> Result<(), Box<dyn std::error::Error>> 
                 &CameraModel::for_camera(config.camera),
                 config.camera.image_size(),
                 &frames,
-                PoseFile::from_name(&poses)?,
+                match poses {
+                    PosesArg::Vo => PoseFile::Vo,
+                    PosesArg::Ins => PoseFile::Ins,
+                    PosesArg::Rtk => PoseFile::Rtk,
+                },
                 recipe,
                 &config,
                 prepared.as_deref(),
@@ -565,10 +598,9 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             if let Some(d) = data {
                 c.data.path = d;
             }
-            let which = match split.as_str() {
-                "test" => allday::data::SynthSplit::Test,
-                "val" => allday::data::SynthSplit::Val,
-                other => return Err(format!("`--split`: expected test or val, got {other:?}").into()),
+            let which = match split {
+                SplitArg::Test => allday::data::SynthSplit::Test,
+                SplitArg::Val => allday::data::SynthSplit::Val,
             };
             use allday::evaluate::{Predictor, evaluate_dataset, evaluate_synth, layout_prior, markdown};
             let offsets = allday::session::offsets(&c);
@@ -614,14 +646,15 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 rows.push(("layout prior (training truth)", l));
             }
             let md = format!(
-                "# Evaluation of {}\n\nSplit `{split}` of {}.\n\n{}",
+                "# Evaluation of {}\n\nSplit `{}` of {}.\n\n{}",
                 checkpoint.display(),
+                split.name(),
                 c.data.path.display(),
                 markdown(&rows)
             );
             std::fs::write(&out, &md).map_err(|e| format!("{}: {e}", out.display()))?;
             let json = out.with_extension("json");
-            let body = serde_json::json!({ "checkpoint": checkpoint, "split": split, "model": model, "constant_depth": constant, "layout_prior": layout });
+            let body = serde_json::json!({ "checkpoint": checkpoint, "split": split.name(), "model": model, "constant_depth": constant, "layout_prior": layout });
             std::fs::write(&json, serde_json::to_string_pretty(&body)?)
                 .map_err(|e| format!("{}: {e}", json.display()))?;
             println!("{md}");
@@ -631,19 +664,20 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             let c = checkpoint_config(&checkpoint)?;
             let trainer = allday::train::Trainer::new(&c, &device)?;
             allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
-            let files = expand_inputs(&inputs)?;
+            let images = allday::predict::input_images(&inputs)?;
             let camera_file = intrinsics.map(|p| allday::data::read_intrinsics_file(&p)).transpose()?;
-            let progress = bar(files.len() as u64, "predicting");
+            let progress = bar(images.len() as u64, "predicting");
             let mut previous: Option<(String, allday::data::Frame)> = None;
-            for file in &files {
+            for input in &images {
+                let file = &input.path;
                 let image = allday::denoise::image::Image::open(file)?;
                 let frame = allday::data::Frame { width: image.width, height: image.height, pixels: image.pixels };
-                let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "image".into());
+                let stem = input.name.to_string_lossy().into_owned();
                 let mut depth = allday::predict::predict_frame(&trainer.depth, &c, &frame, fit, &device)?;
                 if let Some(h) = camera_height {
                     let camera = match &camera_file {
                         Some(k) => k.resized(frame.width, frame.height)?,
-                        None => allday::synth::robotcar_intrinsics(frame.width, frame.height)?,
+                        None => allday::predict::camera_of(file, &c)?.resized(frame.width, frame.height)?,
                     };
                     let scale = allday::predict::scale_from_camera_height(&depth, &camera, h)
                         .ok_or_else(|| format!("{}: no ground plane found for --camera-height", file.display()))?;
@@ -665,7 +699,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 progress.inc(1);
             }
             progress.finish();
-            eprintln!("wrote depth for {} images to {}", files.len(), out.display());
+            eprintln!("wrote depth for {} images to {}", images.len(), out.display());
         }
         Command::Ablate { steps, dir, frames } => {
             let options = allday::ablate::AblateOptions { dir, steps, frames, ..Default::default() };
@@ -721,7 +755,10 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         Command::Denoise { command: DenoiseCommand::Apply { model, input, output, batch } } => {
             let device = candle_core::Device::Cpu;
-            let net = Unet::load(&model, &device)?;
+            let net = match model {
+                Some(path) => Unet::load(&path, &device)?,
+                None => Unet::shipped(&device)?,
+            };
             let n = denoise_folder(&Denoiser::new(&net), &input, &output, batch, &device)?;
             eprintln!("denoised {n} images into {}", output.display());
         }

@@ -5,7 +5,7 @@
 //! and a colour map of the inverse depth; and, for consecutive frames, the lighting maps
 //! C, B and the residual flow as images.
 
-use crate::config::Config;
+use crate::config::{Config, DataSource};
 use crate::data::Frame;
 use crate::error::{AlldayError, Result};
 use allday_geometry::Intrinsics;
@@ -13,7 +13,7 @@ use allday_nets::{DepthNet, MotionNet};
 use candle_core::{Device, Tensor};
 use image::{ImageBuffer, Luma, Rgb, RgbImage};
 use nalgebra::{Matrix3, Vector3};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// How an image reaches the network.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -40,14 +40,16 @@ pub fn frame_tensor(frame: &Frame, device: &Device) -> Result<Tensor> {
     Ok(crate::data::stack_frames(&[frame], device)?)
 }
 
-/// `image` `[1,C,H,W]` prepared for the network by `fit`.
-fn to_network(image: &Tensor, fit: Fit, config: &Config) -> Result<Tensor> {
-    let (_, _, h, w) = image.dims4()?;
+/// `frame` prepared for the network by `fit`, as `[1,3,H,W]`. Resizing is the data
+/// loader's own ([`crate::data::resize_frame`]), so the network sees what it saw in
+/// training and evaluation.
+fn to_network(frame: &Frame, fit: Fit, config: &Config, device: &Device) -> Result<Tensor> {
+    let (h, w) = (frame.height, frame.width);
     Ok(match fit {
-        Fit::Resize => allday_ops::resize_bilinear(image, config.data.height, config.data.width)?,
+        Fit::Resize => frame_tensor(&crate::data::resize_frame(frame, config.data.width, config.data.height)?, device)?,
         Fit::Pad => {
             let (ph, pw) = (h.div_ceil(32) * 32 - h, w.div_ceil(32) * 32 - w);
-            let mut x = image.clone();
+            let mut x = frame_tensor(frame, device)?;
             if pw > 0 {
                 let edge = x.narrow(3, w - 1, 1)?.repeat((1, 1, 1, pw))?;
                 x = Tensor::cat(&[&x, &edge], 3)?;
@@ -77,7 +79,7 @@ pub fn predict_frame(
     fit: Fit,
     device: &Device,
 ) -> Result<Vec<f32>> {
-    let input = to_network(&frame_tensor(frame, device)?, fit, config)?;
+    let input = to_network(frame, fit, config, device)?;
     let disp = from_network(&depth_net.forward(&input, false)?[0], fit, frame.width, frame.height)?;
     let depth = allday_nets::disp_to_depth(&disp, config.model.min_depth, config.model.max_depth)?;
     Ok(depth.flatten_all()?.to_vec1::<f32>()?)
@@ -122,6 +124,140 @@ pub fn scale_from_camera_height(depth: &[f32], camera: &Intrinsics, camera_heigh
     plane.filter(|&d| d > 0.0).map(|d| camera_height / d)
 }
 
+/// One image to predict and the name its outputs take under the output folder.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct InputImage {
+    /// The image file.
+    pub path: PathBuf,
+    /// The outputs' path under the output folder, without extension: a file's stem; for an
+    /// image found in a folder, the folder's name and the image's path below it
+    /// (`<drive>/image_02/data/0000000069`), so frames of the same name in different
+    /// drives never meet; for a list entry, its path.
+    pub name: PathBuf,
+}
+
+/// Whether `path` names an image the readers take (PNG or JPEG, any case).
+pub fn is_image_file(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+}
+
+fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
+    let err = |e: std::io::Error| AlldayError::Invalid { arg: "inputs", reason: format!("{}: {e}", dir.display()) };
+    // Deep enough for KITTI's <date>/<drive>/image_02/data; a bound against link cycles.
+    if depth > 32 {
+        return Ok(());
+    }
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(err)?
+        .map(|e| e.map(|e| e.path()))
+        .collect::<std::io::Result<_>>()
+        .map_err(err)?;
+    entries.sort();
+    for path in entries {
+        if path.is_dir() {
+            walk(&path, depth + 1, out)?;
+        } else if is_image_file(&path) {
+            out.push(path);
+        }
+    }
+    Ok(())
+}
+
+/// `path` without its extension, its root and any `.` or `..` components: a name that
+/// stays inside the output folder.
+fn relative_name(path: &Path) -> PathBuf {
+    path.with_extension("").components().filter(|c| matches!(c, std::path::Component::Normal(_))).collect()
+}
+
+/// The images named by `inputs` — files, folders (walked recursively, sorted) and `.txt`
+/// lists (one path per line) — with their output names. No image at all, an input that is
+/// not an image, folder or list, or two images whose outputs would share a name, are
+/// errors naming them.
+pub fn input_images(inputs: &[PathBuf]) -> Result<Vec<InputImage>> {
+    let bad = |reason: String| AlldayError::Invalid { arg: "inputs", reason };
+    let mut images = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let mut found = Vec::new();
+            walk(input, 0, &mut found)?;
+            if found.is_empty() {
+                return Err(bad(format!("{}: no PNG or JPEG image in this folder or below it", input.display())));
+            }
+            // Under the folder's own name, so two drives' folders given together stay apart.
+            let folder = input.file_name().map(PathBuf::from).unwrap_or_default();
+            for path in found {
+                let name = folder.join(relative_name(path.strip_prefix(input).unwrap_or(&path)));
+                images.push(InputImage { path, name });
+            }
+        } else if input.extension().is_some_and(|e| e == "txt") {
+            let text = std::fs::read_to_string(input).map_err(|e| bad(format!("{}: {e}", input.display())))?;
+            if text.trim().is_empty() {
+                return Err(bad(format!("{}: the list names no image", input.display())));
+            }
+            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                let path = PathBuf::from(line.trim());
+                if !is_image_file(&path) {
+                    return Err(bad(format!(
+                        "{}:{}: {} is not a PNG or JPEG file",
+                        input.display(),
+                        i + 1,
+                        path.display()
+                    )));
+                }
+                images.push(InputImage { name: relative_name(&path), path });
+            }
+        } else if is_image_file(input) {
+            let name = PathBuf::from(input.file_stem().unwrap_or_default());
+            images.push(InputImage { path: input.clone(), name });
+        } else {
+            return Err(bad(format!("{}: not a PNG or JPEG file, a folder or a .txt list", input.display())));
+        }
+    }
+    if images.is_empty() {
+        return Err(bad("no image to predict".into()));
+    }
+    let mut seen: std::collections::HashMap<&Path, &Path> = std::collections::HashMap::new();
+    for image in &images {
+        if let Some(first) = seen.insert(&image.name, &image.path) {
+            return Err(bad(format!(
+                "{} and {} would both write `{}` in the output folder (pass their parent folders instead, \
+                 whose relative paths keep them apart)",
+                first.display(),
+                image.path.display(),
+                image.name.display()
+            )));
+        }
+    }
+    Ok(images)
+}
+
+/// The camera of `image` when none is given (`predict --camera-height` without
+/// `--intrinsics`): the `intrinsics.toml` of the folder-dataset sequence it sits in
+/// (`<seq>/images/<file>`), or RobotCar's camera at the training size when `config` trained
+/// on RobotCar or the synthetic street (which renders with it); otherwise an error that
+/// asks for the intrinsics. The caller resizes it to the image.
+pub fn camera_of(image: &Path, config: &Config) -> Result<Intrinsics> {
+    let sequence_camera = image.parent().and_then(Path::parent).map(|seq| seq.join("intrinsics.toml"));
+    if let Some(file) = sequence_camera.filter(|f| f.is_file()) {
+        return Ok(crate::data::read_intrinsics_file(&file)?);
+    }
+    match config.data.source {
+        DataSource::Synth | DataSource::Robotcar => {
+            Ok(allday_synth::robotcar_intrinsics(config.data.width, config.data.height)?)
+        }
+        DataSource::Folder => Err(AlldayError::Invalid {
+            arg: "intrinsics",
+            reason: format!(
+                "{}: --camera-height needs the camera: pass --intrinsics (a TOML of fx, fy, cx, cy, width, \
+                 height); the checkpoint was trained on a folder dataset and the image is not in one",
+                image.display()
+            ),
+        }),
+    }
+}
+
 fn save_err(path: &Path, e: impl std::fmt::Display) -> AlldayError {
     AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() }
 }
@@ -129,7 +265,7 @@ fn save_err(path: &Path, e: impl std::fmt::Display) -> AlldayError {
 /// Writes `depth` (`width x height`, metres or up to scale) as `<stem>.npy`,
 /// `<stem>_depth16.png` (depth x 256, 16-bit, 0 = none, as KITTI) and `<stem>_depth.png`
 /// (the inverse depth through `colormap`, normalised at its 95th percentile as
-/// Monodepth2's figures) under `out`.
+/// Monodepth2's figures) under `out`; a `stem` with folders (`drive/0001`) creates them.
 pub fn write_depth(
     out: &Path,
     stem: &str,
@@ -138,7 +274,8 @@ pub fn write_depth(
     height: usize,
     colormap: Colormap,
 ) -> Result<()> {
-    std::fs::create_dir_all(out).map_err(|e| save_err(out, e))?;
+    let folder = out.join(stem).parent().map(Path::to_path_buf).unwrap_or_else(|| out.to_path_buf());
+    std::fs::create_dir_all(&folder).map_err(|e| save_err(&folder, e))?;
     let npy = out.join(format!("{stem}.npy"));
     allday_geometry::npy::write_npy(&npy, &[height, width], depth)?;
     let png16 = out.join(format!("{stem}_depth16.png"));
@@ -206,10 +343,7 @@ pub fn pair_maps(
             reason: format!("{}x{} differs from the target's {w}x{h}", source.width, source.height),
         });
     }
-    let (t, s) = (
-        to_network(&frame_tensor(target, device)?, fit, config)?,
-        to_network(&frame_tensor(source, device)?, fit, config)?,
-    );
+    let (t, s) = (to_network(target, fit, config, device)?, to_network(source, fit, config, device)?);
     let m = motion.forward(&t, &s, false)?;
     let back = |x: &Tensor| -> Result<Vec<f32>> { Ok(from_network(x, fit, w, h)?.flatten_all()?.to_vec1::<f32>()?) };
     let (mut c, mut b, mut f) = (None, None, None);
@@ -238,6 +372,71 @@ pub fn pair_maps(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("allday-predict-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn inputs_mirror_their_folders_and_collisions_are_errors() {
+        let dir = scratch("inputs");
+        for f in ["a/image_02/data/0069.png", "b/image_02/data/0069.JPG", "b/notes.txt", "c.png", "d/0069.jpeg"] {
+            let path = dir.join(f);
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(&path, b"").unwrap();
+        }
+        std::fs::create_dir_all(dir.join("empty/deeper")).unwrap();
+        let list = dir.join("list.txt");
+        std::fs::write(&list, format!("{}\n\n", dir.join("d/0069.jpeg").display())).unwrap();
+        let images = input_images(&[dir.join("a"), dir.join("b"), dir.join("c.png")]).unwrap();
+        let names: Vec<&str> = images.iter().map(|i| i.name.to_str().unwrap()).collect();
+        assert_eq!(names, ["a/image_02/data/0069", "b/image_02/data/0069", "c"]);
+        assert_eq!(images[1].path, dir.join("b/image_02/data/0069.JPG"));
+        // A list entry keeps its whole path (inside the output folder).
+        let listed = input_images(std::slice::from_ref(&list)).unwrap();
+        assert_eq!(listed[0].name, relative_name(&dir.join("d/0069.jpeg")));
+        assert!(listed[0].name.is_relative() && listed[0].name.ends_with("d/0069"));
+        // The same stem from two places is an error naming both, not an overwrite.
+        let err = input_images(&[dir.join("a/image_02/data/0069.png"), dir.join("b/image_02/data/0069.JPG")])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("a/image_02/data/0069.png") && err.contains("0069.JPG") && err.contains("both"), "{err}");
+        let empty = input_images(&[dir.join("empty")]).unwrap_err().to_string();
+        assert!(empty.contains("empty") && empty.contains("no PNG or JPEG"), "{empty}");
+        let other = input_images(&[dir.join("b/notes.txt")]).unwrap_err().to_string();
+        assert!(other.contains("notes.txt") && other.contains("names no image"), "{other}");
+        std::fs::write(dir.join("b/notes.txt"), "one.bmp\n").unwrap();
+        let other = input_images(&[dir.join("b/notes.txt")]).unwrap_err().to_string();
+        assert!(other.contains("notes.txt:1") && other.contains("one.bmp"), "{other}");
+        let unknown = input_images(&[dir.join("x.bmp")]).unwrap_err().to_string();
+        assert!(unknown.contains("x.bmp") && unknown.contains("not a PNG or JPEG"), "{unknown}");
+        assert!(input_images(&[]).unwrap_err().to_string().contains("no image"));
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn camera_height_needs_a_known_camera() {
+        let dir = scratch("camera");
+        let mut config = Config::preset("baseline").unwrap();
+        config.data.source = DataSource::Folder;
+        let err = camera_of(&dir.join("x.png"), &config).unwrap_err().to_string();
+        assert!(err.contains("x.png") && err.contains("--intrinsics"), "{err}");
+        // A folder-dataset sequence carries its camera.
+        std::fs::create_dir_all(dir.join("seq/images")).unwrap();
+        std::fs::write(
+            dir.join("seq/intrinsics.toml"),
+            "fx = 50.0\nfy = 60.0\ncx = 31.5\ncy = 15.5\nwidth = 64\nheight = 32\n",
+        )
+        .unwrap();
+        let k = camera_of(&dir.join("seq/images/x.png"), &config).unwrap();
+        assert_eq!((k.fx, k.fy, k.width), (50.0, 60.0, 64));
+        config.data.source = DataSource::Synth;
+        assert_eq!(camera_of(&dir.join("x.png"), &config).unwrap().width, config.data.width);
+        std::fs::remove_dir_all(dir).ok();
+    }
 
     #[test]
     fn camera_height_recovers_the_scale_of_a_flat_road() {

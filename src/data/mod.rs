@@ -104,13 +104,27 @@ pub(crate) fn unique_sorted(files: impl IntoIterator<Item = PathBuf>) -> Vec<Pat
 /// Reads an RGB image, resized (triangle filter) to `size` (width, height) if it differs.
 pub fn load_frame(path: &std::path::Path, size: (usize, usize)) -> Result<Frame, DataError> {
     let img = image::open(path).map_err(|e| DataError::file(path, None, e))?.to_rgb32f();
-    let (w, h) = size;
-    let img = if img.dimensions() == (w as u32, h as u32) {
-        img
-    } else {
-        image::imageops::resize(&img, w as u32, h as u32, image::imageops::FilterType::Triangle)
-    };
-    Ok(Frame { width: w, height: h, pixels: img.pixels().map(|p| p.0).collect() })
+    let (w, h) = img.dimensions();
+    let frame = Frame { width: w as usize, height: h as usize, pixels: img.pixels().map(|p| p.0).collect() };
+    resize_frame(&frame, size.0, size.1)
+}
+
+/// `frame` at `width x height`: the one resize of training, evaluation and prediction
+/// (a triangle filter widened by the scale factor, so downsizing is antialiased); a frame
+/// of that size already is returned as it is.
+pub fn resize_frame(frame: &Frame, width: usize, height: usize) -> Result<Frame, DataError> {
+    if (frame.width, frame.height) == (width, height) {
+        return Ok(frame.clone());
+    }
+    let flat: Vec<f32> = frame.pixels.iter().flatten().copied().collect();
+    let img = image::Rgb32FImage::from_raw(frame.width as u32, frame.height as u32, flat).ok_or_else(|| {
+        DataError::Invalid {
+            arg: "frame",
+            reason: format!("{} pixels for {}x{}", frame.pixels.len(), frame.width, frame.height),
+        }
+    })?;
+    let img = image::imageops::resize(&img, width as u32, height as u32, image::imageops::FilterType::Triangle);
+    Ok(Frame { width, height, pixels: img.pixels().map(|p| p.0).collect() })
 }
 
 /// An RGB frame, row-major, values in [0, 1].

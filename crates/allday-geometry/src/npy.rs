@@ -1,5 +1,5 @@
 //! `.npy` files of little-endian `f32` in C order: the on-disk format of depth maps, flow and
-//! lighting ground truth (`numpy.load` reads them).
+//! lighting ground truth (`numpy.load` reads them); `f64` files (numpy's default) are read too.
 
 use crate::error::{GeometryError, Result};
 use std::io::{Read, Write};
@@ -42,7 +42,8 @@ pub fn write_npy(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     file.write_all(&bytes).map_err(|e| io_error(path, e))
 }
 
-/// Reads a `.npy` file of `<f4` in C order, returning its shape and values.
+/// Reads a `.npy` file of `<f4` or `<f8` (numpy's default float64, narrowed to `f32`) in C
+/// order, returning its shape and values.
 pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
     let mut bytes = Vec::new();
     std::fs::File::open(path).and_then(|mut f| f.read_to_end(&mut bytes)).map_err(|e| io_error(path, e))?;
@@ -63,12 +64,17 @@ pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
         Ok(header[at + key.len()..].trim_start_matches([':', ' ']))
     };
     let descr = field("'descr'")?;
-    if !descr.starts_with("'<f4'") {
+    // numpy writes float64 by default: read it too, narrowed to f32.
+    let width = if descr.starts_with("'<f4'") {
+        4
+    } else if descr.starts_with("'<f8'") {
+        8
+    } else {
         return Err(format_error(
             path,
-            format!("dtype must be '<f4', header says {}", descr.split(',').next().unwrap_or("")),
+            format!("dtype must be '<f4' or '<f8', header says {}", descr.split(',').next().unwrap_or("")),
         ));
-    }
+    };
     if !field("'fortran_order'")?.starts_with("False") {
         return Err(format_error(path, "Fortran-order arrays are not supported"));
     }
@@ -85,13 +91,20 @@ pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
         .collect::<Result<Vec<_>>>()?;
     let count: usize = shape.iter().product();
     let payload = &bytes[start + header_len..];
-    if payload.len() != 4 * count {
+    if payload.len() != width * count {
         return Err(format_error(
             path,
-            format!("shape {shape:?} needs {} bytes of data, the file has {}", 4 * count, payload.len()),
+            format!("shape {shape:?} needs {} bytes of data, the file has {}", width * count, payload.len()),
         ));
     }
-    let data = payload.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let data = if width == 4 {
+        payload.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    } else {
+        payload
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32)
+            .collect()
+    };
     Ok((shape, data))
 }
 

@@ -408,3 +408,17 @@ fn warp_gradients_match_finite_differences() {
     check_gradient(&k, |x| loss(&d, &inv_k, x, &pose), 1e-6, 1e-6, "k").unwrap();
     check_gradient(&pose, |x| loss(&d, &inv_k, &k, x), 1e-6, 1e-6, "pose").unwrap();
 }
+
+/// Files written by numpy itself: float64 (its default) and float32 read, int32 refused.
+#[test]
+fn numpy_written_npy_files_read() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/npy");
+    let expected = [0.5f32, -1.25, 3.0, 1e-3, 80.0, 2f32.powi(-20)];
+    for name in ["f64.npy", "f32.npy"] {
+        let (shape, data) = allday_geometry::npy::read_npy(&dir.join(name)).unwrap();
+        assert_eq!(shape, vec![2, 3], "{name}");
+        assert_eq!(data, expected, "{name}");
+    }
+    let err = allday_geometry::npy::read_npy(&dir.join("i32.npy")).unwrap_err().to_string();
+    assert!(err.contains("i32.npy") && err.contains("<i4"), "{err}");
+}

@@ -1,0 +1,160 @@
+//! The `allday` binary itself, run as a user runs it, on tiny data made here: a synthetic
+//! street, a one-step checkpoint, then `predict` on JPEG and 16-bit PNG images in nested
+//! folders, and the errors a first run meets.
+
+use assert_cmd::Command;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn allday() -> Command {
+    Command::cargo_bin("allday").unwrap()
+}
+
+fn stderr(output: &std::process::Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// A scratch folder with a one-step checkpoint trained by the binary (made once per run).
+fn fixture() -> &'static (PathBuf, PathBuf) {
+    static FIXTURE: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let root = std::env::temp_dir().join(format!("allday-cli-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        let street = root.join("data/street");
+        let args = ["synth", "--condition", "day", "--frames", "24", "--width", "96", "--height", "64", "--seed", "3"];
+        allday().args(args).arg("--out").arg(&street).assert().success();
+        let config = root.join("tiny.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "preset = \"baseline-cpu\"\n[data]\npath = {:?}\nwidth = 64\nheight = 64\nbatch_size = 2\n\
+                 [run]\ndir = {:?}\nmax_steps = 1\ncheckpoint_every = 1\n",
+                root.join("data"),
+                root.join("run")
+            ),
+        )
+        .unwrap();
+        allday().arg("train").arg("--config").arg(&config).assert().success();
+        let checkpoints = root.join("run/checkpoints");
+        let checkpoint = std::fs::read_dir(&checkpoints)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.join("state.json").is_file())
+            .expect("a checkpoint");
+        (root, checkpoint)
+    })
+}
+
+fn write_images(dir: &Path) {
+    // KITTI's layout: <drive>/image_02/data/<frame>, the same frame name in two drives.
+    let rgb = image::RgbImage::from_fn(80, 48, |x, y| image::Rgb([(x * 3) as u8, (y * 5) as u8, 90]));
+    let a = dir.join("drive_a/image_02/data");
+    std::fs::create_dir_all(&a).unwrap();
+    rgb.save(a.join("0000000069.jpg")).unwrap();
+    let deep = image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(80, 48, |x, y| {
+        image::Rgb([(x * 800) as u16, (y * 1300) as u16, 30000])
+    });
+    let b = dir.join("drive_b/image_02/data");
+    std::fs::create_dir_all(&b).unwrap();
+    deep.save(b.join("0000000069.png")).unwrap();
+}
+
+#[test]
+fn predict_reads_jpeg_and_16_bit_png_in_nested_folders_and_mirrors_their_paths() {
+    let (root, checkpoint) = fixture();
+    let input = root.join("kitti");
+    write_images(&input);
+    let out = root.join("depth");
+    let output = allday()
+        .arg("predict")
+        .arg("--checkpoint")
+        .arg(checkpoint)
+        .arg("--out")
+        .arg(&out)
+        .arg(&input)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    for drive in ["drive_a", "drive_b"] {
+        let base = out.join("kitti").join(drive).join("image_02/data/0000000069");
+        let (shape, depth) = allday::geometry::npy::read_npy(&base.with_extension("npy")).unwrap();
+        assert_eq!(shape, vec![48, 80], "{drive}");
+        assert!(depth.iter().all(|d| d.is_finite() && *d > 0.0), "{drive}");
+        assert!(base.with_file_name("0000000069_depth.png").is_file(), "{drive}");
+    }
+    assert!(stderr(&output).contains("wrote depth for 2 images"), "{}", stderr(&output));
+}
+
+#[test]
+fn predict_refuses_colliding_names_empty_folders_and_unknown_choices() {
+    let (root, checkpoint) = fixture();
+    let input = root.join("collide");
+    write_images(&input);
+    let out = root.join("collide-out");
+    // Two files of the same name given directly: an error naming both, nothing written.
+    let a = input.join("drive_a/image_02/data/0000000069.jpg");
+    let b = input.join("drive_b/image_02/data/0000000069.png");
+    let output = allday()
+        .arg("predict")
+        .arg("--checkpoint")
+        .arg(checkpoint)
+        .arg("--out")
+        .arg(&out)
+        .arg(&a)
+        .arg(&b)
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    assert!(
+        stderr(&output).contains("both write") && stderr(&output).contains("0000000069.jpg"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(!out.exists(), "outputs were written before the collision was found");
+    // A folder without images: an error, not "wrote depth for 0 images".
+    let empty = root.join("empty/nested");
+    std::fs::create_dir_all(&empty).unwrap();
+    let output = allday()
+        .arg("predict")
+        .arg("--checkpoint")
+        .arg(checkpoint)
+        .arg("--out")
+        .arg(&out)
+        .arg(root.join("empty"))
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    assert!(stderr(&output).contains("no PNG or JPEG"), "{}", stderr(&output));
+    // A value outside a choice: clap names the choices.
+    let output = allday()
+        .arg("predict")
+        .arg("--checkpoint")
+        .arg(checkpoint)
+        .arg("--out")
+        .arg(&out)
+        .arg("--fit")
+        .arg("stretch")
+        .arg(&a)
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    assert!(stderr(&output).contains("resize") && stderr(&output).contains("pad"), "{}", stderr(&output));
+}
+
+#[test]
+fn help_lists_the_choices() {
+    let help = |args: &[&str]| {
+        String::from_utf8(allday().args(args).arg("--help").output().unwrap().stdout).unwrap().to_lowercase()
+    };
+    let eval = help(&["eval"]);
+    assert!(eval.contains("test") && eval.contains("val") && eval.contains("possible values"), "{eval}");
+    let train = help(&["train"]);
+    assert!(train.contains("nit-dn-cpu") && train.contains("quickstart"), "{train}");
+    let gt = help(&["robotcar", "ground-truth"]);
+    assert!(gt.contains("rtk") && gt.contains("sdk"), "{gt}");
+    let prepare = help(&["robotcar", "prepare"]);
+    assert!(prepare.contains("edge-aware") && prepare.contains("bilinear"), "{prepare}");
+    let output = allday().args(["eval", "--checkpoint", "x", "--split", "train"]).output().unwrap();
+    assert!(!output.status.success() && stderr(&output).contains("possible values"), "{}", stderr(&output));
+}
