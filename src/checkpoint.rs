@@ -141,6 +141,51 @@ pub fn load_networks(dir: &Path, depth: &allday_nets::DepthNet, motion: &allday_
     Ok(())
 }
 
+/// What `model.init` held.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InitSource {
+    /// An allday checkpoint folder: both networks.
+    Checkpoint,
+    /// Monodepth2's depth network (its `encoder.pth` + `depth.pth` converted into one
+    /// safetensors file): the depth network; the motion network stays random.
+    Monodepth2Depth,
+    /// torchvision ResNet weights: both encoders; the decoders stay random.
+    TorchvisionEncoder,
+}
+
+/// Starts a fresh run's networks from `init` (`model.init`): an allday checkpoint folder,
+/// a Monodepth2 depth network file (keys `encoder.*` and `decoder.*`) or a torchvision
+/// ResNet file (keys `conv1.weight`, `layer1.0...`), safetensors or PyTorch `.pth`, told
+/// apart by their contents. Every
+/// tensor the chosen networks need must be there with its shape; errors name the path.
+pub fn initialise_from(
+    init: &Path,
+    depth: &allday_nets::DepthNet,
+    motion: &allday_nets::MotionNet,
+) -> Result<InitSource> {
+    let bad =
+        |reason: &str| AlldayError::Checkpoint { path: init.to_path_buf(), reason: format!("model.init: {reason}") };
+    if init.is_dir() {
+        load_networks(init, depth, motion)?;
+        return Ok(InitSource::Checkpoint);
+    }
+    if !init.is_file() {
+        return Err(bad("no such file or folder"));
+    }
+    let tensors = allday_nets::params::read_tensors(init)?;
+    if tensors.keys().any(|k| k.starts_with("decoder.")) {
+        depth.params().load(init)?;
+        Ok(InitSource::Monodepth2Depth)
+    } else if tensors.contains_key("conv1.weight") {
+        depth.load_torchvision_encoder(init)?;
+        motion.load_torchvision_encoder(init)?;
+        Ok(InitSource::TorchvisionEncoder)
+    } else {
+        Err(bad("neither an allday checkpoint folder, a Monodepth2 depth network (decoder.* keys) nor torchvision \
+             ResNet weights (conv1.weight)"))
+    }
+}
+
 /// Deletes all but the newest `keep` step checkpoints (the best is a separate copy).
 pub fn prune(run_dir: &Path, keep: usize) -> Result<()> {
     let found = list(run_dir);

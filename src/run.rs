@@ -282,7 +282,11 @@ pub fn train(
                 ),
             });
         }
-        (None, _) => {}
+        (None, _) => {
+            if !config.model.init.as_os_str().is_empty() {
+                checkpoint::initialise_from(&config.model.init, &trainer.depth, &trainer.motion)?;
+            }
+        }
     }
     std::fs::create_dir_all(dir).map_err(|e| AlldayError::Checkpoint { path: dir.clone(), reason: e.to_string() })?;
     std::fs::write(dir.join("config.toml"), config.to_toml())

@@ -195,3 +195,55 @@ fn a_checkpoint_evaluates_and_predicts() {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
+
+#[test]
+fn model_init_starts_from_a_checkpoint_or_torchvision_weights() {
+    use allday::checkpoint::{InitSource, initialise_from};
+    let dev = Device::Cpu;
+    let dir = temp("init");
+    let config = tiny(&dir, 1);
+    let first = allday::train::Trainer::new(&config, &dev).unwrap();
+    // An allday checkpoint folder: both networks, every tensor.
+    let ckpt = dir.join("ckpt");
+    std::fs::create_dir_all(&ckpt).unwrap();
+    first.depth.params().save(ckpt.join("depth.safetensors")).unwrap();
+    first.motion.params().save(ckpt.join("motion.safetensors")).unwrap();
+    let mut other = config.clone();
+    other.seed = 99;
+    let second = allday::train::Trainer::new(&other, &dev).unwrap();
+    let tensor = |p: &allday::nets::Params, name: &str| {
+        let named = p.named();
+        named.iter().find(|(n, _)| n == name).unwrap().1.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    };
+    let key = "encoder.conv1.weight";
+    assert_ne!(tensor(first.motion.params(), key), tensor(second.motion.params(), key));
+    assert_eq!(initialise_from(&ckpt, &second.depth, &second.motion).unwrap(), InitSource::Checkpoint);
+    assert_eq!(tensor(first.motion.params(), key), tensor(second.motion.params(), key));
+    assert_eq!(tensor(first.depth.params(), key), tensor(second.depth.params(), key));
+    // torchvision names (no prefix): the motion encoder's conv1 is the file's, repeated over
+    // its two frames and halved.
+    let tv: std::collections::HashMap<String, candle_core::Tensor> = first
+        .depth
+        .params()
+        .named()
+        .into_iter()
+        .filter_map(|(n, v)| n.strip_prefix("encoder.").map(|k| (k.to_string(), v.as_tensor().clone())))
+        .collect();
+    let tv_file = dir.join("resnet18.safetensors");
+    candle_core::safetensors::save(&tv, &tv_file).unwrap();
+    let third = allday::train::Trainer::new(&other, &dev).unwrap();
+    assert_eq!(initialise_from(&tv_file, &third.depth, &third.motion).unwrap(), InitSource::TorchvisionEncoder);
+    let w = tensor(first.depth.params(), key);
+    let m = tensor(third.motion.params(), key);
+    let per_out = w.len() / 64; // 64 output channels of 3x7x7
+    for o in [0usize, 17, 63] {
+        for i in 0..per_out {
+            assert_eq!(m[o * 2 * per_out + i], w[o * per_out + i] / 2.0);
+            assert_eq!(m[o * 2 * per_out + per_out + i], w[o * per_out + i] / 2.0);
+        }
+    }
+    // Anything else is an error naming the path.
+    let err = initialise_from(&dir.join("missing"), &third.depth, &third.motion).unwrap_err().to_string();
+    assert!(err.contains("missing") && err.contains("model.init"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

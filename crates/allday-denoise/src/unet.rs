@@ -137,11 +137,12 @@ impl Unet {
         Ok(net)
     }
 
-    /// Loads a safetensors checkpoint with Neighbor2Neighbor's names (`enc_conv0.weight`, ...,
-    /// `up5.deconv.weight`, ..., `nin_c.bias`); a `module.` prefix (DataParallel) is accepted.
+    /// Loads a checkpoint (safetensors, or the authors' `.pth` directly) with
+    /// Neighbor2Neighbor's names (`enc_conv0.weight`, ..., `up5.deconv.weight`, ...,
+    /// `nin_c.bias`); a `module.` prefix (DataParallel) is accepted.
     pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
         let path = path.as_ref();
-        let file = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| DenoiseError::file(path, e))?;
+        let file = allday_nets::params::read_tensors(path)?;
         Self::from_checkpoint(path, &file, device)
     }
 

@@ -181,8 +181,8 @@ impl Params {
         std::fs::rename(&tmp, path).map_err(|e| err(&e))
     }
 
-    /// Loads the tensors of a safetensors file by name, mapping each network key through
-    /// `file_key` (e.g. adding or removing a prefix); `adapt` may reshape a file tensor
+    /// Loads the tensors of a checkpoint file ([`read_tensors`]: safetensors or `.pth`) by
+    /// name, mapping each network key through `file_key` (e.g. adding or removing a prefix); `adapt` may reshape a file tensor
     /// for a key (used to repeat conv1 over stacked frames). Every network tensor must be
     /// present with its shape; extra file keys are ignored (Monodepth2's `height`,
     /// `width`, `use_stereo`, `num_batches_tracked`, the encoder's `fc`). Missing and
@@ -194,8 +194,7 @@ impl Params {
         adapt: impl Fn(&str, Tensor, &[usize]) -> Result<Tensor>,
     ) -> Result<()> {
         let path = path.as_ref();
-        let file = candle_core::safetensors::load(path, &Device::Cpu)
-            .map_err(|e| NetsError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() })?;
+        let file = read_tensors(path)?;
         self.load_tensors(path, &file, file_key, adapt)
     }
 
@@ -271,6 +270,19 @@ pub(crate) trait Network: Sized {
         let net = Self::build(crate::ResnetDepth::R18, device, DType::F32)?;
         net.params().load(path)?;
         Ok(net)
+    }
+}
+
+/// The tensors of a checkpoint file by name: safetensors, or a PyTorch `.pth` / `.pt`
+/// state dict read directly (candle's pickle reader), so torchvision and Monodepth2 files
+/// need no conversion step.
+pub fn read_tensors(path: &Path) -> Result<HashMap<String, Tensor>> {
+    let err = |e: candle_core::Error| NetsError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() };
+    let pytorch = path.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e, "pth" | "pt"));
+    if pytorch {
+        Ok(candle_core::pickle::read_all(path).map_err(err)?.into_iter().collect())
+    } else {
+        candle_core::safetensors::load(path, &Device::Cpu).map_err(err)
     }
 }
 
