@@ -60,6 +60,11 @@ pub struct ModelConfig {
     pub min_depth: f64,
     /// Furthest depth, metres.
     pub max_depth: f64,
+    /// Weights a fresh run starts from (empty: random): an allday checkpoint folder
+    /// (`depth.safetensors` and `motion.safetensors`: fine-tuning), or a torchvision ResNet
+    /// `.safetensors` of `model.encoder`'s depth (both encoders; conv1 of the motion
+    /// encoder repeated over its frames, as Monodepth2 does). A resumed run ignores it.
+    pub init: PathBuf,
 }
 
 /// The three repairs of the photometric loss, and auto-masking.
@@ -194,7 +199,7 @@ pub struct Config {
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        ModelConfig { encoder: "resnet18".into(), scales: 4, min_depth: 0.1, max_depth: 100.0 }
+        ModelConfig { encoder: "resnet18".into(), scales: 4, min_depth: 0.1, max_depth: 100.0, init: PathBuf::new() }
     }
 }
 
@@ -357,6 +362,38 @@ impl Config {
         Self::from_toml(&text, Some(path))
     }
 
+    /// This configuration with `key=value` overrides (`--set`): dotted keys as in the file
+    /// (`optim.learning_rate=3e-4`), values in TOML (a bare word that is not TOML is a
+    /// string: `data.source=folder`), then validated. An unknown key, a wrong type or a
+    /// missing `=` is an error naming the override.
+    pub fn with_overrides(&self, sets: &[String]) -> Result<Config, ConfigError> {
+        let fail = |key: &str, reason: String| ConfigError { origin: None, line: None, key: key.to_string(), reason };
+        let mut merged = toml::Value::try_from(self).map_err(|e| fail("", e.to_string()))?;
+        for set in sets {
+            let (key, text) = set
+                .split_once('=')
+                .ok_or_else(|| fail(set, "an override is key=value (--set data.width=320)".into()))?;
+            let key = key.trim();
+            if key.is_empty() || key == "preset" {
+                return Err(fail(set, "a preset is chosen with --preset or the file's `preset`, not --set".into()));
+            }
+            let value = toml::from_str::<toml::Table>(&format!("v = {text}"))
+                .ok()
+                .and_then(|mut t| t.remove("v"))
+                .unwrap_or_else(|| toml::Value::String(text.trim().to_string()));
+            let mut over = value;
+            for part in key.rsplit('.') {
+                over = toml::Value::Table(toml::Table::from_iter([(part.to_string(), over)]));
+            }
+            overlay(&mut merged, &over);
+            let check: Result<Config, _> = merged.clone().try_into();
+            check.map_err(|e: toml::de::Error| fail(key, format!("--set {set}: {}", e.message())))?;
+        }
+        let config: Config = merged.try_into().map_err(|e: toml::de::Error| fail("", e.message().to_string()))?;
+        config.validate().map_err(|(key, reason)| fail(&key, reason))?;
+        Ok(config)
+    }
+
     /// The configuration as TOML (every key).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
@@ -516,6 +553,21 @@ mod tests {
         assert!(kind.contains("strong") && kind.contains("line 2"), "{kind}");
         let guard = Config::from_toml("[repairs]\nguard_raw_below = 0.03\n", file).unwrap_err().to_string();
         assert!(guard.contains("repairs.guard_denoised_above") && guard.contains("0.03"), "{guard}");
+        let base = Config::preset("baseline-cpu").unwrap();
+        let sets = ["optim.learning_rate=3e-4", "data.source=folder", "data.path = my data", "model.scales=2"];
+        let c = base.with_overrides(&sets.map(String::from)).unwrap();
+        assert_eq!((c.optim.learning_rate, c.data.source, c.model.scales), (3e-4, DataSource::Folder, 2));
+        assert_eq!((c.data.path.to_str(), c.data.width), (Some("my data"), base.data.width));
+        for (set, names) in [
+            ("optim.learning_rat=1", "learning_rat"),
+            ("model.scales=many", "model.scales"),
+            ("data.width", "data.width"),
+            ("data.width=100", "data.width"),
+            ("preset=nit", "preset"),
+        ] {
+            let err = base.with_overrides(&[set.to_string()]).unwrap_err().to_string();
+            assert!(err.contains(names), "{set}: {err}");
+        }
         let renamed = Config::from_toml("[repairs]\ndenoiser_steps = 100\n", file).unwrap_err().to_string();
         assert!(renamed.contains("denoiser_steps") && renamed.contains("line 2"), "{renamed}");
     }

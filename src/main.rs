@@ -62,6 +62,10 @@ enum Command {
         /// Continue from the newest checkpoint in the run folder.
         #[arg(long)]
         resume: bool,
+        /// Override any configuration key, after the file and the flags above (repeatable):
+        /// `--set optim.learning_rate=3e-4 --set model.init=runs/a/checkpoints/best`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// Evaluate a checkpoint on a synthetic split: depth per condition (four protocols),
     /// the heads against truth, beside constant depth; Markdown + JSON.
@@ -559,7 +563,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             train_bar.bar.finish_and_clear();
             eprintln!("report: {}", report.display());
         }
-        Command::Train { config, preset, data, dir, max_steps, minutes, resume } => {
+        Command::Train { config, preset, data, dir, max_steps, minutes, resume, set } => {
             let mut c = match config {
                 Some(path) => Config::from_file(&path)?,
                 None => Config::preset(&preset)?,
@@ -573,6 +577,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             c.run.max_steps = max_steps.unwrap_or(c.run.max_steps);
             c.run.max_minutes = minutes.unwrap_or(c.run.max_minutes);
             c.validate().map_err(|(key, reason)| format!("`{key}`: {reason}"))?;
+            let c = c.with_overrides(&set)?;
             let bar = std::cell::RefCell::new(TrainBar::new());
             let summary = allday::session::train_session(
                 &c,

@@ -105,7 +105,7 @@ pub fn quickstart(
     let test = test_split(&config, &config.data.path)?;
     // The denoiser and the denoised loss images first (cached: the training chunks below
     // find them ready), so that the chunks' time limits see what is left of the budget.
-    on_event(QuickstartEvent::Phase("training the denoiser and denoising the loss images"));
+    on_event(QuickstartEvent::Phase("preparing the loss images (the shipped denoiser behind its guard)"));
     let train = open_dataset(&config, Split::Train)?;
     let loss_images = crate::session::prepare_loss_images(&config, train.as_ref(), device, |p| {
         on_event(QuickstartEvent::Preparing(&p))

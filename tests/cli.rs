@@ -46,6 +46,16 @@ fn fixture() -> &'static (PathBuf, PathBuf) {
     })
 }
 
+/// `allday predict --checkpoint <checkpoint> --out <out> <args...>`.
+fn predict(out: &Path, args: &[&dyn AsRef<std::ffi::OsStr>]) -> std::process::Output {
+    let mut command = allday();
+    command.arg("predict").arg("--checkpoint").arg(&fixture().1).arg("--out").arg(out);
+    for a in args {
+        command.arg(a);
+    }
+    command.output().unwrap()
+}
+
 fn write_images(dir: &Path) {
     // KITTI's layout: <drive>/image_02/data/<frame>, the same frame name in two drives.
     let rgb = image::RgbImage::from_fn(80, 48, |x, y| image::Rgb([(x * 3) as u8, (y * 5) as u8, 90]));
@@ -62,19 +72,11 @@ fn write_images(dir: &Path) {
 
 #[test]
 fn predict_reads_jpeg_and_16_bit_png_in_nested_folders_and_mirrors_their_paths() {
-    let (root, checkpoint) = fixture();
+    let root = &fixture().0;
     let input = root.join("kitti");
     write_images(&input);
     let out = root.join("depth");
-    let output = allday()
-        .arg("predict")
-        .arg("--checkpoint")
-        .arg(checkpoint)
-        .arg("--out")
-        .arg(&out)
-        .arg(&input)
-        .output()
-        .unwrap();
+    let output = predict(&out, &[&input]);
     assert!(output.status.success(), "{}", stderr(&output));
     for drive in ["drive_a", "drive_b"] {
         let base = out.join("kitti").join(drive).join("image_02/data/0000000069");
@@ -88,23 +90,14 @@ fn predict_reads_jpeg_and_16_bit_png_in_nested_folders_and_mirrors_their_paths()
 
 #[test]
 fn predict_refuses_colliding_names_empty_folders_and_unknown_choices() {
-    let (root, checkpoint) = fixture();
+    let root = &fixture().0;
     let input = root.join("collide");
     write_images(&input);
     let out = root.join("collide-out");
     // Two files of the same name given directly: an error naming both, nothing written.
     let a = input.join("drive_a/image_02/data/0000000069.jpg");
     let b = input.join("drive_b/image_02/data/0000000069.png");
-    let output = allday()
-        .arg("predict")
-        .arg("--checkpoint")
-        .arg(checkpoint)
-        .arg("--out")
-        .arg(&out)
-        .arg(&a)
-        .arg(&b)
-        .output()
-        .unwrap();
+    let output = predict(&out, &[&a, &b]);
     assert!(!output.status.success());
     assert!(
         stderr(&output).contains("both write") && stderr(&output).contains("0000000069.jpg"),
@@ -115,29 +108,11 @@ fn predict_refuses_colliding_names_empty_folders_and_unknown_choices() {
     // A folder without images: an error, not "wrote depth for 0 images".
     let empty = root.join("empty/nested");
     std::fs::create_dir_all(&empty).unwrap();
-    let output = allday()
-        .arg("predict")
-        .arg("--checkpoint")
-        .arg(checkpoint)
-        .arg("--out")
-        .arg(&out)
-        .arg(root.join("empty"))
-        .output()
-        .unwrap();
+    let output = predict(&out, &[&root.join("empty")]);
     assert!(!output.status.success());
     assert!(stderr(&output).contains("no PNG or JPEG"), "{}", stderr(&output));
     // A value outside a choice: clap names the choices.
-    let output = allday()
-        .arg("predict")
-        .arg("--checkpoint")
-        .arg(checkpoint)
-        .arg("--out")
-        .arg(&out)
-        .arg("--fit")
-        .arg("stretch")
-        .arg(&a)
-        .output()
-        .unwrap();
+    let output = predict(&out, &[&"--fit", &"stretch", &a]);
     assert!(!output.status.success());
     assert!(stderr(&output).contains("resize") && stderr(&output).contains("pad"), "{}", stderr(&output));
 }
@@ -157,4 +132,28 @@ fn help_lists_the_choices() {
     assert!(prepare.contains("edge-aware") && prepare.contains("bilinear"), "{prepare}");
     let output = allday().args(["eval", "--checkpoint", "x", "--split", "train"]).output().unwrap();
     assert!(!output.status.success() && stderr(&output).contains("possible values"), "{}", stderr(&output));
+}
+
+#[test]
+fn train_takes_overrides_and_starts_from_a_checkpoint() {
+    let (root, checkpoint) = fixture();
+    let config = root.join("tiny.toml");
+    let run = root.join("run-from-init");
+    let output = allday()
+        .arg("train")
+        .arg("--config")
+        .arg(&config)
+        .arg("--set")
+        .arg(format!("run.dir={}", run.display()))
+        .arg("--set")
+        .arg(format!("model.init={}", checkpoint.display()))
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let written = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(written.contains(&format!("init = {:?}", checkpoint.display().to_string())), "{written}");
+    let output =
+        allday().arg("train").arg("--config").arg(&config).args(["--set", "optim.learning_rat=1"]).output().unwrap();
+    assert!(!output.status.success());
+    assert!(stderr(&output).contains("learning_rat"), "{}", stderr(&output));
 }

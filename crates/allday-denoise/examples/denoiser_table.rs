@@ -17,6 +17,8 @@ use candle_core::Device;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
+mod common;
+
 const SIZES: [(usize, usize); 3] = [(128, 64), (192, 96), (320, 192)];
 
 /// A held-out frame: noisy render, clean truth.
@@ -205,26 +207,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::write(out.join("table.md"), &md)?;
     print!("{md}");
     // Crops of one test frame per condition, upscaled 2x: noisy | denoised | guarded | clean.
-    let (cw, ch, x0, y0, gap) = (160usize, 96usize, 120usize, 70usize, 4usize);
-    let mut img = image::RgbImage::from_pixel(
-        (4 * (2 * cw + gap) - gap) as u32,
-        (sheet.len() * (2 * ch + gap) - gap) as u32,
-        image::Rgb([255, 255, 255]),
-    );
-    for (r, row) in sheet.iter().enumerate() {
-        for (c, im) in row.iter().enumerate() {
-            for y in 0..2 * ch {
-                for x in 0..2 * cw {
-                    let p = im.pixels[(y0 + y / 2) * im.width + x0 + x / 2];
-                    img.put_pixel(
-                        (c * (2 * cw + gap) + x) as u32,
-                        (r * (2 * ch + gap) + y) as u32,
-                        image::Rgb(p.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8)),
-                    );
-                }
-            }
-        }
-    }
+    let sheet: Vec<Vec<Image>> = sheet.into_iter().map(Vec::from).collect();
+    let img = common::crop_sheet(&sheet);
     img.save(out.join("loss-images.png"))?;
     Ok(())
 }

@@ -8,16 +8,17 @@
 //! Markdown table.
 
 use allday_denoise::quality::{bilateral, gaussian_blur, psnr, ssim};
-use allday_denoise::{Denoiser, Image, Noise, TrainConfig, Trainer, Unet};
+use allday_denoise::{Denoiser, Image, TrainConfig, Unet};
 use allday_ops::SeededRng;
 use allday_synth::color::response;
 use allday_synth::config::NoiseConfig;
 use allday_synth::sensor::NoiseModel;
 use allday_synth::{Condition, Sequence, SynthConfig};
 use candle_core::Device;
-use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
+
+mod common;
 
 const W: usize = 320;
 const H: usize = 192;
@@ -139,20 +140,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let seed = if init.is_some() { 2 } else { 1 };
     let config = TrainConfig { steps, batch: 8, crop: 64, seed, learning_rate, ..Default::default() };
-    let mut log = std::fs::File::create(out.join("loss.csv"))?;
-    writeln!(log, "step,loss,reconstruction,regularisation,learning_rate,gamma")?;
-    let t_train = Instant::now();
-    Trainer::new(&net, config, Noise::AsIs)?.run(&images, |l| {
-        let _ = writeln!(
-            log,
-            "{},{:.6},{:.6},{:.6},{:.2e},{:.4}",
-            l.step, l.loss, l.reconstruction, l.regularisation, l.learning_rate, l.gamma
-        );
-        if l.step % 100 == 0 {
-            eprintln!("step {} loss {:.5} ({:.0} s)", l.step, l.loss, t_train.elapsed().as_secs_f64());
-        }
-    })?;
-    let train_s = t_train.elapsed().as_secs_f64();
+    let train_s = common::train_logged(&net, config, &images, &out.join("loss.csv"))?;
     net.save(out.join("n2n-synth-night.safetensors"))?;
 
     // Evaluate on the held-out streets.
@@ -193,27 +181,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     // Before / after: a crop of one test frame per shown level, columns noisy | bilateral | N2N | clean.
-    let (cw, ch, x0, y0) = (160usize, 96usize, 120usize, 70usize);
-    let gap = 4;
-    let mut img = image::RgbImage::from_pixel(
-        (4 * (2 * cw + gap) - gap) as u32,
-        (sheet.len() * (2 * ch + gap) - gap) as u32,
-        image::Rgb([255, 255, 255]),
-    );
-    for (r, row) in sheet.iter().enumerate() {
-        for (c, im) in row.iter().enumerate() {
-            for y in 0..2 * ch {
-                for x in 0..2 * cw {
-                    let p = im.pixels[(y0 + y / 2) * W + x0 + x / 2];
-                    img.put_pixel(
-                        (c * (2 * cw + gap) + x) as u32,
-                        (r * (2 * ch + gap) + y) as u32,
-                        image::Rgb(p.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8)),
-                    );
-                }
-            }
-        }
-    }
+    let sheet: Vec<Vec<Image>> = sheet.into_iter().map(Vec::from).collect();
+    let img = common::crop_sheet(&sheet);
     img.save(out.join("denoise-night.png"))?;
     eprintln!(
         "trained {steps} steps in {train_s:.0} s ({:.2} s/step); inference {:.2} s per 320x192 frame; total {:.0} s",

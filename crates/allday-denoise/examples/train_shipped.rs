@@ -11,16 +11,17 @@
 //! streets of `denoiser_table` (201, 301, 302) are never rendered here. Writes the model and
 //! `<out>.loss.csv`.
 
-use allday_denoise::{Image, Noise, TrainConfig, Trainer, Unet};
+use allday_denoise::{Image, TrainConfig, Unet};
 use allday_ops::SeededRng;
 use allday_synth::color::response;
 use allday_synth::config::NoiseConfig;
 use allday_synth::sensor::NoiseModel;
 use allday_synth::{Condition, Sequence, SynthConfig};
 use candle_core::Device;
-use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
+
+mod common;
 
 /// (condition, width, height, gain multipliers) of the training frames.
 const SETS: [(Condition, usize, usize, &[f64]); 6] = [
@@ -78,25 +79,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(parent) = out.parent() {
         std::fs::create_dir_all(parent)?;
     }
-    let mut log = std::fs::File::create(out.with_extension("loss.csv"))?;
-    writeln!(log, "step,loss,reconstruction,regularisation,learning_rate,gamma")?;
-    let t_train = Instant::now();
-    Trainer::new(&net, config, Noise::AsIs)?.run(&images, |l| {
-        let _ = writeln!(
-            log,
-            "{},{:.6},{:.6},{:.6},{:.2e},{:.4}",
-            l.step, l.loss, l.reconstruction, l.regularisation, l.learning_rate, l.gamma
-        );
-        if l.step % 100 == 0 {
-            eprintln!("step {} loss {:.5} ({:.0} s)", l.step, l.loss, t_train.elapsed().as_secs_f64());
-        }
-    })?;
+    let train_s = common::train_logged(&net, config, &images, &out.with_extension("loss.csv"))?;
     net.save(&out)?;
-    eprintln!(
-        "trained {steps} steps on {} images in {:.0} s; wrote {}",
-        images.len(),
-        t_train.elapsed().as_secs_f64(),
-        out.display()
-    );
+    eprintln!("trained {steps} steps on {} images in {:.0} s; wrote {}", images.len(), train_s, out.display());
     Ok(())
 }
