@@ -67,8 +67,9 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
-    /// Evaluate a checkpoint on a synthetic split: depth per condition (four protocols),
-    /// the heads against truth, beside constant depth; Markdown + JSON.
+    /// Evaluate a checkpoint on a split of its data (synthetic, RobotCar with LiDAR truth, or a
+    /// folder dataset with depth/): depth per condition (four protocols), on synthetic data the
+    /// heads against truth, beside constant depth and the layout prior; Markdown + JSON.
     Eval {
         /// Checkpoint folder (runs/<run>/checkpoints/step-* or best).
         #[arg(long)]
@@ -613,24 +614,26 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             let prior = allday::session::open_dataset(&c, allday::session::Split::Train)
                 .and_then(|train| layout_prior(train.as_ref()))
                 .ok();
-            let (model, constant, layout) = if c.data.source == allday::config::DataSource::Robotcar {
-                // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth.
+            let (model, constant, layout) = if c.data.source != allday::config::DataSource::Synth {
+                // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth, or
+                // a folder dataset with depth/ beside images/.
                 let split = if which == allday::data::SynthSplit::Test {
                     allday::session::Split::Test
                 } else {
                     allday::session::Split::Val
                 };
-                let dataset =
-                    allday::data::RobotcarDataset::open(&c.data.path, split, 1, &offsets, c.data.width, c.data.height)?;
+                let dataset = allday::session::open_dataset(&c, split)?;
+                let dataset = dataset.as_ref();
+                let label = if c.data.source == allday::config::DataSource::Robotcar { "robotcar" } else { "folder" };
                 let trainer = allday::train::Trainer::new(&c, &device)?;
                 allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
                 let networks = Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion };
                 (
-                    evaluate_dataset(networks, &c, &dataset, "robotcar", &device)?,
-                    evaluate_dataset(Predictor::ConstantDepth, &c, &dataset, "robotcar", &device)?,
+                    evaluate_dataset(networks, &c, dataset, label, &device)?,
+                    evaluate_dataset(Predictor::ConstantDepth, &c, dataset, label, &device)?,
                     prior
                         .as_deref()
-                        .map(|p| evaluate_dataset(Predictor::LayoutPrior(p), &c, &dataset, "robotcar", &device))
+                        .map(|p| evaluate_dataset(Predictor::LayoutPrior(p), &c, dataset, label, &device))
                         .transpose()?,
                 )
             } else {

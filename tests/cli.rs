@@ -157,3 +157,60 @@ fn train_takes_overrides_and_starts_from_a_checkpoint() {
     assert!(!output.status.success());
     assert!(stderr(&output).contains("learning_rat"), "{}", stderr(&output));
 }
+
+#[test]
+fn eval_scores_a_folder_dataset_with_its_own_depth() {
+    let (root, _) = fixture();
+    // The fixture's street as a user's folder dataset: images/, depth/ (.npy), intrinsics.
+    let seq = root.join("folder/drive");
+    for sub in ["images", "depth"] {
+        std::fs::create_dir_all(seq.join(sub)).unwrap();
+    }
+    let street = root.join("data/street");
+    for entry in std::fs::read_dir(street.join("rgb")).unwrap() {
+        let path = entry.unwrap().path();
+        let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+        std::fs::copy(&path, seq.join("images").join(format!("{stem}.png"))).unwrap();
+        std::fs::copy(street.join("depth").join(format!("{stem}.npy")), seq.join("depth").join(format!("{stem}.npy")))
+            .unwrap();
+    }
+    let k = allday::synth::robotcar_intrinsics(96, 64).unwrap();
+    std::fs::write(
+        seq.join("intrinsics.toml"),
+        format!("fx = {}\nfy = {}\ncx = {}\ncy = {}\nwidth = 96\nheight = 64\n", k.fx, k.fy, k.cx, k.cy),
+    )
+    .unwrap();
+    let run = root.join("run-folder");
+    let output = allday()
+        .arg("train")
+        .arg("--config")
+        .arg(root.join("tiny.toml"))
+        .args(["--set", "data.source=folder"])
+        .arg("--set")
+        .arg(format!("data.path={}", root.join("folder").display()))
+        .arg("--set")
+        .arg(format!("run.dir={}", run.display()))
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let checkpoint = std::fs::read_dir(run.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.join("state.json").is_file())
+        .unwrap();
+    let out = root.join("folder-eval.md");
+    let output = allday()
+        .arg("eval")
+        .arg("--checkpoint")
+        .arg(&checkpoint)
+        .args(["--split", "val"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = std::fs::read_to_string(&out).unwrap();
+    assert!(report.contains("**folder**") && report.contains("constant depth"), "{report}");
+    // The layout prior comes from the training frames' depth files.
+    assert!(report.contains("layout prior"), "{report}");
+}

@@ -147,6 +147,81 @@ impl Dataset for FolderDataset {
             self.offsets.iter().map(move |&o| self.sequences[s].images[[a, b, c][(o + 1) as usize]].clone())
         }))
     }
+
+    /// `<sequence>/depth/<stem>.npy` (`[H, W]` float32 or float64, metres) or
+    /// `<stem>.png` (16-bit, metres x 256: KITTI's convention) beside `images/`, at the
+    /// image's size, 0 = no truth; brought to the dataset's size by the median of the
+    /// valid values under each output pixel (so sparse LiDAR depth keeps its points and is
+    /// never interpolated across edges). None where the frame has no depth file.
+    fn depth_truth(&self, index: usize) -> Result<Option<Vec<f32>>, DataError> {
+        let Some(&(s, _, b, _)) = self.entries.get(index) else { return Ok(None) };
+        let seq = &self.sequences[s];
+        let image = &seq.images[b];
+        let (Some(dir), Some(stem)) = (image.parent().and_then(Path::parent), image.file_stem()) else {
+            return Ok(None);
+        };
+        let stem = stem.to_string_lossy();
+        let (npy, png) = (dir.join("depth").join(format!("{stem}.npy")), dir.join("depth").join(format!("{stem}.png")));
+        let (w, h) = (seq.intrinsics.width, seq.intrinsics.height);
+        let (path, depth) = if npy.is_file() {
+            let (shape, data) = allday_geometry::npy::read_npy(&npy).map_err(|e| DataError::file(&npy, None, e))?;
+            if shape != [h, w] {
+                return Err(DataError::file(&npy, None, format!("depth of shape {shape:?}, the image is [{h}, {w}]")));
+            }
+            (npy, data)
+        } else if png.is_file() {
+            let img = image::open(&png).map_err(|e| DataError::file(&png, None, e))?;
+            if !matches!(img.color(), image::ColorType::L16) {
+                return Err(DataError::file(
+                    &png,
+                    None,
+                    format!("must be 16-bit grey (depth x 256), is {:?}", img.color()),
+                ));
+            }
+            let img = img.into_luma16();
+            if img.dimensions() != (w as u32, h as u32) {
+                let (gw, gh) = img.dimensions();
+                return Err(DataError::file(&png, None, format!("depth is {gw}x{gh}, the image {w}x{h}")));
+            }
+            (png, img.pixels().map(|p| p.0[0] as f32 / 256.0).collect())
+        } else {
+            return Ok(None);
+        };
+        if let Some(bad) = depth.iter().position(|d| !d.is_finite() || *d < 0.0) {
+            return Err(DataError::file(
+                &path,
+                None,
+                format!("depth at row {}, column {} is {} (must be finite, >= 0)", bad / w, bad % w, depth[bad]),
+            ));
+        }
+        Ok(Some(median_downsample(&depth, w, h, self.size.0, self.size.1)))
+    }
+}
+
+/// `depth` (`w x h`, 0 = none) at `ow x oh`: each output pixel takes the median of the
+/// valid (> 0) input pixels whose centres fall in its footprint, 0 where there are none.
+fn median_downsample(depth: &[f32], w: usize, h: usize, ow: usize, oh: usize) -> Vec<f32> {
+    let mut cells: Vec<Vec<f32>> = vec![Vec::new(); ow * oh];
+    for y in 0..h {
+        let oy = ((y as f64 + 0.5) * oh as f64 / h as f64) as usize;
+        for x in 0..w {
+            let d = depth[y * w + x];
+            if d > 0.0 {
+                let ox = ((x as f64 + 0.5) * ow as f64 / w as f64) as usize;
+                cells[oy.min(oh - 1) * ow + ox.min(ow - 1)].push(d);
+            }
+        }
+    }
+    cells
+        .into_iter()
+        .map(|mut c| {
+            if c.is_empty() {
+                return 0.0;
+            }
+            c.sort_by(f32::total_cmp);
+            c[c.len() / 2]
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -169,7 +244,27 @@ mod tests {
                 image::RgbImage::from_fn(64, 32, |x, y| image::Rgb([(x * 4) as u8, (y * 8) as u8, (i * 20) as u8]));
             img.save(seq.join("images").join(format!("{i:04}.png"))).unwrap();
         }
+        // Ground truth for two frames: float64 .npy (numpy's default) and a 16-bit PNG.
+        std::fs::create_dir_all(seq.join("depth")).unwrap();
+        let npy: Vec<f32> = (0..64 * 32).map(|i| if i % 7 == 0 { 0.0 } else { 4.0 + (i % 64) as f32 / 16.0 }).collect();
+        allday_geometry::npy::write_npy(&seq.join("depth/0001.npy"), &[32, 64], &npy).unwrap();
+        let png =
+            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(64, 32, |x, _| image::Luma([(x * 256) as u16]));
+        png.save(seq.join("depth/0002.png")).unwrap();
         let train = FolderDataset::open(&root, Split::Train, 1, &[0, -1, 1], 32, 32).unwrap();
+        // Sample 0 is centred on 0001, sample 1 on 0002, sample 2 has no depth file.
+        let d0 = train.depth_truth(0).unwrap().unwrap();
+        assert_eq!(d0.len(), 32 * 32);
+        // Output pixel (0, 0) covers input columns 0-1 of row 0: 0 (no truth) and 4 + 1/16.
+        assert_eq!(d0[0], 4.0 + 1.0 / 16.0);
+        let d1 = train.depth_truth(1).unwrap().unwrap();
+        // Column 5 covers input columns 10 and 11 (10 and 11 m): the median of two is the upper.
+        assert_eq!((d1[5], d1[32 + 5]), (11.0, 11.0));
+        assert_eq!(train.depth_truth(2).unwrap(), None);
+        std::fs::write(seq.join("depth/0003.png"), b"not a png").unwrap();
+        let err = train.depth_truth(2).unwrap_err().to_string();
+        assert!(err.contains("0003.png"), "{err}");
+        std::fs::remove_file(seq.join("depth/0003.png")).unwrap();
         let val = FolderDataset::open(&root, Split::Val, 1, &[0, -1, 1], 32, 32).unwrap();
         assert_eq!((train.len(), val.len()), (9, 1));
         let s = train.sample(0).unwrap();
