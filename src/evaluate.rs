@@ -35,6 +35,87 @@ pub enum Predictor<'a> {
     /// reference, never a method: a model that beats constant depth but not this has
     /// learnt the street's layout, not to read the image.
     LayoutPrior(&'a [f32]),
+    /// Another method's maps, one per sample of the split in its order
+    /// ([`ExternalMaps`]: `allday eval --predictions`).
+    Maps(&'a ExternalMaps),
+}
+
+/// Whether external maps hold depth or disparity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MapKind {
+    /// Depth (any scale: evaluation median-scales).
+    Depth,
+    /// Disparity or inverse depth (any scale), as Monodepth2's `--ext_disp_to_eval` takes.
+    Disparity,
+}
+
+/// Depth or disparity maps made by any method, one per evaluated sample, at any size:
+/// each is resized (bilinear) to the evaluation's resolution, disparity then inverted
+/// (0 where it is not positive), and scored exactly as the project's own predictions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExternalMaps {
+    kind: MapKind,
+    /// (width, height, row-major values) per sample.
+    maps: Vec<(usize, usize, Vec<f32>)>,
+}
+
+impl ExternalMaps {
+    /// Reads `path`: one `.npy` of shape `[N, H, W]` (or `[N, 1, H, W]`), or a folder of
+    /// `[H, W]` `.npy` files taken in file-name order; there must be exactly `samples` maps,
+    /// and every value finite.
+    pub fn read(path: &std::path::Path, kind: MapKind, samples: usize) -> Result<Self> {
+        let bad = |p: &std::path::Path, reason: String| AlldayError::Invalid {
+            arg: "predictions",
+            reason: format!("{}: {reason}", p.display()),
+        };
+        let mut maps = Vec::new();
+        if path.is_dir() {
+            let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(path)
+                .map_err(|e| bad(path, e.to_string()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "npy"))
+                .collect();
+            files.sort();
+            for file in files {
+                let (shape, data) = allday_geometry::npy::read_npy(&file)?;
+                let [h, w] = shape[..] else { return Err(bad(&file, format!("shape {shape:?}, expected [H, W]"))) };
+                maps.push((w, h, data));
+            }
+        } else {
+            let (shape, data) = allday_geometry::npy::read_npy(path)?;
+            let (n, h, w) = match shape[..] {
+                [n, h, w] | [n, 1, h, w] => (n, h, w),
+                _ => return Err(bad(path, format!("shape {shape:?}, expected [N, H, W] or [N, 1, H, W]"))),
+            };
+            maps.extend((0..n).map(|i| (w, h, data[i * h * w..(i + 1) * h * w].to_vec())));
+        }
+        if maps.len() != samples {
+            return Err(bad(path, format!("{} maps for the split's {samples} samples", maps.len())));
+        }
+        for (i, (w, h, m)) in maps.iter().enumerate() {
+            if *w == 0 || *h == 0 {
+                return Err(bad(path, format!("map {i} is empty")));
+            }
+            if let Some(v) = m.iter().find(|v| !v.is_finite()) {
+                return Err(bad(path, format!("map {i} holds {v}")));
+            }
+        }
+        Ok(ExternalMaps { kind, maps })
+    }
+
+    /// Map `index` as depth at `w x h`.
+    fn depth(&self, index: usize, w: usize, h: usize) -> Result<Vec<f32>> {
+        let (mw, mh, map) = self.maps.get(index).ok_or_else(|| AlldayError::Invalid {
+            arg: "predictions",
+            reason: format!("no map for sample {index} ({} maps)", self.maps.len()),
+        })?;
+        let t = Tensor::from_slice(map, (1, 1, *mh, *mw), &Device::Cpu)?;
+        let resized = allday_ops::resize_bilinear(&t, h, w)?.flatten_all()?.to_vec1::<f32>()?;
+        Ok(match self.kind {
+            MapKind::Depth => resized,
+            MapKind::Disparity => resized.into_iter().map(|d| if d > 0.0 { 1.0 / d } else { 0.0 }).collect(),
+        })
+    }
 }
 
 /// Samples [`layout_prior`] reads at most, evenly spaced (its memory is samples x pixels).
@@ -81,12 +162,13 @@ pub fn layout_prior(data: &dyn Dataset) -> Result<Vec<f32>> {
 fn predicted_plane(
     predictor: Predictor<'_>,
     depth: Option<&Tensor>,
-    row: usize,
+    (row, index): (usize, usize),
     w: usize,
     h: usize,
 ) -> Result<Vec<f32>> {
     match (predictor, depth) {
         (Predictor::Networks { .. }, Some(d)) => plane(d, row),
+        (Predictor::Maps(maps), _) => maps.depth(index, w, h),
         (Predictor::LayoutPrior(prior), _) if prior.len() == w * h => Ok(prior.to_vec()),
         (Predictor::LayoutPrior(prior), _) => Err(AlldayError::Invalid {
             arg: "layout prior",
@@ -399,12 +481,12 @@ pub fn evaluate_dataset(
         let (_, _, h, w) = batch.inputs[0].dims4()?;
         let depth = match predictor {
             Predictor::Networks { depth, .. } => Some(predict_depth(depth, &batch.inputs[0], config)?),
-            Predictor::ConstantDepth | Predictor::LayoutPrior(_) => None,
+            Predictor::ConstantDepth | Predictor::LayoutPrior(_) | Predictor::Maps(_) => None,
         };
         for (row, &index) in chunk.iter().enumerate() {
             let Some(truth) = data.depth_truth(index)? else { continue };
             samples += 1;
-            let pred = predicted_plane(predictor, depth.as_ref(), row, w, h)?;
+            let pred = predicted_plane(predictor, depth.as_ref(), (row, index), w, h)?;
             score_image(&mut errors, &truth, &pred, w, h)?;
         }
     }
@@ -433,13 +515,13 @@ pub fn evaluate_synth(
         let (_, _, h, w) = batch.inputs[0].dims4()?;
         let depth = match predictor {
             Predictor::Networks { depth, .. } => Some(predict_depth(depth, &batch.inputs[0], config)?),
-            Predictor::ConstantDepth | Predictor::LayoutPrior(_) => None,
+            Predictor::ConstantDepth | Predictor::LayoutPrior(_) | Predictor::Maps(_) => None,
         };
         for (row, &index) in chunk.iter().enumerate() {
             let condition = data.condition(index)?.to_string();
             let entry = by_condition.entry(condition).or_insert_with(|| (vec![Vec::new(); protocols.len()], 0));
             entry.1 += 1;
-            let pred = predicted_plane(predictor, depth.as_ref(), row, w, h)?;
+            let pred = predicted_plane(predictor, depth.as_ref(), (row, index), w, h)?;
             score_image(&mut entry.0, &truths[row].depth, &pred, w, h)?;
         }
         if let (Predictor::Networks { motion, .. }, Some(d), Some(next)) = (predictor, &depth, next) {
@@ -516,6 +598,25 @@ pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn external_maps_read_stacks_and_invert_disparity() {
+        let dir = std::env::temp_dir().join(format!("allday-maps-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("disp.npy");
+        // Two 2x2 disparity maps; a non-positive disparity means no depth.
+        allday_geometry::npy::write_npy(&file, &[2, 2, 2], &[0.5, 0.25, 2.0, 0.0, 1.0, 1.0, 1.0, 1.0]).unwrap();
+        let maps = ExternalMaps::read(&file, MapKind::Disparity, 2).unwrap();
+        assert_eq!(maps.depth(0, 2, 2).unwrap(), [2.0, 4.0, 0.5, 0.0]);
+        assert_eq!(ExternalMaps::read(&file, MapKind::Depth, 2).unwrap().depth(1, 2, 2).unwrap(), [1.0; 4]);
+        let err = ExternalMaps::read(&file, MapKind::Depth, 3).unwrap_err().to_string();
+        assert!(err.contains("disp.npy") && err.contains("2 maps for the split's 3 samples"), "{err}");
+        allday_geometry::npy::write_npy(&file, &[4], &[1.0, f32::NAN, 1.0, 1.0]).unwrap();
+        assert!(ExternalMaps::read(&file, MapKind::Depth, 1).unwrap_err().to_string().contains("shape [4]"));
+        allday_geometry::npy::write_npy(&file, &[1, 2, 2], &[1.0, f32::NAN, 1.0, 1.0]).unwrap();
+        assert!(ExternalMaps::read(&file, MapKind::Depth, 1).unwrap_err().to_string().contains("NaN"));
+        std::fs::remove_dir_all(dir).ok();
+    }
 
     #[test]
     fn trajectory_error_pools_snippets_of_consecutive_runs() {

@@ -71,9 +71,21 @@ enum Command {
     /// folder dataset with depth/): depth per condition (four protocols), on synthetic data the
     /// heads against truth, beside constant depth and the layout prior; Markdown + JSON.
     Eval {
-        /// Checkpoint folder (runs/<run>/checkpoints/step-* or best).
+        /// Checkpoint folder (runs/<run>/checkpoints/step-* or best); optional with
+        /// --predictions (then --data and --set describe the data).
+        #[arg(long, required_unless_present = "predictions")]
+        checkpoint: Option<PathBuf>,
+        /// Score another method's maps instead of the checkpoint's networks: one .npy of
+        /// [N, H, W] (Monodepth2's --ext_disp_to_eval habit) or a folder of [H, W] .npy files
+        /// in name order, one per sample of the split in its order.
         #[arg(long)]
-        checkpoint: PathBuf,
+        predictions: Option<PathBuf>,
+        /// What --predictions holds.
+        #[arg(long, value_enum, default_value_t = allday::evaluate::MapKind::Depth)]
+        kind: allday::evaluate::MapKind,
+        /// Override a configuration key (repeatable), e.g. `--set data.source=folder`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
         /// Dataset folder; default: the checkpoint's `data.path`.
         #[arg(long)]
         data: Option<PathBuf>,
@@ -599,70 +611,84 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 c.run.dir.join("log.jsonl").display()
             );
         }
-        Command::Eval { checkpoint, data, split, out } => {
-            let mut c = checkpoint_config(&checkpoint)?;
+        Command::Eval { checkpoint, predictions, kind, set, data, split, out } => {
+            let mut c = match &checkpoint {
+                Some(dir) => checkpoint_config(dir)?,
+                None if data.is_none() => {
+                    return Err(
+                        "--predictions without --checkpoint needs --data (and --set for its size and source)".into()
+                    );
+                }
+                None => Config::preset("full")?,
+            };
             if let Some(d) = data {
                 c.data.path = d;
             }
+            let c = c.with_overrides(&set)?;
             let which = match split {
                 SplitArg::Test => allday::data::SynthSplit::Test,
                 SplitArg::Val => allday::data::SynthSplit::Val,
             };
-            use allday::evaluate::{Predictor, evaluate_dataset, evaluate_synth, layout_prior, markdown};
+            use allday::data::Dataset;
+            use allday::evaluate::{ExternalMaps, Predictor, evaluate_dataset, evaluate_synth, layout_prior, markdown};
             let offsets = allday::session::offsets(&c);
+            let (synth_data, other_data) = if c.data.source == allday::config::DataSource::Synth {
+                let d =
+                    allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
+                (Some(d), None)
+            } else {
+                // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth, or
+                // a folder dataset with depth/ beside images/.
+                let split = match which {
+                    allday::data::SynthSplit::Test => allday::session::Split::Test,
+                    _ => allday::session::Split::Val,
+                };
+                (None, Some(allday::session::open_dataset(&c, split)?))
+            };
+            let label = if c.data.source == allday::config::DataSource::Robotcar { "robotcar" } else { "folder" };
+            let samples = synth_data.as_ref().map(|d| d.len()).or(other_data.as_ref().map(|d| d.len())).unwrap_or(0);
+            let score = |predictor: Predictor<'_>| -> allday::Result<allday::evaluate::Evaluation> {
+                match (&synth_data, &other_data) {
+                    (Some(d), _) => evaluate_synth(predictor, &c, d, &device),
+                    (None, Some(d)) => evaluate_dataset(predictor, &c, d.as_ref(), label, &device),
+                    (None, None) => {
+                        Err(allday::AlldayError::Invalid { arg: "data", reason: "no dataset opened".into() })
+                    }
+                }
+            };
+            let (subject, model) = match (&predictions, &checkpoint) {
+                (Some(path), _) => {
+                    let maps = ExternalMaps::read(path, kind, samples)?;
+                    (path.clone(), score(Predictor::Maps(&maps))?)
+                }
+                (None, Some(dir)) => {
+                    let trainer = allday::train::Trainer::new(&c, &device)?;
+                    allday::checkpoint::load_networks(dir, &trainer.depth, &trainer.motion)?;
+                    (dir.clone(), score(Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion })?)
+                }
+                (None, None) => return Err("--checkpoint or --predictions is required".into()),
+            };
+            let constant = score(Predictor::ConstantDepth)?;
             // The layout prior needs the training split's truth; without it, the table has none.
             let prior = allday::session::open_dataset(&c, allday::session::Split::Train)
                 .and_then(|train| layout_prior(train.as_ref()))
                 .ok();
-            let (model, constant, layout) = if c.data.source != allday::config::DataSource::Synth {
-                // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth, or
-                // a folder dataset with depth/ beside images/.
-                let split = if which == allday::data::SynthSplit::Test {
-                    allday::session::Split::Test
-                } else {
-                    allday::session::Split::Val
-                };
-                let dataset = allday::session::open_dataset(&c, split)?;
-                let dataset = dataset.as_ref();
-                let label = if c.data.source == allday::config::DataSource::Robotcar { "robotcar" } else { "folder" };
-                let trainer = allday::train::Trainer::new(&c, &device)?;
-                allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;
-                let networks = Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion };
-                (
-                    evaluate_dataset(networks, &c, dataset, label, &device)?,
-                    evaluate_dataset(Predictor::ConstantDepth, &c, dataset, label, &device)?,
-                    prior
-                        .as_deref()
-                        .map(|p| evaluate_dataset(Predictor::LayoutPrior(p), &c, dataset, label, &device))
-                        .transpose()?,
-                )
-            } else {
-                let model = allday::study::evaluate_checkpoint(&c, Some(&checkpoint), &c.data.path, which, &device)?;
-                let dataset =
-                    allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
-                (
-                    model,
-                    evaluate_synth(Predictor::ConstantDepth, &c, &dataset, &device)?,
-                    prior
-                        .as_deref()
-                        .map(|p| evaluate_synth(Predictor::LayoutPrior(p), &c, &dataset, &device))
-                        .transpose()?,
-                )
-            };
-            let mut rows = vec![("model", &model), ("constant depth", &constant)];
+            let layout = prior.as_deref().map(|p| score(Predictor::LayoutPrior(p))).transpose()?;
+            let label = if predictions.is_some() { "predictions" } else { "model" };
+            let mut rows = vec![(label, &model), ("constant depth", &constant)];
             if let Some(l) = &layout {
                 rows.push(("layout prior (training truth)", l));
             }
             let md = format!(
                 "# Evaluation of {}\n\nSplit `{}` of {}.\n\n{}",
-                checkpoint.display(),
+                subject.display(),
                 split.name(),
                 c.data.path.display(),
                 markdown(&rows)
             );
             std::fs::write(&out, &md).map_err(|e| format!("{}: {e}", out.display()))?;
             let json = out.with_extension("json");
-            let body = serde_json::json!({ "checkpoint": checkpoint, "split": split.name(), "model": model, "constant_depth": constant, "layout_prior": layout });
+            let body = serde_json::json!({ "checkpoint": checkpoint, "predictions": predictions, "split": split.name(), "model": model, "constant_depth": constant, "layout_prior": layout });
             std::fs::write(&json, serde_json::to_string_pretty(&body)?)
                 .map_err(|e| format!("{}: {e}", json.display()))?;
             println!("{md}");

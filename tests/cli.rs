@@ -213,4 +213,41 @@ fn eval_scores_a_folder_dataset_with_its_own_depth() {
     assert!(report.contains("**folder**") && report.contains("constant depth"), "{report}");
     // The layout prior comes from the training frames' depth files.
     assert!(report.contains("layout prior"), "{report}");
+
+    // Another method's maps, here the truth itself of the three validation centres (the
+    // last tenth of the 22 triplets: frames 20-22), scored without a checkpoint.
+    let mut depth_files: Vec<PathBuf> =
+        std::fs::read_dir(seq.join("depth")).unwrap().map(|e| e.unwrap().path()).collect();
+    depth_files.sort();
+    let maps = root.join("maps");
+    std::fs::create_dir_all(&maps).unwrap();
+    for (i, f) in depth_files[20..23].iter().enumerate() {
+        std::fs::copy(f, maps.join(format!("{i}.npy"))).unwrap();
+    }
+    let scored = root.join("maps-eval.md");
+    let eval = |maps: &Path, kind: &str| {
+        allday()
+            .arg("eval")
+            .arg("--predictions")
+            .arg(maps)
+            .args(["--kind", kind, "--split", "val"])
+            .arg("--data")
+            .arg(root.join("folder"))
+            .args(["--set", "data.source=folder", "--set", "data.width=64", "--set", "data.height=64"])
+            .arg("--out")
+            .arg(&scored)
+            .output()
+            .unwrap()
+    };
+    let output = eval(&maps, "depth");
+    assert!(output.status.success(), "{}", stderr(&output));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scored.with_extension("json")).unwrap()).unwrap();
+    let abs_rel = |key: &str| json[key]["folder"]["depth"]["tau=50 m, tau'=100 m"]["abs_rel"].as_f64().unwrap();
+    assert!(abs_rel("model") < 0.05 && abs_rel("constant_depth") > 0.2, "{json}");
+    // One map too few: an error naming the counts.
+    std::fs::remove_file(maps.join("2.npy")).unwrap();
+    let output = eval(&maps, "disparity");
+    assert!(!output.status.success());
+    assert!(stderr(&output).contains("2 maps for the split's 3 samples"), "{}", stderr(&output));
 }
