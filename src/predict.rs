@@ -8,6 +8,7 @@
 use crate::config::{Config, DataSource};
 use crate::data::Frame;
 use crate::error::{AlldayError, Result};
+use allday_denoise::image::is_image_file;
 use allday_geometry::Intrinsics;
 use allday_nets::{DepthNet, MotionNet};
 use candle_core::{Device, Tensor};
@@ -134,13 +135,6 @@ pub struct InputImage {
     /// (`<drive>/image_02/data/0000000069`), so frames of the same name in different
     /// drives never meet; for a list entry, its path.
     pub name: PathBuf,
-}
-
-/// Whether `path` names an image the readers take (PNG or JPEG, any case).
-pub fn is_image_file(path: &Path) -> bool {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
 }
 
 fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {

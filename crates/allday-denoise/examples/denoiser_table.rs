@@ -27,17 +27,22 @@ struct Pair {
     clean: Image,
 }
 
-fn render(seed: u64, condition: Condition, (width, height): (usize, usize), frames: usize, every: usize) -> Vec<Pair> {
+fn render(
+    seed: u64,
+    condition: Condition,
+    (width, height): (usize, usize),
+    frames: usize,
+    every: usize,
+) -> Result<Vec<Pair>, Box<dyn std::error::Error>> {
     let config = SynthConfig { seed, condition, width, height, frames, ..Default::default() };
-    Sequence::new(&config)
-        .expect("valid config")
-        .frames()
-        .filter(|f| f.index % every == 0)
-        .map(|f| Pair {
-            noisy: Image::new(width, height, f.rgb.data.clone()).expect("size"),
-            clean: Image::new(width, height, f.clean.data.clone()).expect("size"),
-        })
-        .collect()
+    let mut pairs = Vec::new();
+    for f in Sequence::new(&config)?.frames().filter(|f| f.index % every == 0) {
+        pairs.push(Pair {
+            noisy: Image::new(width, height, f.rgb.data.clone())?,
+            clean: Image::new(width, height, f.clean.data.clone())?,
+        });
+    }
+    Ok(pairs)
 }
 
 /// Per frame: noisy and denoised PSNR, estimated sigma, the denoised copy, and the loss
@@ -119,7 +124,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut val = Vec::new();
         for condition in Condition::ALL {
             for size in SIZES {
-                let scored = score(&denoiser, &render(201, condition, size, 32, 4))?;
+                let scored = score(&denoiser, &render(201, condition, size, 32, 4)?)?;
                 val.push((condition, scored));
             }
         }
@@ -165,7 +170,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         writeln!(md, "|---|---|---:|---:|---:|---:|---|---|---:|")?;
         for condition in Condition::ALL {
             for size in SIZES {
-                let pairs: Vec<Pair> = [301u64, 302].iter().flat_map(|&s| render(s, condition, size, 48, 8)).collect();
+                let mut pairs: Vec<Pair> = render(301, condition, size, 48, 8)?;
+                pairs.extend(render(302, condition, size, 48, 8)?);
                 let scored = score(&denoiser, &pairs)?;
                 let n = pairs.len() as f64;
                 let mean = |f: &dyn Fn(&Scored) -> f64| scored.iter().map(f).sum::<f64>() / n;
