@@ -92,7 +92,7 @@ pub fn predict_frame(
 /// `camera_height` divided by the origin's distance to it. None when too few points.
 pub fn scale_from_camera_height(depth: &[f32], camera: &Intrinsics, camera_height: f64) -> Option<f64> {
     let (w, h) = (camera.width, camera.height);
-    if depth.len() != w * h || !(camera_height > 0.0) {
+    if depth.len() != w * h || !(camera_height.is_finite() && camera_height > 0.0) {
         return None;
     }
     let mut points: Vec<Vector3<f64>> = Vec::new();
@@ -308,7 +308,7 @@ pub fn colorize_inverse_depth(depth: &[f32], width: usize, height: usize, colorm
 /// A diverging colour image of `values` around `centre` (blue below, red above),
 /// saturating at `centre -/+ span`.
 pub fn diverging(values: &[f32], width: usize, height: usize, centre: f64, span: f64) -> Option<RgbImage> {
-    if values.len() != width * height || !(span > 0.0) {
+    if values.len() != width * height || !(span.is_finite() && span > 0.0) {
         return None;
     }
     Some(RgbImage::from_fn(width as u32, height as u32, |x, y| {

@@ -193,9 +193,9 @@ pub fn markdown_to_html(markdown: &str) -> String {
                 html.push_str("</tr>\n");
             }
             html.push_str("</table>\n");
-        } else if line.starts_with("- ") {
+        } else if let Some(item) = line.strip_prefix("- ") {
             html.push_str("<ul>\n");
-            html.push_str(&format!("<li>{}</li>\n", inline(&line[2..])));
+            html.push_str(&format!("<li>{}</li>\n", inline(item)));
             while let Some(l) = lines.peek().filter(|l| l.starts_with("- ")) {
                 html.push_str(&format!("<li>{}</li>\n", inline(&l[2..])));
                 lines.next();

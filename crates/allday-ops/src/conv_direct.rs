@@ -438,6 +438,7 @@ macro_rules! register_tile {
                         // SAFETY: the block's weights hold `c k k n` values, co0 + CO <= n.
                         let wv = unsafe { w.add(((ci * k + i) * k + j) * n) };
                         for (co, a) in acc.iter_mut().enumerate() {
+                            // SAFETY: co < CO, inside the block's weights (above).
                             let b = simd::$splat(unsafe { *wv.add(co) });
                             for t in 0..R {
                                 a[t] = simd::$fmadd(b, xs[t], a[t]);
@@ -528,6 +529,8 @@ impl Tile<'_> {
         macro_rules! go {
             ($kernel:ident, $width:literal, $co0:expr, $($co:literal, $r:literal);*) => {
                 match ((n - $co0).min($width), rows) {
+                    // SAFETY: the caller checked the CPU feature the kernel needs, and the
+                    // tile (co0 + co <= n, rows r..r+R) lies inside `planes` (see `run`).
                     $(($co, $r) => unsafe { self.$kernel::<$co, $r>(r, x0, lanes, $co0, n, init, planes) },)*
                     _ => unreachable!("tiles of 8, 4, 2 or 1 channels and 1-3 rows"),
                 }

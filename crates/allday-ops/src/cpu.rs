@@ -171,6 +171,8 @@ pub(crate) struct SharedMut<'a, T> {
 // elements' access to another thread sound.
 #[allow(unsafe_code)]
 unsafe impl<T: Send> Send for SharedMut<'_, T> {}
+// SAFETY: as for `Send`: shared references to a `SharedMut` only reach the elements
+// through non-overlapping segments.
 #[allow(unsafe_code)]
 unsafe impl<T: Send> Sync for SharedMut<'_, T> {}
 

@@ -100,8 +100,8 @@ fn mirror(i: isize, n: usize) -> usize {
 }
 
 /// The SDK's bilinear demosaic (colour-demosaicing's `demosaicing_CFA_Bayer_bilinear`):
-/// each channel is the masked mosaic convolved with K_G = [[0,1,0],[1,4,1],[0,1,0]]/4 or
-/// K_RB = [[1,2,1],[2,4,2],[1,2,1]]/4, borders reflected half-sample. Not clipped.
+/// each channel is the masked mosaic convolved with `K_G = [[0,1,0],[1,4,1],[0,1,0]]/4` or
+/// `K_RB = [[1,2,1],[2,4,2],[1,2,1]]/4`, borders reflected half-sample. Not clipped.
 pub fn demosaic_bilinear(raw: &BayerImage, pattern: BayerPattern) -> Result<RgbF32> {
     check(raw)?;
     const KG: [[f32; 3]; 3] = [[0.0, 0.25, 0.0], [0.25, 1.0, 0.25], [0.0, 0.25, 0.0]];
