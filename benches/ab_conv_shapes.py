@@ -1,29 +1,31 @@
-"""A/B of `examples/conv_shapes` under environment settings, by turns (a benchmarking aid).
+"""A/B of `examples/conv_shapes` under kernel policies, by turns (a benchmarking aid).
 
 Runs the variants in turn for ROUNDS rounds and prints, per conv shape and variant, the
 fastest forward / weight-gradient / input-gradient / forward + backward time (ms) over the
 rounds: this VM's interference only ever adds time. Build the example first
 (`cargo build --release --example conv_shapes`).
 
-    python3 benches/ab_conv_shapes.py ROUNDS "ENV=a;ENV=b" [RUNS] [label,label,..]
+    python3 benches/ab_conv_shapes.py ROUNDS "POLICY;POLICY" [RUNS] [label,label,..]
 
-e.g. `python3 benches/ab_conv_shapes.py 3 "ALLDAY_DIRECT_CONV=0;ALLDAY_DIRECT_CONV=auto" 10`.
+A policy is `allday::ops::KernelPolicy`'s text form (`direct=off`, `isa=avx2`,
+`igrad=pixel`, `tiling=65536/64`, comma-separated; empty or `none` is the default),
+handed to the example as its third argument. E.g.
+`python3 benches/ab_conv_shapes.py 3 "direct=off;none" 10`.
 """
 import collections
-import os
 import re
 import subprocess
 import sys
 
 rounds = int(sys.argv[1])
-variants = [dict(kv.split("=", 1) for kv in v.split(" ") if kv) for v in sys.argv[2].split(";")]
+variants = ["" if v.strip() == "none" else v.strip() for v in sys.argv[2].split(";")]
 runs = sys.argv[3] if len(sys.argv) > 3 else "10"
-labels = sys.argv[4:]
+labels = ",".join(sys.argv[4:]) or "all"
 line_re = re.compile(r"(\S+)\s+fwd\s+([\d.]+) ms.*wgrad\s+([-\d.]+) ms \| igrad\s+([-\d.]+) ms \| fwdbwd\s+([\d.]+)")
 best = collections.defaultdict(dict)
 for _ in range(rounds):
     for i, v in enumerate(variants):
-        out = subprocess.run(["target/release/examples/conv_shapes", runs] + labels, env=dict(os.environ, **v),
+        out = subprocess.run(["target/release/examples/conv_shapes", runs, labels, v],
                              capture_output=True, text=True, check=True).stdout
         for line in out.splitlines():
             m = line_re.match(line)

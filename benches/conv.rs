@@ -1,11 +1,12 @@
 //! Convolution and the ResNet-18 encoder on CPU, as the CPU-speed goals name them: a 3x3
 //! conv 64->64 forward and forward + backward at [4,64,48,160], the encoder forward (eval
 //! batch norm) at [1,3,192,640] and forward + backward (train batch norm) at [4,3,96,320].
-//! Mirrors `benches/pytorch/torch_bench.py` (`conv3x3_*`, `enc_*`); `ALLDAY_FAST_KERNELS=0`
-//! runs the composed (candle) convolution instead.
+//! Mirrors `benches/pytorch/torch_bench.py` (`conv3x3_*`, `enc_*`). The 3x3 conv is also
+//! timed under `KernelPolicy::composed()` (candle's own convolution), the reference the
+//! fused kernel replaces.
 
 use allday::nets::{Params, ResnetDepth, ResnetEncoder};
-use allday::ops::{ConvSpec, SeededRng, backward, conv2d};
+use allday::ops::{ConvSpec, KernelPolicy, SeededRng, backward, conv2d};
 use candle_core::{DType, Device, Tensor, Var};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -24,15 +25,19 @@ fn conv(c: &mut Criterion) {
     let (xv, wv) = (Var::from_tensor(&x).unwrap(), Var::from_tensor(&w).unwrap());
     let mut group = c.benchmark_group("conv3x3");
     group.sample_size(20);
-    group.bench_function(BenchmarkId::from_parameter("fwd"), |b| {
-        b.iter(|| black_box(conv2d(&x, &w, None, ConvSpec::zeros(1, 1)).unwrap()))
-    });
-    group.bench_function(BenchmarkId::from_parameter("fwdbwd"), |b| {
-        b.iter(|| {
-            let y = conv2d(xv.as_tensor(), wv.as_tensor(), None, ConvSpec::zeros(1, 1)).unwrap();
-            black_box(backward(&y.sum_all().unwrap()).unwrap())
-        })
-    });
+    for (suffix, policy) in [("", KernelPolicy::default()), ("_composed", KernelPolicy::composed())] {
+        group.bench_function(BenchmarkId::from_parameter(format!("fwd{suffix}")), |b| {
+            policy.scope(|| b.iter(|| black_box(conv2d(&x, &w, None, ConvSpec::zeros(1, 1)).unwrap())))
+        });
+        group.bench_function(BenchmarkId::from_parameter(format!("fwdbwd{suffix}")), |b| {
+            policy.scope(|| {
+                b.iter(|| {
+                    let y = conv2d(xv.as_tensor(), wv.as_tensor(), None, ConvSpec::zeros(1, 1)).unwrap();
+                    black_box(backward(&y.sum_all().unwrap()).unwrap())
+                })
+            })
+        });
+    }
     group.finish();
 }
 

@@ -3,7 +3,10 @@
 //! (fastest of N runs, or the median with CONV_MEDIAN set). The PyTorch counterpart is `benches/pytorch/conv_shapes.py`; run
 //! them by turns. A profiling aid.
 //!
-//! `cargo run --release --example conv_shapes [runs] [label,label,..]`
+//! `cargo run --release --example conv_shapes [runs] [all|label,label,..] [KERNEL_POLICY]`
+//!
+//! The optional kernel policy is `allday::ops::KernelPolicy`'s text form, e.g.
+//! `direct=off` or `tiling=65536/64` (what `benches/ab_conv_shapes.py` passes).
 use allday::ops::{ConvSpec, SeededRng, conv2d};
 use candle_core::{DType, Device, Var};
 use std::time::Instant;
@@ -75,16 +78,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     unsafe {
         allday::threads::configure_cpu_process()
     };
-    if let Ok(v) = std::env::var("CONV_TILING") {
-        // "elems,min_pixels": tiling experiments.
-        let (e, m) = v.split_once(',').ok_or("CONV_TILING=elems,min_pixels")?;
-        allday::ops::set_conv_tiling(e.parse()?, m.parse()?);
-    }
+    let policy: allday::ops::KernelPolicy = std::env::args().nth(3).unwrap_or_default().parse()?;
+    policy.scope(time_shapes)
+}
+
+fn time_shapes() -> Result<(), Box<dyn std::error::Error>> {
     let runs: usize = std::env::args().nth(1).map_or(Ok(20), |s| s.parse())?;
     let dev = Device::Cpu;
     let mut rng = SeededRng::new(1);
     let (mut tf, mut tb) = (0.0, 0.0);
-    let only = std::env::args().nth(2);
+    let only = std::env::args().nth(2).filter(|o| o != "all");
     for &(label, b, c, h, w, co, k, s, p, track) in SHAPES {
         if only.as_deref().is_some_and(|o| !o.split(',').any(|l| l == label)) {
             continue;

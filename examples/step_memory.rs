@@ -4,8 +4,11 @@
 //! PyTorch's counterpart: `benches/pytorch/step_memory.py`.
 //!
 //! ```sh
-//! cargo run --release --example step_memory -- baseline 320 192 4 5
+//! cargo run --release --example step_memory -- baseline 320 192 4 5 [KERNEL_POLICY]
 //! ```
+//!
+//! The optional kernel policy is `allday::ops::KernelPolicy`'s text form, e.g.
+//! `direct=off` (what `benches/ab_step.sh` passes).
 
 #[path = "../benches/common/random_batch.rs"]
 mod random_batch;
@@ -28,12 +31,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     unsafe {
         allday::threads::configure_cpu_process()
     };
-    if let Ok(v) = std::env::var("CONV_TILING") {
-        // "elems,min_pixels": tiling experiments, as in `examples/conv_shapes`.
-        let (e, m) = v.split_once(',').ok_or("CONV_TILING=elems,min_pixels")?;
-        allday::ops::set_conv_tiling(e.parse()?, m.parse()?);
-    }
     let args: Vec<String> = std::env::args().skip(1).collect();
+    let policy: allday::ops::KernelPolicy = args.get(5).cloned().unwrap_or_default().parse()?;
+    policy.scope(|| measure(&args))
+}
+
+fn measure(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
     let arg = |i: usize, default: &str| args.get(i).cloned().unwrap_or_else(|| default.to_string());
     let preset = arg(0, "baseline");
     let (w, h, b, steps): (usize, usize, usize, usize) =

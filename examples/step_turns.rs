@@ -10,41 +10,21 @@
 //! ```sh
 //! cargo run --release --example step_turns -- step 8 igrad=channel igrad=auto
 //! ```
-//! Variants: `igrad=pixel|channel|auto` (the input gradient's patch layout),
-//! `direct=on|off|auto` (the direct convolution), `grads=direct|candle|auto` (whether
-//! `allday::ops::backward` hands the weight gradients over), `none` (the defaults).
+//! Variants are kernel policies (`allday::ops::KernelPolicy`'s text form, each run inside
+//! its own scope): comma-separated `igrad=pixel|channel|auto` (the input gradient's patch
+//! layout), `direct=on|off|auto` (the direct convolution), `isa=avx512|avx2|auto`,
+//! `grads=direct|candle` (whether `allday::ops::backward` hands the weight gradients
+//! over), `fused=on|off`, `tiling=ELEMS/PIXELS`; `none` is the default policy.
 
 #[path = "../benches/common/random_batch.rs"]
 mod random_batch;
 
 use allday::config::Config;
 use allday::nets::{Params, ResnetDepth, ResnetEncoder};
-use allday::ops::{SeededRng, set_direct_conv, set_direct_weight_grads, set_pixel_major_patch_grad};
+use allday::ops::{KernelPolicy, SeededRng};
 use allday::train::Trainer;
 use candle_core::{DType, Device};
 use random_batch::RandomBatch;
-
-/// Applies one variant's kernel choices (the defaults first, so variants do not leak).
-fn apply(variant: &str) -> Result<(), String> {
-    set_direct_conv(None);
-    set_pixel_major_patch_grad(None);
-    set_direct_weight_grads(None);
-    for part in variant.split(',').filter(|p| *p != "none") {
-        let choice = |v: &str, on: &str, off: &str| match v {
-            v if v == on => Ok(Some(true)),
-            v if v == off => Ok(Some(false)),
-            "auto" => Ok(None),
-            _ => Err(format!("variant {part}: expected {on}, {off} or auto")),
-        };
-        match part.split_once('=') {
-            Some(("igrad", v)) => set_pixel_major_patch_grad(choice(v, "pixel", "channel")?),
-            Some(("direct", v)) => set_direct_conv(choice(v, "on", "off")?),
-            Some(("grads", v)) => set_direct_weight_grads(choice(v, "direct", "candle")?),
-            _ => return Err(format!("unknown variant {part:?} (igrad=.., direct=.., grads=.., none)")),
-        }
-    }
-    Ok(())
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // SAFETY: first thing in the process, before any thread exists.
@@ -60,6 +40,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if variants.is_empty() {
         return Err("name at least one variant".into());
     }
+    let policies = variants
+        .iter()
+        .map(|v| if v == "none" { Ok(KernelPolicy::default()) } else { v.parse::<KernelPolicy>() })
+        .collect::<Result<Vec<_>, _>>()?;
     let dev = Device::Cpu;
     let mut run: Box<dyn FnMut() -> Result<(), Box<dyn std::error::Error>>> = match workload.as_str() {
         "step" => {
@@ -88,10 +72,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut times = vec![Vec::new(); variants.len()];
     // One warm-up round, not counted.
     for round in 0..=rounds {
-        for (i, v) in variants.iter().enumerate() {
-            apply(v)?;
+        for (i, policy) in policies.iter().enumerate() {
             let t0 = std::time::Instant::now();
-            run()?;
+            policy.scope(&mut run)?;
             if round > 0 {
                 times[i].push(t0.elapsed().as_secs_f64() * 1e3);
             }

@@ -801,11 +801,16 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() {
-    // SAFETY: first thing in the process, before any thread exists.
-    #[allow(unsafe_code)]
-    unsafe {
-        allday::threads::configure_cpu_process()
-    };
+    if std::env::var_os(allday::threads::CANDLE_SPIN_LIMIT_VAR).is_some() {
+        // The user chose candle's spin limit: keep it, set the rest.
+        allday::allocator::retain_freed_memory();
+    } else {
+        // SAFETY: first thing in the process, before any thread exists.
+        #[allow(unsafe_code)]
+        unsafe {
+            allday::threads::configure_cpu_process()
+        };
+    }
     let cli = Cli::parse();
     if let Err(e) = ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {

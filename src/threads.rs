@@ -7,22 +7,21 @@
 //! candle first runs a parallel op, so the binary and the benches opt in; the library
 //! never calls it.
 
-/// The environment variable candle reads for its workers' spin limit.
-const SPIN_LIMIT_VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
+/// The environment variable candle reads for its workers' spin limit. A binary that wants
+/// to respect a user's own value checks it before calling [`park_idle_candle_workers`]
+/// (the library itself never reads the environment).
+pub const CANDLE_SPIN_LIMIT_VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
 
-/// Makes candle's element-wise workers sleep as soon as they are idle (spin limit 0),
-/// unless `CANDLE_BARRIER_POOL_SPIN_LIMIT` is already set. Has no effect once candle has
-/// run a parallel op.
+/// Makes candle's element-wise workers sleep as soon as they are idle (spin limit 0).
+/// Has no effect once candle has run a parallel op.
 ///
 /// # Safety
 /// Sets an environment variable: no other thread may read or write the environment at the
 /// same time. Call it at the start of `main`, before any thread is spawned.
 #[allow(unsafe_code)]
 pub unsafe fn park_idle_candle_workers() {
-    if std::env::var_os(SPIN_LIMIT_VAR).is_none() {
-        // SAFETY: the caller guarantees that no other thread touches the environment.
-        unsafe { std::env::set_var(SPIN_LIMIT_VAR, "0") };
-    }
+    // SAFETY: the caller guarantees that no other thread touches the environment.
+    unsafe { std::env::set_var(CANDLE_SPIN_LIMIT_VAR, "0") };
 }
 
 /// The process-wide settings for CPU work that the binary, the benches and the timing

@@ -71,8 +71,8 @@ pub fn project(points: &Tensor, k: &Tensor, t: &Tensor) -> Result<Tensor> {
 
 /// The pixel coordinates `[B,H,W,2]` (x first) in the source view of every target pixel:
 /// `project(backproject(depth, inv_k), k, t)`, the rigid warp of the view-synthesis loss.
-/// Differentiable w.r.t. all four inputs. One fused pass on the CPU (unless
-/// `allday_ops::set_fast_kernels(false)`), [`warp_coords_composed`] elsewhere.
+/// Differentiable w.r.t. all four inputs. One fused pass on the CPU (unless the
+/// [`allday_ops::KernelPolicy`] asks for the composed references), [`warp_coords_composed`] elsewhere.
 ///
 /// ```
 /// use allday_geometry::{Intrinsics, warp_coords};
@@ -97,7 +97,7 @@ pub fn warp_coords(depth: &Tensor, inv_k: &Tensor, k: &Tensor, t: &Tensor) -> Re
         }
         check::same_dtype(depth, m, arg)?;
     }
-    if !(depth.device().is_cpu() && allday_ops::fast_kernels_enabled()) {
+    if !allday_ops::use_fused_kernels(depth.device()) {
         return warp_coords_composed(depth, inv_k, k, t);
     }
     let proj = k.matmul(&t.narrow(1, 0, 3)?)?; // [B,3,4]

@@ -40,7 +40,7 @@ fn validate(image: &Tensor, coords: &Tensor) -> Result<()> {
 /// ```
 pub fn bilinear_sample(image: &Tensor, coords: &Tensor, padding: Padding) -> Result<Tensor> {
     validate(image, coords)?;
-    if image.device().is_cpu() {
+    if allday_ops::use_fused_kernels(image.device()) {
         Ok(sample_fused(image, coords, padding)?)
     } else {
         bilinear_sample_composed(image, coords, padding)

@@ -70,7 +70,7 @@ fn manifest_count(key: &str) -> usize {
 /// Runs `check` on the fused CPU kernels and again on the composed references.
 fn both_paths(check: impl Fn(&str)) {
     check("fused");
-    allday_ops::with_fast_kernels(false, || check("composed"));
+    allday_ops::KernelPolicy::composed().scope(|| check("composed"));
 }
 
 fn filled_depth_net() -> DepthNet {

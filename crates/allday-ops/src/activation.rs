@@ -29,7 +29,7 @@ const CHUNK: usize = 1 << 14;
 pub fn elu(x: &Tensor, alpha: f64) -> Result<Tensor> {
     check::float(x, "x")?;
     check_alpha(alpha)?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) || x.elem_count() == 0 {
+    if !crate::use_fused_kernels(x.device()) || x.elem_count() == 0 {
         return elu_composed(x, alpha);
     }
     Ok(x.contiguous()?.apply_op1(Elu { alpha })?)

@@ -15,8 +15,8 @@
 //! When candle is done, the collected gradients are merged into its store, added to any
 //! gradient candle also computed for the same variable (a weight-decay term, say). The
 //! result is the store `loss.backward()` returns, to rounding.
-//! `ALLDAY_WEIGHT_GRADS=candle` (or the hidden [`set_direct_weight_grads`]) turns the
-//! hand-over off, for A/B timing.
+//! A [`crate::KernelPolicy`] with `direct_weight_grads: false` turns the hand-over off,
+//! for A/B timing.
 //!
 //! ```
 //! use allday_ops::{ConvSpec, backward, conv2d};
@@ -38,18 +38,7 @@ use std::collections::HashMap;
 use candle_core::backprop::GradStore;
 use candle_core::{Tensor, TensorId};
 
-use crate::switch::ForcedChoice;
-
-/// Whether [`backward`] installs the collector: unset = yes.
-static HAND_OVER: ForcedChoice = ForcedChoice::new("ALLDAY_WEIGHT_GRADS", "direct", "candle");
-
-/// Forces [`backward`] to hand the variables' gradients over (`Some(true)`) or to leave
-/// them to candle (`Some(false)`); `None` restores the default (hand over) or the environment's
-/// choice. For A/B timing in one process.
-#[doc(hidden)]
-pub fn set_direct_weight_grads(choice: Option<bool>) {
-    HAND_OVER.set(choice);
-}
+use crate::KernelPolicy;
 
 /// Gradients handed over during one [`backward`]: the variable and its summed gradient.
 type Collected = HashMap<TensorId, (Tensor, Tensor)>;
@@ -88,7 +77,7 @@ impl Drop for Installed {
 /// inputs that are variables) kept out of candle's zero-and-add accumulation (see the
 /// module docs).
 pub fn backward(loss: &Tensor) -> crate::Result<GradStore> {
-    if HAND_OVER.get() == Some(false) {
+    if !KernelPolicy::current().direct_weight_grads {
         return Ok(loss.backward()?);
     }
     let mut installed = Installed::new();

@@ -89,7 +89,7 @@ pub(crate) fn validate_dims<'a>(
 /// Batch norm of `x` `[B,C,H,W]` with affine `weight` / `bias` `[C]`, then ReLU when
 /// `relu`, as PyTorch's `BatchNorm2d` (+ `ReLU`) in train mode (`NormStats::Batch`) or
 /// eval mode (`NormStats::Running`). Fused on CPU; composed elsewhere or when the fast
-/// kernels are switched off ([`crate::set_fast_kernels`]).
+/// kernels are switched off ([`crate::KernelPolicy`]`::fused`).
 ///
 /// ```
 /// use allday_ops::{batch_norm2d, NormStats};
@@ -113,7 +113,7 @@ pub fn batch_norm2d(
     relu: bool,
 ) -> Result<BatchNormOutput> {
     validate(x, weight, bias, stats, eps)?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+    if !crate::use_fused_kernels(x.device()) {
         return batch_norm2d_composed(x, weight, bias, stats, eps, relu);
     }
     fused(x, None, weight, bias, stats, eps, relu)
@@ -146,7 +146,7 @@ pub fn batch_norm2d_add_relu(
 ) -> Result<BatchNormOutput> {
     validate(x, weight, bias, stats, eps)?;
     check_residual(x, residual)?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+    if !crate::use_fused_kernels(x.device()) {
         return batch_norm2d_add_relu_composed(x, residual, weight, bias, stats, eps);
     }
     fused(x, Some(residual), weight, bias, stats, eps, true)

@@ -18,7 +18,7 @@ const CHUNK: usize = 4096;
 /// The minimum over dim 1 of `x` `[B,N,H,W]` (N >= 1) -> `[B,1,H,W]`, differentiable w.r.t.
 /// `x` (the gradient goes to the first channel holding the minimum), and the index of that
 /// channel, `[B,1,H,W]` u32. One fused pass each on the CPU (unless
-/// [`crate::set_fast_kernels`] is off), [`min_over_channels_composed`] elsewhere.
+/// the [`crate::KernelPolicy`] says composed), [`min_over_channels_composed`] elsewhere.
 ///
 /// ```
 /// use candle_core::{Device, Tensor};
@@ -31,7 +31,7 @@ const CHUNK: usize = 4096;
 pub fn min_over_channels(x: &Tensor) -> Result<(Tensor, Tensor)> {
     // Rejects empty tensors, so N >= 1.
     crate::check::tensor(x, "x", 4, "[B,N,H,W]")?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+    if !crate::use_fused_kernels(x.device()) {
         return min_over_channels_composed(x);
     }
     let x = x.contiguous()?;

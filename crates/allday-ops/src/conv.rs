@@ -14,7 +14,7 @@
 //! (`conv_direct`, f32 on AVX-512).
 //!
 //! [`conv2d_composed`] is the reference: candle's own `conv2d` (after the composed
-//! reflection padding where asked). [`crate::set_fast_kernels`] switches the fast path off;
+//! reflection padding where asked). A [`crate::KernelPolicy`] with `fused: false` switches the fast path off;
 //! other devices always take the composed path.
 
 use crate::check;
@@ -112,7 +112,7 @@ pub(crate) fn validate(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec:
 /// ```
 pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec) -> Result<Tensor> {
     validate(x, weight, bias, spec)?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+    if !crate::use_fused_kernels(x.device()) {
         return conv2d_composed(x, weight, bias, spec);
     }
     fused(x, weight, bias, ConvOp { k: weight.dim(2)?, spec, elu: None })
@@ -135,7 +135,7 @@ pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec
 pub fn conv2d_elu(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, spec: ConvSpec, alpha: f64) -> Result<Tensor> {
     validate(x, weight, bias, spec)?;
     crate::activation::check_alpha(alpha)?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+    if !crate::use_fused_kernels(x.device()) {
         return conv2d_elu_composed(x, weight, bias, spec, alpha);
     }
     fused(x, weight, bias, ConvOp { k: weight.dim(2)?, spec, elu: Some(alpha) })

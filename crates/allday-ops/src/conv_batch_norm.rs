@@ -52,7 +52,7 @@ pub fn conv2d_batch_norm(
     let (cout, _, k, _) = weight.dims4()?;
     let out = [b, cout, spec.out_len(h, k), spec.out_len(w, k)];
     batch_norm::validate_dims(out, x, [(bn_weight, "bn_weight"), (bn_bias, "bn_bias")], stats, eps)?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+    if !crate::use_fused_kernels(x.device()) {
         return conv2d_batch_norm_composed(x, weight, spec, bn_weight, bn_bias, stats, eps, relu);
     }
     let op = ConvBatchNorm {

@@ -30,8 +30,8 @@ use crate::conv::ConvPadding;
 use crate::conv_kernels::ConvShape;
 use crate::cpu::{SharedMut, threads, zeroed};
 use crate::pad::{pad_row, reflect_signed, reflection_pad_adjoint};
+use crate::policy::{CpuFeatures, DirectIsa, KernelPolicy, Preference};
 use crate::real::is_f32;
-use crate::switch::ForcedChoice;
 use candle_core::{Result, bail};
 use rayon::prelude::*;
 
@@ -43,18 +43,6 @@ const AVX2_MAX_COUT: usize = 4;
 const MAX_CO: usize = 8;
 /// Target elements of one task's padded input band (384 KiB of f32: inside L2).
 const BAND_ELEMS: usize = 96 * 1024;
-
-static POLICY: ForcedChoice = ForcedChoice::new("ALLDAY_DIRECT_CONV", "all", "0");
-
-/// Where the direct kernel runs: `None` = where it measured faster (the default; also
-/// `ALLDAY_DIRECT_CONV` unset), `Some(false)` = nowhere (`ALLDAY_DIRECT_CONV=0`),
-/// `Some(true)` = every f32 convolution it can run (`ALLDAY_DIRECT_CONV=all`: forward at
-/// stride 1 or 2, input gradient at stride 1, kernels up to 7x7). For tests and
-/// experiments; results do not depend on it beyond rounding.
-#[doc(hidden)]
-pub fn set_direct_conv(choice: Option<bool>) {
-    POLICY.set(choice);
-}
 
 /// The vector instruction set a register tile runs on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -85,51 +73,22 @@ impl Isa {
     }
 }
 
-/// The instruction sets this CPU runs the kernel with, widest first.
-fn supported_isas() -> Vec<Isa> {
-    let mut isas = Vec::new();
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx512f") {
-            isas.push(Isa::Avx512);
-        }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            isas.push(Isa::Avx2);
-        }
-    }
-    isas
-}
-
-static ISA_CHOICE: ForcedChoice = ForcedChoice::new("ALLDAY_DIRECT_ISA", "avx2", "avx512");
-
-/// Which register tiles the direct kernel runs: `None` = the widest the CPU has (the
-/// default; also `ALLDAY_DIRECT_ISA` unset), `Some(true)` = AVX2's (`ALLDAY_DIRECT_ISA=avx2`),
-/// `Some(false)` = AVX-512's (`=avx512`). Where the CPU lacks the one asked for, the
-/// convolutions take im2col + GEMM. For tests and experiments (the AVX2 tiles on an
-/// AVX-512 CPU); results do not depend on it beyond rounding.
-#[doc(hidden)]
-pub fn set_direct_conv_avx2(choice: Option<bool>) {
-    ISA_CHOICE.set(choice);
-}
-
-/// The instruction set the kernel runs on: the widest the CPU has, unless
-/// [`set_direct_conv_avx2`] asks for one; None where the CPU lacks the one asked for, or
-/// has neither.
-fn isa() -> Option<Isa> {
-    static SUPPORTED: std::sync::OnceLock<Vec<Isa>> = std::sync::OnceLock::new();
-    let supported = SUPPORTED.get_or_init(supported_isas);
-    match ISA_CHOICE.get() {
-        None => supported.first().copied(),
-        Some(avx2) => {
-            let wanted = if avx2 { Isa::Avx2 } else { Isa::Avx512 };
-            supported.contains(&wanted).then_some(wanted)
-        }
+/// The instruction set the kernel runs on under `policy`: the widest the CPU has, or the
+/// one the policy asks for; None where the CPU lacks it, or has neither.
+fn isa(policy: DirectIsa) -> Option<Isa> {
+    let cpu = CpuFeatures::detect();
+    match policy {
+        DirectIsa::Widest if cpu.avx512 => Some(Isa::Avx512),
+        DirectIsa::Widest if cpu.avx2_fma => Some(Isa::Avx2),
+        DirectIsa::Avx512 if cpu.avx512 => Some(Isa::Avx512),
+        DirectIsa::Avx2 if cpu.avx2_fma => Some(Isa::Avx2),
+        _ => None,
     }
 }
 
 /// [`isa`], or an error where the CPU has neither AVX-512F nor AVX2 + FMA.
 fn the_isa() -> Result<Isa> {
-    match isa() {
+    match isa(KernelPolicy::current().direct_isa) {
         Some(isa) => Ok(isa),
         None => bail!("direct conv: the CPU lacks the instruction set (AVX-512F, or AVX2 + FMA) it needs"),
     }
@@ -154,16 +113,16 @@ pub(crate) enum Pass {
 /// the output has at most 64 channels (the transposed convolution's input channels; at
 /// 128, GEMM + col2im was faster).
 ///
-/// The AVX2 tiles, timed on an AVX-512 CPU against its GEMM (`ALLDAY_DIRECT_ISA=avx2`),
+/// The AVX2 tiles, timed on an AVX-512 CPU against its GEMM (`DirectIsa::Avx2`),
 /// won clearly only on the disparity heads (1 output channel, where the GEMM runs
 /// emptiest), were level with it on the 7x7 stems and up to 32 % slower on the 16-96
 /// channel layers, so with AVX2 the rule adds: at most [`AVX2_MAX_COUT`] output channels.
 pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
-    let forced = POLICY.get();
-    if forced == Some(false) || !is_f32::<T>() {
+    let policy = KernelPolicy::current();
+    if policy.direct_conv == Preference::Never || !is_f32::<T>() {
         return false;
     }
-    let Some(isa) = isa() else {
+    let Some(isa) = isa(policy.direct_isa) else {
         return false;
     };
     let stride = s.spec.stride;
@@ -174,7 +133,7 @@ pub(crate) fn applies<T: 'static>(s: &ConvShape, pass: Pass) -> bool {
     let measured_faster =
         wo >= MIN_COLUMNS && s.k >= 3 && (stride == 1 || s.k >= 5) && (pass == Pass::Forward || s.cout <= 64);
     let measured_faster = measured_faster && (isa == Isa::Avx512 || s.cout <= AVX2_MAX_COUT);
-    forced == Some(true) || measured_faster
+    policy.direct_conv.resolve(measured_faster)
 }
 
 /// A source of a direct convolution: `[B, C, H, W]`, padded by `pad` on every side.
@@ -497,7 +456,7 @@ impl Tile<'_> {
                 let mut x0 = 0;
                 while x0 < self.wo {
                     let lanes = width.min(self.wo - x0);
-                    // SAFETY: `self.isa` came from `supported_isas` (the CPU has it); the
+                    // SAFETY: `self.isa` came from `isa` (the CPU has it); the
                     // bounds are those above.
                     unsafe { self.dispatch(n, rr, r, x0, lanes, init, planes) };
                     x0 += width;
@@ -507,7 +466,7 @@ impl Tile<'_> {
         }
         #[cfg(not(target_arch = "x86_64"))]
         unreachable!(
-            "the direct kernel runs only where `supported_isas` found AVX-512 or AVX2 ({n}, {rows}, {init:?}, {})",
+            "the direct kernel runs only where `isa` found AVX-512 or AVX2 ({n}, {rows}, {init:?}, {})",
             planes.len()
         );
     }
@@ -650,6 +609,31 @@ mod tests {
     use super::*;
     use crate::conv::ConvSpec;
 
+    /// The scoped policy decides where the direct kernel runs, on the calling thread only.
+    #[test]
+    fn the_policy_forces_the_direct_kernel_on_and_off() {
+        // A 3x3 layer 160 columns wide, 8 channels: measured faster on the direct kernel;
+        // a 1x1 layer: never measured faster, but the kernel can run it.
+        let wide = ConvShape { b: 1, c: 8, h: 12, w: 160, cout: 8, k: 3, spec: ConvSpec::zeros(1, 1) };
+        let one = ConvShape { b: 1, c: 8, h: 12, w: 160, cout: 8, k: 1, spec: ConvSpec::zeros(1, 0) };
+        let with = |direct_conv| KernelPolicy { direct_conv, ..KernelPolicy::default() };
+        let Some(isa) = isa(DirectIsa::Widest) else {
+            // No AVX2 + FMA: the kernel runs nowhere, whatever the policy.
+            assert!(!with(Preference::Always).scope(|| applies::<f32>(&wide, Pass::Forward)));
+            return;
+        };
+        let measured_wide = isa == Isa::Avx512;
+        assert_eq!(applies::<f32>(&wide, Pass::Forward), measured_wide);
+        assert!(!applies::<f32>(&one, Pass::Forward));
+        assert!(with(Preference::Always).scope(|| applies::<f32>(&one, Pass::Forward)));
+        assert!(!with(Preference::Never).scope(|| applies::<f32>(&wide, Pass::Forward)));
+        // f64 never takes it, and another thread keeps the default.
+        assert!(!with(Preference::Always).scope(|| applies::<f64>(&one, Pass::Forward)));
+        let elsewhere = with(Preference::Always)
+            .scope(|| std::thread::spawn(move || applies::<f32>(&one, Pass::Forward)).join().ok());
+        assert_eq!(elsewhere, Some(false));
+    }
+
     /// The padded input's source position along an axis of length `n` (None: a zero).
     fn source(pos: isize, n: usize, reflect: bool) -> Option<usize> {
         if (0..n as isize).contains(&pos) {
@@ -712,7 +696,7 @@ mod tests {
     /// instruction set this CPU has (none on a CPU without AVX2 + FMA: the portable path).
     #[test]
     fn forward_and_input_gradient_equal_plain_loops() {
-        for isa in supported_isas() {
+        for isa in [DirectIsa::Avx512, DirectIsa::Avx2].into_iter().filter_map(isa) {
             forward_and_input_gradient_equal_plain_loops_on(isa);
         }
     }

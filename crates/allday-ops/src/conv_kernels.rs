@@ -20,26 +20,10 @@ use crate::conv_direct;
 use crate::cpu::{SharedMut, simd_dispatch, threads, zeroed};
 use crate::matmul::{Mat, MatMut, gemm};
 use crate::pad::reflect_signed;
+use crate::policy::{KernelPolicy, PatchGradLayout};
 use crate::real::{Real, as_f32, from_f32_vec};
-use crate::switch::ForcedChoice;
 use candle_core::Result;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-/// Target number of elements of one tile's patch matrix (512 KiB of f32: well inside L2).
-static TILE_ELEMS: AtomicUsize = AtomicUsize::new(128 * 1024);
-
-/// Tiles narrower than this many pixels make the GEMM inefficient; tiles grow to reach it.
-static MIN_TILE_PIXELS: AtomicUsize = AtomicUsize::new(128);
-
-/// Sets the tile-size target (elements of a tile's patch matrix) and the least pixels of a
-/// tile. Results do not depend on them; tests shrink them to exercise many-tile schedules
-/// on small inputs.
-#[doc(hidden)]
-pub fn set_conv_tiling(elems: usize, min_pixels: usize) {
-    TILE_ELEMS.store(elems.max(1), Ordering::Relaxed);
-    MIN_TILE_PIXELS.store(min_pixels.max(1), Ordering::Relaxed);
-}
 
 /// Shapes of one convolution.
 #[derive(Clone, Copy, Debug)]
@@ -161,8 +145,13 @@ impl Plan {
     /// As [`Plan::new`] with the tile target `scale` times larger (for work split across
     /// threads within a tile).
     fn with_target(s: &ConvShape, g: &Geometry, min_rows: usize, scale: usize) -> Self {
-        let target_pixels = scale * TILE_ELEMS.load(Ordering::Relaxed) / s.kf().max(1);
-        let min_pixels = MIN_TILE_PIXELS.load(Ordering::Relaxed);
+        // The tile target (elements of a tile's patch matrix; 128 Ki f32 is 512 KiB, well
+        // inside L2) and the least pixels of a tile (narrower tiles make the GEMM
+        // inefficient); results do not depend on them, tests shrink them to exercise
+        // many-tile schedules on small inputs.
+        let tiling = KernelPolicy::current().conv_tiling;
+        let target_pixels = scale * tiling.elems.max(1) / s.kf().max(1);
+        let min_pixels = tiling.min_pixels.max(1);
         let rows = (target_pixels / g.wo).max(min_pixels.div_ceil(g.wo)).max(min_rows).clamp(1, g.ho);
         let tiles: Vec<Tile> = if rows == g.ho {
             let per_item = g.ho * g.wo;
@@ -555,24 +544,17 @@ impl<T> Default for PatchGradBufs<T> {
     }
 }
 
-static PIXEL_MAJOR: ForcedChoice = ForcedChoice::new("ALLDAY_IGRAD_LAYOUT", "pixel", "channel");
-
-/// How the input gradient's GEMM lays out the patch gradient: `None` = by the measured rule
-/// (the default; also `ALLDAY_IGRAD_LAYOUT` unset), `Some(true)` = always pixel-major
-/// (`=pixel`), `Some(false)` = always channel-major (`=channel`). For tests and
-/// experiments; results do not depend on it beyond rounding.
-#[doc(hidden)]
-pub fn set_pixel_major_patch_grad(choice: Option<bool>) {
-    PIXEL_MAJOR.set(choice);
-}
-
 /// Whether the input gradient's GEMM writes the patch gradient pixel-major (`[pt, C k k]`,
 /// reading the weight `[Cout, C k k]` by rows) rather than channel-major (`[C k k, pt]`,
 /// reading it by columns). Channel-major feeds the scatter directly; pixel-major costs a
 /// transpose per channel, and measured 1.3-1.7x faster where the weight is several times
 /// L2 (ResNet's layer-4 3x3, 9.4 MB) and no faster, or slower, below (docs/benchmarks.md).
 fn pixel_major_patch_grad(s: &ConvShape) -> bool {
-    PIXEL_MAJOR.get().unwrap_or(s.cout * s.kf() >= PIXEL_MAJOR_FROM_WEIGHT_ELEMS)
+    match KernelPolicy::current().patch_grad_layout {
+        PatchGradLayout::Measured => s.cout * s.kf() >= PIXEL_MAJOR_FROM_WEIGHT_ELEMS,
+        PatchGradLayout::PixelMajor => true,
+        PatchGradLayout::ChannelMajor => false,
+    }
 }
 
 /// Weight size (elements, 8 MiB of f32) from which [`pixel_major_patch_grad`] holds.

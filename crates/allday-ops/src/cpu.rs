@@ -63,12 +63,13 @@ macro_rules! simd_dispatch {
                 fn avx2<T: $crate::real::Real>($($a: $t),*) $(-> $r)? {
                     $body($($a),*)
                 }
-                if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
+                let features = $crate::CpuFeatures::detect();
+                if features.avx512 {
                     // SAFETY: the CPU has the features `avx512` was compiled for.
                     #[allow(unsafe_code)]
                     return unsafe { avx512::<T>($($a),*) };
                 }
-                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                if features.avx2_fma {
                     // SAFETY: the CPU has the features `avx2` was compiled for.
                     #[allow(unsafe_code)]
                     return unsafe { avx2::<T>($($a),*) };

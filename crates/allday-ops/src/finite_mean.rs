@@ -16,7 +16,7 @@ const CHUNK: usize = 1 << 14;
 
 /// Mean over the finite elements of `x` (any shape, float) -> a scalar; zero if none is
 /// finite. Differentiable w.r.t. the finite elements (the others get a zero gradient).
-/// One fused pass on the CPU (unless [`crate::set_fast_kernels`] is off),
+/// One fused pass on the CPU (unless the [`crate::KernelPolicy`] says composed),
 /// [`mean_of_finite_composed`] elsewhere.
 ///
 /// ```
@@ -27,7 +27,7 @@ const CHUNK: usize = 1 << 14;
 /// ```
 pub fn mean_of_finite(x: &Tensor) -> Result<Tensor> {
     crate::check::float(x, "x")?;
-    if !(x.device().is_cpu() && crate::fast_kernels_enabled()) {
+    if !crate::use_fused_kernels(x.device()) {
         return mean_of_finite_composed(x);
     }
     Ok(x.contiguous()?.apply_op1(FiniteMean)?)

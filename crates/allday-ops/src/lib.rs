@@ -17,19 +17,17 @@ mod matmul;
 mod pad;
 pub mod photometric;
 mod plane;
+mod policy;
 mod pool;
 mod real;
 mod resize;
 mod rng;
 pub mod sample;
 pub mod ssim;
-mod switch;
 pub mod warp;
 
 pub use activation::{elu, elu_composed};
 pub use backward::backward;
-#[doc(hidden)]
-pub use backward::set_direct_weight_grads;
 pub use batch_norm::{
     BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_add_relu, batch_norm2d_add_relu_composed,
     batch_norm2d_composed,
@@ -37,14 +35,13 @@ pub use batch_norm::{
 pub use channel_min::{min_over_channels, min_over_channels_composed};
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
 pub use conv_batch_norm::{conv2d_batch_norm, conv2d_batch_norm_composed};
-#[doc(hidden)]
-pub use conv_direct::{set_direct_conv, set_direct_conv_avx2};
-#[doc(hidden)]
-pub use conv_kernels::{set_conv_tiling, set_pixel_major_patch_grad};
 pub use error::{OpsError, Result};
 pub use filter::{gaussian_blur_plane, gaussian_kernel};
 pub use finite_mean::{mean_of_finite, mean_of_finite_composed};
 pub use pad::{reflection_pad2d, reflection_pad2d_composed};
+pub use policy::{
+    ConvTiling, CpuFeatures, DirectIsa, KernelPolicy, ParsePolicyError, PatchGradLayout, Preference, use_fused_kernels,
+};
 pub use pool::{MaxPool2d, max_pool2d, max_pool2d_composed};
 pub use real::Real;
 pub use resize::{
@@ -53,4 +50,3 @@ pub use resize::{
 };
 pub use rng::{RngState, SeededRng};
 pub use sample::Padding;
-pub use switch::{fast_kernels_enabled, set_fast_kernels, with_fast_kernels};

@@ -108,7 +108,11 @@ pub fn reflection_pad2d(x: &Tensor, pad: usize) -> Result<Tensor> {
     if pad == 0 {
         return Ok(x.clone());
     }
-    if x.device().is_cpu() { Ok(plane::apply(x, ReflectPad { pad })?) } else { reflection_pad2d_composed(x, pad) }
+    if crate::use_fused_kernels(x.device()) {
+        Ok(plane::apply(x, ReflectPad { pad })?)
+    } else {
+        reflection_pad2d_composed(x, pad)
+    }
 }
 
 fn reflect_index(n: usize, pad: usize, device: &Device) -> Result<Tensor> {

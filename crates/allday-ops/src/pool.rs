@@ -163,7 +163,7 @@ fn validate(x: &Tensor, p: MaxPool2d) -> Result<()> {
 /// ```
 pub fn max_pool2d(x: &Tensor, pool: MaxPool2d) -> Result<Tensor> {
     validate(x, pool)?;
-    if x.device().is_cpu() { Ok(plane::apply(x, pool)?) } else { max_pool2d_composed(x, pool) }
+    if crate::use_fused_kernels(x.device()) { Ok(plane::apply(x, pool)?) } else { max_pool2d_composed(x, pool) }
 }
 
 /// Reference max pooling composed from candle primitives (any device): pad with `-inf`,

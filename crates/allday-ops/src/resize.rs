@@ -50,7 +50,7 @@ pub fn upsample_nearest(x: &Tensor, factor: usize) -> Result<Tensor> {
     if factor == 0 {
         return Err(OpsError::invalid("factor", "must be positive"));
     }
-    if x.device().is_cpu() {
+    if crate::use_fused_kernels(x.device()) {
         Ok(plane::apply(x, UpsampleNearest { factor })?)
     } else {
         upsample_nearest_composed(x, factor)
@@ -189,7 +189,7 @@ pub fn resize_bilinear(x: &Tensor, h_out: usize, w_out: usize) -> Result<Tensor>
     if (h, w) == (h_out, w_out) {
         return Ok(x.clone());
     }
-    if x.device().is_cpu() {
+    if crate::use_fused_kernels(x.device()) {
         Ok(plane::apply(x, ResizeBilinear::new(h, w, h_out, w_out))?)
     } else {
         resize_bilinear_composed(x, h_out, w_out)

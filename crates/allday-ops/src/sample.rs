@@ -89,7 +89,7 @@ const BLOCK: usize = 64;
 /// run time to an AVX2 + FMA build of the same code where the CPU has them.
 fn border_band<T: Real>(img_b: &[T], h: usize, w: usize, crd: &[T], chans: &mut [&mut [T]]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+    if crate::CpuFeatures::detect().avx2_fma {
         // SAFETY: the CPU supports the features the function was compiled for.
         #[allow(unsafe_code)]
         unsafe {
@@ -161,7 +161,7 @@ fn border_band_impl<T: Real>(img_b: &[T], h: usize, w: usize, crd: &[T], chans: 
 /// holds the row's upstream gradient, channel after channel.
 fn border_grad_coords_row<T: Real>(img_b: &[T], g_row: &[T], h: usize, w: usize, crd: &[T], dst: &mut [T]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+    if crate::CpuFeatures::detect().avx2_fma {
         // SAFETY: the CPU supports the features the function was compiled for.
         #[allow(unsafe_code)]
         unsafe {

@@ -3,7 +3,7 @@
 //! cannot (a weight that is not a variable), with a weight used twice and a weight that
 //! candle's own ops also differentiate.
 
-use allday_ops::{ConvPadding, ConvSpec, SeededRng, backward, conv2d, conv2d_elu, set_direct_weight_grads};
+use allday_ops::{ConvPadding, ConvSpec, KernelPolicy, SeededRng, backward, conv2d, conv2d_elu};
 use allday_testkit::assert_close;
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
@@ -87,11 +87,10 @@ fn leaves_no_collector_behind() {
 }
 
 #[test]
-fn the_switch_restores_candles_accumulation() {
+fn the_policy_restores_candles_accumulation() {
     let graph = Graph::new();
     let want = graph.loss().unwrap().backward().unwrap();
-    set_direct_weight_grads(Some(false));
-    let got = backward(&graph.loss().unwrap());
-    set_direct_weight_grads(None);
+    let candle = KernelPolicy { direct_weight_grads: false, ..KernelPolicy::default() };
+    let got = candle.scope(|| backward(&graph.loss().unwrap()));
     assert_same(&got.unwrap(), &want, &graph);
 }

@@ -8,7 +8,8 @@
 mod common;
 
 use allday_ops::{
-    ConvSpec, NormStats, OpsError, SeededRng, backward, conv2d_batch_norm, conv2d_batch_norm_composed, set_direct_conv,
+    ConvSpec, KernelPolicy, NormStats, OpsError, Preference, SeededRng, backward, conv2d_batch_norm,
+    conv2d_batch_norm_composed,
 };
 use allday_testkit::assert_close;
 use candle_core::backprop::GradStore;
@@ -91,16 +92,17 @@ proptest! {
 /// and off, so that both convolution paths sit under the fused op).
 #[test]
 fn fused_equals_composed_at_direct_kernel_widths() {
-    for direct in [Some(true), Some(false)] {
-        set_direct_conv(direct);
+    for direct in [Preference::Always, Preference::Never] {
+        let policy = KernelPolicy { direct_conv: direct, ..KernelPolicy::default() };
         let stem = Case::new(5, [2, 3, 22, 132], 8, 7);
         let l1 = Case::new(6, [1, 8, 10, 96], 8, 3);
-        let results = [
-            stem.check(ConvSpec::zeros(2, 3), true, true, true, 5),
-            l1.check(ConvSpec::zeros(1, 1), true, true, false, 6),
-            l1.check(ConvSpec::zeros(1, 1), false, false, true, 7),
-        ];
-        set_direct_conv(None);
+        let results = policy.scope(|| {
+            [
+                stem.check(ConvSpec::zeros(2, 3), true, true, true, 5),
+                l1.check(ConvSpec::zeros(1, 1), true, true, false, 6),
+                l1.check(ConvSpec::zeros(1, 1), false, false, true, 7),
+            ]
+        });
         for r in results {
             r.unwrap_or_else(|e| panic!("direct {direct:?}: {e}"));
         }

@@ -3,10 +3,11 @@
 //! the gradients of input, weight and bias over random shapes whose rows span partial and
 //! whole vectors, with the AVX-512 tiles and with the AVX2 ones (on a CPU that lacks the
 //! set asked for, the convolution takes im2col + GEMM and must equal candle's all the
-//! same). A separate test binary, because the kernel choice is process-wide.
+//! same). The choice is this test's own [`KernelPolicy`] scope: other tests running at
+//! the same time keep theirs.
 
 use allday_ops::{
-    SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed, set_direct_conv, set_direct_conv_avx2,
+    DirectIsa, KernelPolicy, Preference, SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed,
 };
 use allday_testkit::assert_close;
 use candle_core::{DType, Device, Tensor, Var};
@@ -25,8 +26,9 @@ proptest! {
                               k in prop::sample::select(vec![1usize, 3, 5, 7]), stride in 1usize..3,
                               reflect in proptest::bool::ANY, with_bias in proptest::bool::ANY, elu in proptest::bool::ANY,
                               avx2 in proptest::bool::ANY) {
-        set_direct_conv(Some(true));
-        set_direct_conv_avx2(Some(avx2));
+        let isa = if avx2 { DirectIsa::Avx2 } else { DirectIsa::Avx512 };
+        let policy = KernelPolicy { direct_conv: Preference::Always, direct_isa: isa, ..KernelPolicy::default() };
+        policy.scope(|| -> Result<(), TestCaseError> {
         let Some(spec) = common::same_padded_spec(h, w, k, stride, reflect) else {
             return Err(TestCaseError::reject("candle's convolution cannot run this shape"));
         };
@@ -50,6 +52,7 @@ proptest! {
         if with_bias {
             vars.push(("bias", &bias));
         }
-        common::assert_same_gradients(&yf, &yc, &up, &vars, "direct").map_err(TestCaseError::fail)?;
+        common::assert_same_gradients(&yf, &yc, &up, &vars, "direct").map_err(TestCaseError::fail)
+        })?;
     }
 }

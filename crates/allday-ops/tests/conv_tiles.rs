@@ -1,9 +1,8 @@
 //! The fused convolution cut into one-row tiles (run in parallel, the input gradient in
 //! two phases of disjoint bands, or in turn when there are few) equals candle's own
-//! convolution: outputs and gradients.
-//! A separate test binary, because the tiling knob is process-wide.
+//! convolution: outputs and gradients, under a [`KernelPolicy`] scope of one-pixel tiles.
 
-use allday_ops::{ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, set_conv_tiling};
+use allday_ops::{ConvPadding, ConvSpec, ConvTiling, KernelPolicy, SeededRng, conv2d, conv2d_composed};
 use allday_testkit::assert_close;
 use candle_core::{DType, Device, Var};
 
@@ -11,7 +10,11 @@ mod common;
 
 #[test]
 fn one_row_tiles_equal_the_composed_convolution() {
-    set_conv_tiling(1, 1);
+    KernelPolicy { conv_tiling: ConvTiling { elems: 1, min_pixels: 1 }, ..KernelPolicy::default() }
+        .scope(one_row_tiles_equal_the_composed_convolution_in_scope);
+}
+
+fn one_row_tiles_equal_the_composed_convolution_in_scope() {
     let dev = Device::Cpu;
     // (batch, cin, cout, h, w, k, stride, mode): every kernel size the networks use, both
     // paddings, stride 2, odd sizes; h chosen so that (h + 2p - k) and (w + 2p - k) are multiples of the

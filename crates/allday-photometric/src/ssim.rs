@@ -37,7 +37,7 @@ fn validate_pair(x: &Tensor, y: &Tensor, x_name: &'static str, y_name: &'static 
 /// ```
 pub fn ssim_loss(x: &Tensor, y: &Tensor) -> Result<Tensor> {
     validate_pair(x, y, "x", "y")?;
-    if x.device().is_cpu() { Ok(ssim_loss_fused(x, y)?) } else { ssim_loss_composed(x, y) }
+    if allday_ops::use_fused_kernels(x.device()) { Ok(ssim_loss_fused(x, y)?) } else { ssim_loss_composed(x, y) }
 }
 
 /// 3x3 mean of a padded `[B,C,H+2,W+2]` tensor -> `[B,C,H,W]` from shifted slices.
@@ -69,8 +69,8 @@ pub const SSIM_WEIGHT: f64 = 0.85;
 /// The per-pixel photometric error
 /// `alpha * mean_c(ssim_loss(pred, target)) + (1 - alpha) * mean_c(|pred - target|)`
 /// -> `[B,1,H,W]` (Monodepth2 and the paper use `alpha = 0.85`, [`SSIM_WEIGHT`]).
-/// Differentiable w.r.t. both inputs. One fused multi-threaded kernel on CPU (unless
-/// `allday_ops::set_fast_kernels(false)`), [`photometric_error_composed`] elsewhere.
+/// Differentiable w.r.t. both inputs. One fused multi-threaded kernel on CPU (unless the
+/// [`allday_ops::KernelPolicy`] asks for the composed references), [`photometric_error_composed`] elsewhere.
 ///
 /// ```
 /// use candle_core::{Device, Tensor};
@@ -81,7 +81,7 @@ pub const SSIM_WEIGHT: f64 = 0.85;
 /// ```
 pub fn photometric_error(pred: &Tensor, target: &Tensor, alpha: f64) -> Result<Tensor> {
     validate_error_args(pred, target, alpha)?;
-    if pred.device().is_cpu() && allday_ops::fast_kernels_enabled() {
+    if allday_ops::use_fused_kernels(pred.device()) {
         Ok(allday_ops::photometric::photometric_error_fused(pred, target, alpha)?)
     } else {
         photometric_error_composed(pred, target, alpha)
