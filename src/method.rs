@@ -1,4 +1,4 @@
-//! The training loss of the paper, as DESIGN.md's "method in one screen": bidirectional
+//! The training loss of the paper, as docs/conventions.md states it: bidirectional
 //! warping of the (denoised) loss images with the predicted depth and pose, the residual
 //! flow added to the rigid reprojection, the lighting transform, the per-pixel minimum
 //! with auto-masking over all 4 scales, edge-aware smoothness and flow sparsity.
