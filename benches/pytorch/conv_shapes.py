@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""PyTorch counterpart of examples/conv_shapes.rs: the same convolutions, forward and
+"""PyTorch counterpart of benches/tools/conv_shapes.rs: the same convolutions, forward and
 forward + backward, fastest of N runs, 2 threads. A benchmarking aid only.
 
 Usage: python conv_shapes.py [runs] [label,label,..]"""
@@ -63,7 +63,7 @@ def median_ms(f, runs):
         f()
         t.append((time.perf_counter() - t0) * 1e3)
     # The fastest run (this VM's interference only ever adds time), or the median with
-    # CONV_MEDIAN set, as examples/conv_shapes.rs.
+    # CONV_MEDIAN set, as benches/tools/conv_shapes.rs.
     return statistics.median(t) if os.environ.get("CONV_MEDIAN") else min(t)
 
 

@@ -4,7 +4,7 @@ torch.mm (2 threads) on the im2col GEMM shapes of the 3x3 conv 64->64 at [4,64,4
 (the forward as pixels x channels and channels x pixels, the weight gradient, the input
 gradient) and a square 1024^3 reference, in the four operand layouts (NN, NT, TN, TT: a
 transposed operand is stored the other way round and viewed through .t()). Prints
-GFLOP/s of the median of 15 calls. The Rust counterpart is examples/gemm_shapes.rs.
+GFLOP/s of the median of 15 calls. The Rust counterpart is benches/tools/gemm_shapes.rs.
 
     python benches/pytorch/gemm_shapes.py
 """

@@ -16,7 +16,7 @@
 //! `grads=direct|candle` (whether `allday::ops::backward` hands the weight gradients
 //! over), `fused=on|off`, `tiling=ELEMS/PIXELS`; `none` is the default policy.
 
-#[path = "../benches/common/random_batch.rs"]
+#[path = "../common/random_batch.rs"]
 mod random_batch;
 
 use allday::config::Config;

@@ -10,7 +10,7 @@
 //! The optional kernel policy is `allday::ops::KernelPolicy`'s text form, e.g.
 //! `direct=off` (what `benches/ab_step.sh` passes).
 
-#[path = "../benches/common/random_batch.rs"]
+#[path = "../common/random_batch.rs"]
 mod random_batch;
 
 use allday::config::Config;
