@@ -46,6 +46,8 @@ pub enum DataSource {
     Robotcar,
     /// A user's folder of image sequences with intrinsics (docs/data-formats.md).
     Folder,
+    /// KITTI raw under `data.path`, split by the lists in `data.split_dir` (docs/kitti.md).
+    Kitti,
 }
 
 /// The networks.
@@ -152,6 +154,9 @@ pub struct DataConfig {
     pub color_jitter: bool,
     /// Horizontal flips (p = 0.5).
     pub flip: bool,
+    /// KITTI only: a folder of Monodepth2 split lists (`train_files.txt`, `val_files.txt`,
+    /// `test_files.txt`), e.g. a copy of Monodepth2's `splits/eigen_zhou`.
+    pub split_dir: PathBuf,
 }
 
 /// Running, logging and checkpointing.
@@ -244,6 +249,7 @@ impl Default for DataConfig {
             batch_size: 8,
             color_jitter: true,
             flip: true,
+            split_dir: PathBuf::new(),
         }
     }
 }

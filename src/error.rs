@@ -24,6 +24,18 @@ pub enum AlldayError {
     /// From the flow crate.
     #[error(transparent)]
     Flow(#[from] allday_flow::FlowError),
+    /// From the KITTI reader.
+    #[error(transparent)]
+    Kitti(#[from] allday_kitti::KittiError),
+    /// A file that cannot be written.
+    #[error("{}: {source}", path.display())]
+    Write {
+        /// The file or folder.
+        path: std::path::PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
     /// From the RobotCar reader.
     #[error(transparent)]
     Robotcar(#[from] allday_robotcar::RobotcarError),

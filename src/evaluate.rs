@@ -6,10 +6,12 @@
 //! AUROC of the residual flow's magnitude for the true moving-object mask.
 
 use crate::config::Config;
-use crate::data::{Dataset, SynthDataset, load_batch};
+use crate::data::{Dataset, KittiDataset, SynthDataset, load_batch};
 use crate::error::{AlldayError, Result};
 use crate::run::predict_depth;
-use allday_eval::{DepthErrors, DepthMap, EvalConfig, evaluate_image, markdown_table};
+use allday_eval::{
+    DepthErrors, DepthMap, EvalConfig, KittiGroundTruth, evaluate_image, evaluate_kitti_image, markdown_table,
+};
 use allday_geometry::{Padding, reconstruct};
 use allday_nets::{DepthNet, MotionNet};
 use candle_core::{Device, Tensor};
@@ -101,6 +103,19 @@ impl ExternalMaps {
             }
         }
         Ok(ExternalMaps { kind, maps })
+    }
+
+    /// Map `index` as disparity at its own size: (width, height, values); Monodepth2's
+    /// KITTI protocol resizes a method's disparity straight to the ground truth's size.
+    fn disparity(&self, index: usize) -> Result<(usize, usize, Vec<f32>)> {
+        let (mw, mh, map) = self.maps.get(index).ok_or_else(|| AlldayError::Invalid {
+            arg: "predictions",
+            reason: format!("no map for sample {index} ({} maps)", self.maps.len()),
+        })?;
+        Ok(match self.kind {
+            MapKind::Depth => (*mw, *mh, map.iter().map(|d| 1.0 / d).collect()),
+            MapKind::Disparity => (*mw, *mh, map.clone()),
+        })
     }
 
     /// Map `index` as depth at `w x h`.
@@ -496,6 +511,73 @@ pub fn evaluate_dataset(
     Ok(BTreeMap::from([(condition.to_string(), condition_result(samples, errors, None))]))
 }
 
+/// The protocol name of KITTI's Eigen split (Velodyne ground truth).
+pub const KITTI_EIGEN: &str = "KITTI Eigen: Garg crop, 1e-3 < d < 80 m, disparity upsampled";
+/// The protocol name of KITTI's improved ground truth.
+pub const KITTI_IMPROVED: &str = "KITTI improved ground truth: d > 0, disparity upsampled";
+
+/// Evaluates `predictor` on a KITTI split with the ground truth `allday kitti ground-truth`
+/// wrote, by Monodepth2's protocol at the truth's own resolution
+/// ([`allday_eval::evaluate_kitti_image`]: the prediction's disparity upsampled, the Garg
+/// crop for the Eigen split); samples without truth are skipped.
+pub fn evaluate_kitti(
+    predictor: Predictor<'_>,
+    config: &Config,
+    data: &KittiDataset,
+    device: &Device,
+) -> Result<Evaluation> {
+    let mut errors: BTreeMap<&'static str, Vec<DepthErrors>> = BTreeMap::new();
+    let mut samples = 0;
+    let indices: Vec<usize> = (0..data.len()).collect();
+    let stream = allday_ops::SeededRng::new(0);
+    for chunk in indices.chunks(config.data.batch_size.max(1)) {
+        let truths = chunk.iter().map(|&i| data.native_ground_truth(i)).collect::<std::result::Result<Vec<_>, _>>()?;
+        if truths.iter().all(Option::is_none) {
+            continue;
+        }
+        let batch = load_batch(data, chunk, &stream, false, false, device)?;
+        let (_, _, h, w) = batch.inputs[0].dims4()?;
+        let depth = match predictor {
+            Predictor::Networks { depth, .. } => Some(predict_depth(depth, &batch.inputs[0], config)?),
+            Predictor::ConstantDepth | Predictor::LayoutPrior(_) | Predictor::Maps(_) => None,
+        };
+        for (row, (&index, truth)) in chunk.iter().zip(truths).enumerate() {
+            let Some((truth, kind)) = truth else { continue };
+            samples += 1;
+            let (dw, dh, disparity) = match predictor {
+                Predictor::Maps(maps) => maps.disparity(index)?,
+                _ => (
+                    w,
+                    h,
+                    predicted_plane(predictor, depth.as_ref(), (row, index), w, h)?.iter().map(|d| 1.0 / d).collect(),
+                ),
+            };
+            let gt = DepthMap::new(&truth.data, truth.width, truth.height, "truth")?;
+            let name = match kind {
+                KittiGroundTruth::Eigen => KITTI_EIGEN,
+                KittiGroundTruth::Improved => KITTI_IMPROVED,
+            };
+            match evaluate_kitti_image(gt, DepthMap::new(&disparity, dw, dh, "pred")?, kind, true) {
+                Ok(e) => errors.entry(name).or_default().push(e.errors),
+                Err(allday_eval::EvalError::NoValidPixels { .. }) => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+    if samples == 0 {
+        return Err(AlldayError::Invalid {
+            arg: "data",
+            reason: format!(
+                "no sample of the split has ground truth under {} (run `allday kitti ground-truth`)",
+                crate::data::ground_truth_dir(&config.data.split_dir).display()
+            ),
+        });
+    }
+    let depth =
+        errors.into_iter().filter_map(|(n, e)| DepthErrors::mean(&e).map(|m| (n.to_string(), m.into()))).collect();
+    Ok(BTreeMap::from([("kitti".to_string(), ConditionResult { samples, depth, heads: None })]))
+}
+
 /// Evaluates `predictor` on every sample of `data` (a synthetic split), per condition.
 pub fn evaluate_synth(
     predictor: Predictor<'_>,
@@ -552,8 +634,9 @@ pub fn evaluate_synth(
 pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
     let mut out = String::new();
     let conditions: std::collections::BTreeSet<&String> = results.iter().flat_map(|(_, e)| e.keys()).collect();
+    let names = protocols().map(|(name, _)| name).into_iter().chain([KITTI_EIGEN, KITTI_IMPROVED]);
     for condition in conditions {
-        for (protocol, _) in protocols() {
+        for protocol in names.clone() {
             let rows: Vec<(&str, DepthErrors)> = results
                 .iter()
                 .filter_map(|(name, e)| Some((*name, e.get(condition)?.depth.get(protocol)?.to_errors())))

@@ -45,6 +45,7 @@ pub mod data;
 pub mod denoised;
 mod error;
 pub mod evaluate;
+pub mod kitti;
 pub mod method;
 pub mod optim;
 pub mod plot;

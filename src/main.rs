@@ -173,6 +173,35 @@ enum Command {
         #[command(subcommand)]
         command: RobotcarCommand,
     },
+    /// KITTI raw: depth ground truth for a split list, as Monodepth2 exports it
+    /// (docs/kitti.md is the guide).
+    Kitti {
+        #[command(subcommand)]
+        command: KittiCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum KittiCommand {
+    /// Depth ground truth for every frame of a split list (e.g. Monodepth2's
+    /// splits/eigen/test_files.txt): the Velodyne projected as its export_gt_depth.py does,
+    /// or with --improved the depth benchmark's annotated maps.
+    GroundTruth {
+        /// The KITTI raw root (the date folders).
+        #[arg(long)]
+        data: PathBuf,
+        /// The split list.
+        #[arg(long)]
+        split: PathBuf,
+        /// Read the annotated maps (`<drive>/proj_depth/groundtruth/image_02/`) instead of
+        /// projecting the Velodyne.
+        #[arg(long)]
+        improved: bool,
+        /// Output folder; default: `ground_truth/` beside the split list (where
+        /// `data.source = "kitti"` with `data.split_dir` set to that folder reads it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 /// `eval --split`.
@@ -549,6 +578,27 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let device = candle_core::Device::Cpu;
     match cli.command {
         Command::Robotcar { command } => robotcar(command)?,
+        Command::Kitti { command: KittiCommand::GroundTruth { data, split, improved, out } } => {
+            let kind =
+                if improved { allday_eval::KittiGroundTruth::Improved } else { allday_eval::KittiGroundTruth::Eigen };
+            let out = match out {
+                Some(o) => o,
+                None => allday::data::ground_truth_dir(split.parent().unwrap_or(std::path::Path::new("."))),
+            };
+            let progress = bar(0, "ground truth");
+            let summary = allday::kitti::write_ground_truth(&data, &split, kind, &out, |done, total| {
+                progress.set_length(total as u64);
+                progress.set_position(done as u64);
+            })?;
+            progress.finish_and_clear();
+            eprintln!(
+                "{} frames, {:.0} pixels with depth on average, {} empty; {}",
+                summary.frames,
+                summary.mean_valid_pixels,
+                summary.empty_frames,
+                out.display()
+            );
+        }
         Command::Quickstart { minutes, dir, frames } => {
             let options = allday::quickstart::QuickstartOptions { dir, minutes, frames, ..Default::default() };
             let mut train_bar = TrainBar::new();
@@ -630,28 +680,52 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 SplitArg::Val => allday::data::SynthSplit::Val,
             };
             use allday::data::Dataset;
-            use allday::evaluate::{ExternalMaps, Predictor, evaluate_dataset, evaluate_synth, layout_prior, markdown};
+            use allday::evaluate::{
+                ExternalMaps, Predictor, evaluate_dataset, evaluate_kitti, evaluate_synth, layout_prior, markdown,
+            };
             let offsets = allday::session::offsets(&c);
+            let session_split = match which {
+                allday::data::SynthSplit::Test => allday::session::Split::Test,
+                _ => allday::session::Split::Val,
+            };
+            let kitti_data = if c.data.source == allday::config::DataSource::Kitti {
+                let d = &c.data;
+                Some(allday::data::KittiDataset::open(
+                    &d.path,
+                    &d.split_dir,
+                    session_split,
+                    1,
+                    &offsets,
+                    d.width,
+                    d.height,
+                )?)
+            } else {
+                None
+            };
             let (synth_data, other_data) = if c.data.source == allday::config::DataSource::Synth {
                 let d =
                     allday::data::SynthDataset::open(&c.data.path, which, 1, &offsets, c.data.width, c.data.height)?;
                 (Some(d), None)
+            } else if kitti_data.is_some() {
+                (None, None)
             } else {
                 // Prepared RobotCar with LiDAR ground truth under <data.path>/ground_truth, or
                 // a folder dataset with depth/ beside images/.
-                let split = match which {
-                    allday::data::SynthSplit::Test => allday::session::Split::Test,
-                    _ => allday::session::Split::Val,
-                };
-                (None, Some(allday::session::open_dataset(&c, split)?))
+                (None, Some(allday::session::open_dataset(&c, session_split)?))
             };
             let label = if c.data.source == allday::config::DataSource::Robotcar { "robotcar" } else { "folder" };
-            let samples = synth_data.as_ref().map(|d| d.len()).or(other_data.as_ref().map(|d| d.len())).unwrap_or(0);
+            let samples = synth_data
+                .as_ref()
+                .map(|d| d.len())
+                .or(other_data.as_ref().map(|d| d.len()))
+                .or(kitti_data.as_ref().map(|d| d.len()))
+                .unwrap_or(0);
             let score = |predictor: Predictor<'_>| -> allday::Result<allday::evaluate::Evaluation> {
-                match (&synth_data, &other_data) {
-                    (Some(d), _) => evaluate_synth(predictor, &c, d, &device),
-                    (None, Some(d)) => evaluate_dataset(predictor, &c, d.as_ref(), label, &device),
-                    (None, None) => {
+                match (&synth_data, &other_data, &kitti_data) {
+                    (Some(d), _, _) => evaluate_synth(predictor, &c, d, &device),
+                    (None, Some(d), _) => evaluate_dataset(predictor, &c, d.as_ref(), label, &device),
+                    (None, None, Some(d)) => evaluate_kitti(predictor, &c, d, &device),
+                    (None, None, None) => {
                         Err(allday::AlldayError::Invalid { arg: "data", reason: "no dataset opened".into() })
                     }
                 }

@@ -229,19 +229,23 @@ pub fn input_images(inputs: &[PathBuf]) -> Result<Vec<InputImage>> {
 
 /// The camera of `image` when none is given (`predict --camera-height` without
 /// `--intrinsics`): the `intrinsics.toml` of the folder-dataset sequence it sits in
-/// (`<seq>/images/<file>`), or RobotCar's camera at the training size when `config` trained
-/// on RobotCar or the synthetic street (which renders with it); otherwise an error that
-/// asks for the intrinsics. The caller resizes it to the image.
+/// (`<seq>/images/<file>`), the date's `calib_cam_to_cam.txt` for an image in KITTI raw's
+/// layout (`<date>/<drive>/image_0N/data/<file>`), or RobotCar's camera at the training
+/// size when `config` trained on RobotCar or the synthetic street (which renders with it);
+/// otherwise an error that asks for the intrinsics. The caller resizes it to the image.
 pub fn camera_of(image: &Path, config: &Config) -> Result<Intrinsics> {
     let sequence_camera = image.parent().and_then(Path::parent).map(|seq| seq.join("intrinsics.toml"));
     if let Some(file) = sequence_camera.filter(|f| f.is_file()) {
         return Ok(crate::data::read_intrinsics_file(&file)?);
     }
+    if let Some(k) = kitti_camera_of(image)? {
+        return Ok(k);
+    }
     match config.data.source {
         DataSource::Synth | DataSource::Robotcar => {
             Ok(allday_synth::robotcar_intrinsics(config.data.width, config.data.height)?)
         }
-        DataSource::Folder => Err(AlldayError::Invalid {
+        DataSource::Folder | DataSource::Kitti => Err(AlldayError::Invalid {
             arg: "intrinsics",
             reason: format!(
                 "{}: --camera-height needs the camera: pass --intrinsics (a TOML of fx, fy, cx, cy, width, \
@@ -250,6 +254,27 @@ pub fn camera_of(image: &Path, config: &Config) -> Result<Intrinsics> {
             ),
         }),
     }
+}
+
+/// The rectified camera of an image in KITTI raw's layout, if it is in one.
+fn kitti_camera_of(image: &Path) -> Result<Option<Intrinsics>> {
+    let data = image.parent();
+    let camera_dir = data.filter(|d| d.file_name() == Some("data".as_ref())).and_then(Path::parent);
+    let camera = match camera_dir.and_then(Path::file_name).and_then(|n| n.to_str()) {
+        Some("image_02") => allday_kitti::Camera::Left,
+        Some("image_03") => allday_kitti::Camera::Right,
+        _ => return Ok(None),
+    };
+    let Some(calib) = camera_dir.and_then(Path::parent).and_then(Path::parent).map(|d| d.join("calib_cam_to_cam.txt"))
+    else {
+        return Ok(None);
+    };
+    if !calib.is_file() {
+        return Ok(None);
+    }
+    let cam = allday_kitti::RectifiedCamera::from_cam_to_cam(&allday_kitti::CalibFile::read(&calib)?, camera)?;
+    let (fx, fy, cx, cy) = cam.intrinsics();
+    Ok(Some(Intrinsics::new(fx, fy, cx, cy, cam.size.0, cam.size.1)?))
 }
 
 fn save_err(path: &Path, e: impl std::fmt::Display) -> AlldayError {

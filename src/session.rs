@@ -49,6 +49,18 @@ pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
             let stride = if split == Split::Train { d.stride } else { 1 };
             Ok(Box::new(crate::data::RobotcarDataset::open(&d.path, split, stride, &offsets, d.width, d.height)?))
         }
+        DataSource::Kitti => {
+            let stride = if split == Split::Train { d.stride } else { 1 };
+            Ok(Box::new(crate::data::KittiDataset::open(
+                &d.path,
+                &d.split_dir,
+                split,
+                stride,
+                &offsets,
+                d.width,
+                d.height,
+            )?))
+        }
     }
 }
 

@@ -200,7 +200,7 @@ impl Dataset for FolderDataset {
 
 /// `depth` (`w x h`, 0 = none) at `ow x oh`: each output pixel takes the median of the
 /// valid (> 0) input pixels whose centres fall in its footprint, 0 where there are none.
-fn median_downsample(depth: &[f32], w: usize, h: usize, ow: usize, oh: usize) -> Vec<f32> {
+pub(crate) fn median_downsample(depth: &[f32], w: usize, h: usize, ow: usize, oh: usize) -> Vec<f32> {
     let mut cells: Vec<Vec<f32>> = vec![Vec::new(); ow * oh];
     for y in 0..h {
         let oy = ((y as f64 + 0.5) * oh as f64 / h as f64) as usize;

@@ -1,15 +1,19 @@
 //! Training and evaluation data behind one trait: frame triplets (target and sources) with
 //! their camera, from `allday-synth` sequences (here), prepared RobotCar data and a user's
-//! own folders (with the trainer).
+//! own folders and KITTI raw read in place (with the trainer).
 
 mod augment;
 mod folder;
+mod kitti;
 mod loader;
 mod robotcar;
 mod synth;
 
 pub use augment::{Augmentation, ColorJitter};
 pub use folder::{FolderDataset, read_intrinsics_file};
+pub use kitti::{
+    KittiDataset, ground_truth_dir, ground_truth_file, ground_truth_kind, split_file, write_ground_truth_kind,
+};
 pub use loader::{TensorBatch, load_batch, stack_frames};
 pub use robotcar::RobotcarDataset;
 pub use synth::{SynthDataset, SynthSplit, SynthTruth};
@@ -30,6 +34,9 @@ pub enum DataError {
         /// What is wrong.
         reason: String,
     },
+    /// From the KITTI reader (it names the file).
+    #[error(transparent)]
+    Kitti(#[from] allday_kitti::KittiError),
     /// A bad argument.
     #[error("`{arg}`: {reason}")]
     Invalid {
