@@ -479,7 +479,8 @@ fn condition_result(samples: usize, errors: Vec<Vec<DepthErrors>>, heads: Option
 }
 
 /// Evaluates `predictor` on the samples of any dataset with depth truth (prepared RobotCar
-/// with its LiDAR ground truth), reported under `condition`; samples without truth are skipped.
+/// with its LiDAR ground truth), reported under each sample's [`Dataset::condition`] (a
+/// mixed dataset's part), else under `condition`; samples without truth are skipped.
 pub fn evaluate_dataset(
     predictor: Predictor<'_>,
     config: &Config,
@@ -487,7 +488,7 @@ pub fn evaluate_dataset(
     condition: &str,
     device: &Device,
 ) -> Result<Evaluation> {
-    let mut errors = vec![Vec::new(); protocols().len()];
+    let mut by_condition: BTreeMap<String, (Vec<Vec<DepthErrors>>, usize)> = BTreeMap::new();
     let mut samples = 0;
     let indices: Vec<usize> = (0..data.len()).collect();
     let stream = allday_ops::SeededRng::new(0);
@@ -501,14 +502,17 @@ pub fn evaluate_dataset(
         for (row, &index) in chunk.iter().enumerate() {
             let Some(truth) = data.depth_truth(index)? else { continue };
             samples += 1;
+            let name = data.condition(index).unwrap_or(condition).to_string();
+            let entry = by_condition.entry(name).or_insert_with(|| (vec![Vec::new(); protocols().len()], 0));
+            entry.1 += 1;
             let pred = predicted_plane(predictor, depth.as_ref(), (row, index), w, h)?;
-            score_image(&mut errors, &truth, &pred, w, h)?;
+            score_image(&mut entry.0, &truth, &pred, w, h)?;
         }
     }
     if samples == 0 {
         return Err(AlldayError::Invalid { arg: "data", reason: "no sample has depth ground truth".into() });
     }
-    Ok(BTreeMap::from([(condition.to_string(), condition_result(samples, errors, None))]))
+    Ok(by_condition.into_iter().map(|(name, (errors, n))| (name, condition_result(n, errors, None))).collect())
 }
 
 /// The protocol name of KITTI's Eigen split (Velodyne ground truth).

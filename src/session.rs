@@ -2,7 +2,7 @@
 //! denoising repair's loss images prepared (and cached) when it is on, then the run.
 
 use crate::config::{Config, DataSource};
-use crate::data::{Dataset, FolderDataset, SynthDataset, SynthSplit};
+use crate::data::{Dataset, FolderDataset, MixedDataset, SynthDataset, SynthSplit};
 use crate::denoised::{DenoisedLossImages, DenoiserSource, LossImages, cache_denoised, denoiser_for};
 use crate::error::Result;
 use crate::run::{Event, RunData, Summary, train};
@@ -46,8 +46,13 @@ pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
             Ok(Box::new(FolderDataset::open(&d.path, split, stride, &offsets, d.width, d.height)?))
         }
         DataSource::Robotcar => {
-            let stride = if split == Split::Train { d.stride } else { 1 };
-            Ok(Box::new(crate::data::RobotcarDataset::open(&d.path, split, stride, &offsets, d.width, d.height)?))
+            let mut parts = robotcar_parts(config, split)?;
+            if d.path.join("prepare.toml").is_file() {
+                Ok(parts.remove(0).1)
+            } else {
+                // Several traversals: evenly weighted for training (docs/robotcar.md).
+                Ok(Box::new(MixedDataset::new(parts, split == Split::Train)?))
+            }
         }
         DataSource::Kitti => {
             let stride = if split == Split::Train { d.stride } else { 1 };
@@ -62,6 +67,27 @@ pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
             )?))
         }
     }
+}
+
+/// The prepared RobotCar traversals under `data.path`: the folder itself when it holds a
+/// `prepare.toml`, else each sub-folder that does (e.g. `day/` and `night/`), named by its
+/// folder (the name evaluation reports it under).
+pub fn robotcar_parts(config: &Config, split: Split) -> Result<Vec<(String, Box<dyn Dataset>)>> {
+    let d = &config.data;
+    let stride = if split == Split::Train { d.stride } else { 1 };
+    let offsets = offsets(config);
+    let dirs = crate::data::sequence_dirs(&d.path, "prepare.toml", "prepared RobotCar traversal")?;
+    dirs.iter()
+        .map(|dir| {
+            let name = if dir == &d.path {
+                "robotcar".to_string()
+            } else {
+                dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+            };
+            let data = crate::data::RobotcarDataset::open(dir, split, stride, &offsets, d.width, d.height)?;
+            Ok((name, Box::new(data) as Box<dyn Dataset>))
+        })
+        .collect()
 }
 
 /// What the session reports besides the run's events.

@@ -98,9 +98,45 @@ fn prepared_robotcar_data_trains_and_evaluates() {
     let abs_rel = result.depth["tau=50 m, tau'=100 m"].abs_rel;
     assert!(abs_rel > 0.1 && abs_rel.is_finite(), "{abs_rel}");
 
+    // Day and night side by side (the paper's "Ours (d&n)"): two prepared traversals under
+    // one data.path, each with its own camera, weighed evenly for training, scored apart.
+    let both = root.join("both");
+    for part in ["day", "night"] {
+        copy_dir(&prepared, &both.join(part));
+    }
+    let night_toml = both.join("night/prepare.toml");
+    let mut settings: toml::Table = std::fs::read_to_string(&night_toml).unwrap().parse().unwrap();
+    let fx = settings["fx"].as_float().unwrap();
+    settings.insert("fx".into(), toml::Value::Float(fx * 1.5));
+    std::fs::write(&night_toml, toml::to_string(&settings).unwrap()).unwrap();
+    std::fs::write(both.join("night/splits/train.txt"), triplets(20..29)).unwrap();
+    c.data.path = both.clone();
+    let mixed = open_dataset(&c, Split::Train).unwrap();
+    assert_eq!(mixed.len(), 36, "18 day triplets, and 9 night ones cycled to 18");
+    let (day, night) = (mixed.sample(0).unwrap(), mixed.sample(1).unwrap());
+    assert_eq!((mixed.condition(0), mixed.condition(1)), (Some("day"), Some("night")));
+    assert!((night.intrinsics.fx / day.intrinsics.fx - 1.5).abs() < 1e-9);
+    let mixed_test = open_dataset(&c, Split::Test).unwrap();
+    assert_eq!(mixed_test.len(), 6, "no test sample twice");
+    let eval =
+        evaluate_dataset(Predictor::ConstantDepth, &c, mixed_test.as_ref(), "robotcar", &candle_core::Device::Cpu)
+            .unwrap();
+    assert_eq!(eval.keys().map(String::as_str).collect::<Vec<_>>(), ["day", "night"]);
+    assert_eq!((eval["day"].samples, eval["night"].samples), (3, 3));
+    assert_eq!(eval["night"].depth["tau=50 m, tau'=100 m"].abs_rel, abs_rel);
+
     // A split whose frames were never prepared is an error that says so.
     std::fs::write(splits.join("val.txt"), "1 2 3\n").unwrap();
     let e = RobotcarDataset::open(&prepared, Split::Val, 1, &offsets, 128, 64).unwrap_err().to_string();
     assert!(e.contains("no Val sample has all its frames prepared"), "{e}");
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let path = entry.unwrap().path();
+        let dest = to.join(path.file_name().unwrap());
+        if path.is_dir() { copy_dir(&path, &dest) } else { std::fs::copy(&path, &dest).map(|_| ()).unwrap() }
+    }
 }

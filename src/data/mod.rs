@@ -6,6 +6,7 @@ mod augment;
 mod folder;
 mod kitti;
 mod loader;
+mod mixed;
 mod robotcar;
 mod synth;
 
@@ -15,6 +16,7 @@ pub use kitti::{
     KittiDataset, ground_truth_dir, ground_truth_file, ground_truth_kind, split_file, write_ground_truth_kind,
 };
 pub use loader::{TensorBatch, load_batch, stack_frames};
+pub use mixed::MixedDataset;
 pub use robotcar::RobotcarDataset;
 pub use synth::{SynthDataset, SynthSplit, SynthTruth};
 
@@ -66,7 +68,7 @@ pub(crate) fn check_offsets(offsets: &[i32]) -> Result<(), DataError> {
 
 /// `root` itself if it holds `marker`, else its sub-folders that do, sorted; none is an
 /// error saying what was looked for.
-pub(crate) fn sequence_dirs(root: &std::path::Path, marker: &str, what: &str) -> Result<Vec<PathBuf>, DataError> {
+pub fn sequence_dirs(root: &std::path::Path, marker: &str, what: &str) -> Result<Vec<PathBuf>, DataError> {
     let mut dirs: Vec<PathBuf> = if root.join(marker).is_file() {
         vec![root.to_path_buf()]
     } else {
@@ -180,5 +182,10 @@ pub trait Dataset: Send + Sync {
     /// (row-major, 0 = none), where the dataset has ground truth.
     fn depth_truth(&self, _index: usize) -> Result<Option<Vec<f32>>, DataError> {
         Ok(None)
+    }
+    /// The name evaluation reports sample `index` under, where the dataset mixes several
+    /// (a part's name, e.g. `day` or `night`); None: the caller's label.
+    fn condition(&self, _index: usize) -> Option<&str> {
+        None
     }
 }
