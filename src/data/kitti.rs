@@ -102,13 +102,14 @@ impl KittiDataset {
         let mut cameras = BTreeMap::new();
         let mut paths = Vec::with_capacity(entries.len());
         for entry in &entries {
-            let key = (entry.date().to_string(), entry.camera);
-            if !cameras.contains_key(&key) {
+            if let std::collections::btree_map::Entry::Vacant(slot) =
+                cameras.entry((entry.date().to_string(), entry.camera))
+            {
                 let cam = raw.camera(entry)?;
                 let (fx, fy, cx, cy) = cam.intrinsics();
                 let k = Intrinsics::new(fx, fy, cx, cy, cam.size.0, cam.size.1)
                     .map_err(|e| DataError::Invalid { arg: "data", reason: format!("{}: {e}", entry.date()) })?;
-                cameras.insert(key, k);
+                slot.insert(k);
             }
             let target = raw.image(entry, 0)?;
             let frame_paths = offsets

@@ -13,7 +13,7 @@ pub fn read_velodyne(path: &Path) -> Result<Vec<[f32; 4]>> {
 /// Parses the bytes of a scan; `path` names it in errors (a length that is not a whole
 /// number of 16-byte points is a truncated or foreign file).
 pub fn parse_velodyne(bytes: &[u8], path: &Path) -> Result<Vec<[f32; 4]>> {
-    if bytes.len() % 16 != 0 {
+    if !bytes.len().is_multiple_of(16) {
         return Err(KittiError::format(
             path,
             None,
