@@ -175,7 +175,7 @@ pub fn ablate(
                 let r =
                     RunResult { steps: summary.steps, minutes: summary.elapsed_s / 60.0, errors: errors.to_array() };
                 std::fs::write(&done, serde_json::to_string_pretty(&r).unwrap_or_default())
-                    .map_err(|e| AlldayError::Checkpoint { path: done.clone(), reason: e.to_string() })?;
+                    .map_err(|source| AlldayError::Write { path: done.clone(), source })?;
                 r
             }
         };

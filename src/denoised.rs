@@ -81,8 +81,7 @@ pub fn denoiser_for(
         TrainConfig { steps: finetune_steps, batch: 8, crop, seed, learning_rate: 1.5e-4, ..Default::default() };
     Trainer::new(&net, config, Noise::AsIs)?.run(&images, |log| on_step(log.step, log.loss))?;
     if let Some(parent) = finetuned.parent() {
-        std::fs::create_dir_all(parent)
-            .map_err(|e| AlldayError::Checkpoint { path: parent.into(), reason: e.to_string() })?;
+        std::fs::create_dir_all(parent).map_err(|source| AlldayError::Write { path: parent.into(), source })?;
     }
     net.save(finetuned)?;
     Ok((net, file_id(finetuned)))

@@ -157,7 +157,7 @@ pub fn quickstart(
         progress.retain(|r| r.steps != row.steps);
         progress.push(row);
         std::fs::write(&progress_path, serde_json::to_string_pretty(&progress).unwrap_or_default())
-            .map_err(|e| AlldayError::Checkpoint { path: progress_path.clone(), reason: e.to_string() })?;
+            .map_err(|source| AlldayError::Write { path: progress_path.clone(), source })?;
         if matches!(summary.stop, StopReason::Interrupted | StopReason::NonFinite | StopReason::Finished) {
             break;
         }
@@ -257,7 +257,7 @@ fn report(
     let relative = 100.0 * (1.0 - v_trained.photometric / v_untrained.photometric);
 
     let out = options.dir.join("report");
-    std::fs::create_dir_all(&out).map_err(|e| AlldayError::Checkpoint { path: out.clone(), reason: e.to_string() })?;
+    std::fs::create_dir_all(&out).map_err(|source| AlldayError::Write { path: out.clone(), source })?;
     let mut images = String::new();
     for condition in ["day", "night"] {
         let Some(index) = first_of(test, condition) else { continue };

@@ -183,7 +183,7 @@ impl Log {
     /// Opens `path` for appending, first dropping records of steps at or after `from`
     /// (left by a run that went past its last checkpoint before it was stopped).
     fn open(path: &Path, from: usize) -> Result<Self> {
-        let err = |e: std::io::Error| AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() };
+        let err = |source: std::io::Error| AlldayError::Write { path: path.to_path_buf(), source };
         let kept: Vec<String> = match std::fs::read_to_string(path) {
             Ok(text) => text
                 .lines()
@@ -207,8 +207,7 @@ impl Log {
     }
 
     fn write(&mut self, value: serde_json::Value) -> Result<()> {
-        writeln!(self.file, "{value}")
-            .map_err(|e| AlldayError::Checkpoint { path: self.path.clone(), reason: e.to_string() })
+        writeln!(self.file, "{value}").map_err(|source| AlldayError::Write { path: self.path.clone(), source })
     }
 }
 
@@ -288,9 +287,9 @@ pub fn train(
             }
         }
     }
-    std::fs::create_dir_all(dir).map_err(|e| AlldayError::Checkpoint { path: dir.clone(), reason: e.to_string() })?;
+    std::fs::create_dir_all(dir).map_err(|source| AlldayError::Write { path: dir.clone(), source })?;
     std::fs::write(dir.join("config.toml"), config.to_toml())
-        .map_err(|e| AlldayError::Checkpoint { path: dir.join("config.toml"), reason: e.to_string() })?;
+        .map_err(|source| AlldayError::Write { path: dir.join("config.toml"), source })?;
     let first = trainer.steps_done();
     let mut log = Log::open(&dir.join("log.jsonl"), first)?;
     on_event(Event::Start { first_step: first, total_steps: total, steps_per_epoch: spe });
