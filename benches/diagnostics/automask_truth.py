@@ -10,12 +10,8 @@ import os
 import sys
 
 import numpy as np
-from PIL import Image
 
-
-def png(path):
-    a = np.asarray(Image.open(path)).astype(np.float64)
-    return a / (65535.0 if a.max() > 255 else 255.0)
+from lighting_truth import bilinear, png
 
 
 def read_intrinsics(seq):
@@ -41,15 +37,6 @@ def read_poses(seq):
         m[:3, :4] = np.array([float(x) for x in v[1:13]]).reshape(3, 4)
         poses[v[0]] = m
     return poses
-
-
-def bilinear(img, x, y):
-    h, w = img.shape[:2]
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    x0, y0 = np.clip(x0, 0, w - 2), np.clip(y0, 0, h - 2)
-    return ((1 - fx) * (1 - fy) * img[y0, x0] + fx * (1 - fy) * img[y0, x0 + 1]
-            + (1 - fx) * fy * img[y0 + 1, x0] + fx * fy * img[y0 + 1, x0 + 1])
 
 
 def pool3(a):

@@ -54,10 +54,7 @@ impl FolderDataset {
         width: usize,
         height: usize,
     ) -> Result<Self, DataError> {
-        super::check_offsets(offsets)?;
-        if stride == 0 || width == 0 || height == 0 {
-            return Err(DataError::Invalid { arg: "stride/width/height", reason: "must be positive".into() });
-        }
+        super::check_sampling(offsets, stride, width, height)?;
         let dirs = super::sequence_dirs(root, "intrinsics.toml", "sequence folder")?;
         let (mut sequences, mut entries) = (Vec::new(), Vec::new());
         for (s, dir) in dirs.iter().enumerate() {

@@ -84,10 +84,7 @@ impl KittiDataset {
         width: usize,
         height: usize,
     ) -> Result<Self, DataError> {
-        super::check_offsets(offsets)?;
-        if stride == 0 || width == 0 || height == 0 {
-            return Err(DataError::Invalid { arg: "stride/width/height", reason: "must be positive".into() });
-        }
+        super::check_sampling(offsets, stride, width, height)?;
         if split_dir.as_os_str().is_empty() {
             return Err(DataError::Invalid {
                 arg: "data.split_dir",

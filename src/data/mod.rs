@@ -66,6 +66,16 @@ pub(crate) fn check_offsets(offsets: &[i32]) -> Result<(), DataError> {
     Ok(())
 }
 
+/// Checks the sampling arguments every folder-reading dataset takes: the offsets, and a
+/// positive stride and size.
+pub(crate) fn check_sampling(offsets: &[i32], stride: usize, width: usize, height: usize) -> Result<(), DataError> {
+    check_offsets(offsets)?;
+    if stride == 0 || width == 0 || height == 0 {
+        return Err(DataError::Invalid { arg: "stride/width/height", reason: "must be positive".into() });
+    }
+    Ok(())
+}
+
 /// `root` itself if it holds `marker`, else its sub-folders that do, sorted; none is an
 /// error saying what was looked for.
 pub fn sequence_dirs(root: &std::path::Path, marker: &str, what: &str) -> Result<Vec<PathBuf>, DataError> {
