@@ -68,6 +68,12 @@ pub struct ProgressRow {
     pub day_abs_rel: Option<f64>,
 }
 
+/// The fraction of each invocation's training time after which the learning rate decays
+/// (Monodepth2 decays after 15 of its 20 epochs). Without it the quick-start's curve
+/// wandered by up to 0.3 Abs Rel between checkpoints 50 steps apart; with the decay at the
+/// same point of a 436-step run it held (docs/results.md, "Making it learn" §7).
+pub const DECAY_POINT: f64 = 0.75;
+
 /// The protocol the progress and the headline use.
 pub const HEADLINE: &str = "tau=50 m, tau'=100 m";
 
@@ -115,17 +121,29 @@ pub fn quickstart(
     let mut progress = read_progress(&progress_path);
     // Evaluation of the final models takes about a minute at this size; keep it in the budget.
     let reserve_s = 60.0;
+    // Monodepth2's step decay, by time: the last quarter of this invocation's training time
+    // at `optim.decay_factor` times the learning rate (the step count is not known ahead).
+    let training_start_s = started.elapsed().as_secs_f64();
+    let decay_at_s = training_start_s + DECAY_POINT * (deadline_s - reserve_s - training_start_s).max(0.0);
     let mut first_chunk = true;
     loop {
-        let left_s = deadline_s - started.elapsed().as_secs_f64() - reserve_s;
+        let now_s = started.elapsed().as_secs_f64();
+        let left_s = deadline_s - now_s - reserve_s;
         if left_s < 20.0 && !first_chunk {
             break;
         }
         // Chunks of a sixth of the budget (at least 1.5 minutes): the learning curve gets
-        // five or more points in the default 10 minutes.
-        let chunk_min = (left_s / 60.0).clamp(0.25, (options.minutes / 6.0).max(1.5));
+        // five or more points in the default 10 minutes. A chunk ends at the decay point.
+        let decayed = now_s >= decay_at_s;
+        let mut chunk_min = (left_s / 60.0).clamp(0.25, (options.minutes / 6.0).max(1.5));
+        if !decayed {
+            chunk_min = chunk_min.min(((decay_at_s - now_s) / 60.0).max(0.25));
+        }
         let mut run = config.clone();
         run.run.max_minutes = chunk_min;
+        if decayed {
+            run.optim.learning_rate *= config.optim.decay_factor;
+        }
         on_event(QuickstartEvent::Phase("training"));
         let resume = crate::checkpoint::latest(&run.run.dir).is_some();
         // The two callbacks are never active at once; they share the caller's one.
@@ -279,7 +297,8 @@ fn report(
     let mut md = format!(
         "# allday quick-start report\n\n\
          The full model (lighting transform, residual flow, denoised loss images) trained from scratch on a \
-         synthetic street by day and by night, `{w}x{h}`, batch {b}, learning rate {lr:e}, seed {seed}; \
+         synthetic street by day and by night, `{w}x{h}`, batch {b}, learning rate {lr:e} (times {decay} for the last \
+         quarter of each invocation's training time), seed {seed}; \
          {steps} steps in {train_min:.1} training minutes ({wall:.1} minutes of wall clock in this invocation, \
          rendering and denoiser included). The denoiser: {denoiser}.\n\n{verdict}\n\n\
          ## Validation photometric loss\n\nOn the validation frames ({vn}), networks in eval mode, raw frames as loss images.\n\n\
@@ -291,6 +310,7 @@ fn report(
         h = config.data.height,
         b = config.data.batch_size,
         lr = config.optim.learning_rate,
+        decay = config.optim.decay_factor,
         seed = config.seed,
         wall = wall_s / 60.0,
         denoiser = denoiser_sentence(config, loss_quality),
