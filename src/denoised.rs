@@ -8,7 +8,7 @@
 use crate::data::{DataError, Dataset, Sample, load_frame};
 use crate::error::{AlldayError, Result};
 use allday_denoise::image::Image;
-use allday_denoise::{Denoiser, Guard, Guarded, Noise, TrainConfig, Trainer, Unet};
+use allday_denoise::{Denoiser, DenoiserTrainer, Guard, Guarded, Noise, TrainConfig, Unet};
 use candle_core::Device;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -79,7 +79,7 @@ pub fn denoiser_for(
     // from the start (the model is trained already).
     let config =
         TrainConfig { steps: finetune_steps, batch: 8, crop, seed, learning_rate: 1.5e-4, ..Default::default() };
-    Trainer::new(&net, config, Noise::AsIs)?.run(&images, |log| on_step(log.step, log.loss))?;
+    DenoiserTrainer::new(&net, config, Noise::AsIs)?.run(&images, |log| on_step(log.step, log.loss))?;
     if let Some(parent) = finetuned.parent() {
         std::fs::create_dir_all(parent).map_err(|source| AlldayError::Write { path: parent.into(), source })?;
     }

@@ -1,6 +1,6 @@
 //! Seconds per training step and per inference batch (quick sizing of experiments).
 //! `cargo run --release -p allday-denoise --example step_time -- <crop> <batch>`
-use allday_denoise::{Denoiser, Image, Noise, TrainConfig, Trainer, Unet};
+use allday_denoise::{Denoiser, DenoiserTrainer, Image, Noise, TrainConfig, Unet};
 use candle_core::{DType, Device, Tensor};
 use std::time::Instant;
 
@@ -11,7 +11,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let img = Image::new(320, 192, (0..320 * 192).map(|i| [(i % 7) as f32 / 7.0, 0.3, 0.5]).collect())?;
     let net = Unet::initialised_scaled(0, 1.0, &dev)?;
     let config = TrainConfig { steps: 6, batch, crop, ..Default::default() };
-    let mut trainer = Trainer::new(&net, config, Noise::AsIs)?;
+    let mut trainer = DenoiserTrainer::new(&net, config, Noise::AsIs)?;
     trainer.step(std::slice::from_ref(&img))?;
     let t = Instant::now();
     for _ in 0..5 {

@@ -16,5 +16,7 @@ pub use image::Image;
 pub use infer::{Denoiser, denoise_folder};
 pub use loss::{N2nLoss, n2n_loss};
 pub use subsample::{NeighbourChoice, PAIRS};
-pub use train::{Noise, StepLog, TrainConfig, Trainer};
+#[allow(deprecated)]
+pub use train::Trainer;
+pub use train::{DenoiserTrainer, Noise, StepLog, TrainConfig};
 pub use unet::Unet;

@@ -108,8 +108,9 @@ pub struct StepLog {
     pub gamma: f64,
 }
 
-/// A training run in progress.
-pub struct Trainer<'a> {
+/// A training run of the denoiser in progress (named apart from the depth trainer,
+/// `allday::train::Trainer`).
+pub struct DenoiserTrainer<'a> {
     net: &'a Unet,
     optimiser: AdamW,
     config: TrainConfig,
@@ -118,14 +119,18 @@ pub struct Trainer<'a> {
     step: usize,
 }
 
-impl<'a> Trainer<'a> {
+/// The old name of [`DenoiserTrainer`].
+#[deprecated(since = "0.1.0", note = "renamed DenoiserTrainer (allday::train::Trainer is the depth trainer)")]
+pub type Trainer<'a> = DenoiserTrainer<'a>;
+
+impl<'a> DenoiserTrainer<'a> {
     /// Starts training `net` (its parameters are updated in place).
     pub fn new(net: &'a Unet, config: TrainConfig, noise: Noise) -> Result<Self> {
         config.validate()?;
         let adam = ParamsAdamW { lr: config.learning_rate, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 };
         let optimiser = AdamW::new(net.params().trainable(), adam)?;
         let rng = SeededRng::new(config.seed);
-        Ok(Trainer { net, optimiser, config, noise, rng, step: 0 })
+        Ok(DenoiserTrainer { net, optimiser, config, noise, rng, step: 0 })
     }
 
     /// The batch of step `self.step`: random crops with random flips, noise added if asked.

@@ -3,7 +3,7 @@
 //! handles any size without tracking gradients.
 
 use allday_denoise::unet::UpConv;
-use allday_denoise::{Denoiser, Image, Noise, TrainConfig, Trainer, Unet};
+use allday_denoise::{Denoiser, DenoiserTrainer, Image, Noise, TrainConfig, Unet};
 use allday_ops::SeededRng;
 use candle_core::{DType, Device, Tensor, Var};
 
@@ -101,7 +101,7 @@ fn a_short_training_run_lowers_the_loss_and_checkpoints_round_trip() {
     let eval = |net: &Unet| allday_denoise::n2n_loss(net, &fixed, 1.0, &mut SeededRng::new(77)).unwrap().reconstruction;
     let before = eval(&net);
     let config = TrainConfig { steps: 24, batch: 2, crop: 64, seed: 5, ..Default::default() };
-    let logs = Trainer::new(&net, config.clone(), Noise::AsIs).unwrap().run(&images, |_| {}).unwrap();
+    let logs = DenoiserTrainer::new(&net, config.clone(), Noise::AsIs).unwrap().run(&images, |_| {}).unwrap();
     assert!(logs.iter().all(|l| l.loss.is_finite() && l.reconstruction.is_finite()));
     let after = eval(&net);
     eprintln!("fixed-batch reconstruction loss {before:.5} -> {after:.5}");

@@ -2,7 +2,7 @@
 // Each example uses part of this module.
 #![allow(dead_code)]
 
-use allday_denoise::{Image, Noise, TrainConfig, Trainer, Unet};
+use allday_denoise::{DenoiserTrainer, Image, Noise, TrainConfig, Unet};
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
@@ -18,7 +18,7 @@ pub fn train_logged(
     let mut log = std::fs::File::create(csv)?;
     writeln!(log, "step,loss,reconstruction,regularisation,learning_rate,gamma")?;
     let start = Instant::now();
-    Trainer::new(net, config, Noise::AsIs)?.run(images, |l| {
+    DenoiserTrainer::new(net, config, Noise::AsIs)?.run(images, |l| {
         let _ = writeln!(
             log,
             "{},{:.6},{:.6},{:.6},{:.2e},{:.4}",
