@@ -9,12 +9,13 @@ use crate::config::Config;
 use crate::data::{Dataset, TensorBatch, load_batch};
 use crate::error::{AlldayError, Result};
 use crate::method::Batch;
-use crate::train::{StepReport, Trainer};
+use crate::train::{StepReport, Streams, Trainer};
 use allday_eval::{DepthErrors, DepthMap, EvalConfig, evaluate_image};
 use candle_core::{Device, Tensor};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::Receiver;
 use std::time::Instant;
 
 /// The data of a run.
@@ -206,38 +207,148 @@ impl Log {
         Ok(Log { file, path: path.to_path_buf() })
     }
 
-    fn write(&mut self, value: serde_json::Value) -> Result<()> {
-        writeln!(self.file, "{value}").map_err(|source| AlldayError::Write { path: self.path.clone(), source })
+    fn write(&mut self, row: &impl serde::Serialize) -> Result<()> {
+        let line =
+            serde_json::to_string(row).map_err(|e| AlldayError::Invalid { arg: "log", reason: e.to_string() })?;
+        writeln!(self.file, "{line}").map_err(|source| AlldayError::Write { path: self.path.clone(), source })
     }
 }
 
-/// A JSON number that stays valid for NaN and infinities (as `null`).
-fn num(v: f64) -> serde_json::Value {
-    serde_json::Number::from_f64(v).map_or(serde_json::Value::Null, serde_json::Value::Number)
+/// A line of `log.jsonl` for a training step. Non-finite values are written as `null`
+/// (JSON has no NaN).
+#[derive(serde::Serialize)]
+struct StepRow {
+    step: usize,
+    epoch: usize,
+    learning_rate: f64,
+    loss: Option<f64>,
+    photometric: Option<f64>,
+    smoothness: Option<f64>,
+    sparsity: Option<f64>,
+    grad_norm: Option<f64>,
+    skipped: bool,
+    samples_per_s: Option<f64>,
+    elapsed_s: Option<f64>,
 }
 
-fn state_of(
-    trainer: &Trainer,
-    nan_streak: usize,
-    skipped: usize,
-    elapsed_s: f64,
-    best: &Option<Best>,
-    lr: f64,
-) -> RunState {
+/// A line of `log.jsonl` for a validation pass.
+#[derive(serde::Serialize)]
+struct ValidationRow {
+    step: usize,
+    epoch: usize,
+    val_photometric: Option<f64>,
+    val_abs_rel: Option<f64>,
+    val_d1: Option<f64>,
+}
+
+/// `v` where it is finite.
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// What a checkpoint's `state.json` records at this point of the run.
+fn state_of(trainer: &Trainer, counters: &Counters, elapsed_s: f64, lr: f64) -> RunState {
     let config = trainer.config();
     RunState {
         format_version: checkpoint::FORMAT_VERSION,
         step: trainer.steps_done(),
         adam_steps: trainer.optimiser().steps(),
         learning_rate: lr,
-        nan_streak,
-        skipped_steps: skipped,
+        nan_streak: counters.nan_streak,
+        skipped_steps: counters.skipped,
         elapsed_s,
         seed: config.seed,
         rng_key: checkpoint::hex(&trainer.streams().root_state().seed),
-        best: best.clone(),
+        best: counters.best.clone(),
         config: config.to_toml(),
     }
+}
+
+/// The counters a checkpoint carries besides the tensors; they continue on resume.
+#[derive(Clone, Debug, Default)]
+struct Counters {
+    /// Non-finite steps in a row, up to now.
+    nan_streak: usize,
+    /// Non-finite steps skipped in total.
+    skipped: usize,
+    /// Training seconds of the earlier invocations.
+    elapsed_before_s: f64,
+    /// The best validation so far.
+    best: Option<Best>,
+}
+
+/// The trainer of `config` and its counters: with `resume`, restored from the newest
+/// checkpoint in `run.dir`; on a fresh start, initialised from `model.init` where set. A
+/// folder that already holds checkpoints is an error without `resume` (never overwritten).
+fn start(config: &Config, resume: bool, device: &Device) -> Result<(Trainer, Counters)> {
+    let dir = &config.run.dir;
+    let mut trainer = Trainer::new(config, device)?;
+    let counters = match (checkpoint::latest(dir), resume) {
+        (Some(last), true) => {
+            let state = checkpoint::restore(&last, &mut trainer)?;
+            Counters {
+                nan_streak: state.nan_streak,
+                skipped: state.skipped_steps,
+                elapsed_before_s: state.elapsed_s,
+                best: state.best,
+            }
+        }
+        (Some(last), false) => {
+            return Err(AlldayError::Invalid {
+                arg: "run.dir",
+                reason: format!(
+                    "{} already holds checkpoints (newest {}); resume it or choose another folder",
+                    dir.display(),
+                    last.display()
+                ),
+            });
+        }
+        (None, _) => {
+            if !config.model.init.as_os_str().is_empty() {
+                checkpoint::initialise_from(&config.model.init, &trainer.depth, &trainer.motion)?;
+            }
+            Counters::default()
+        }
+    };
+    Ok((trainer, counters))
+}
+
+/// Loads the batches of `steps` on a scoped thread, at most two ahead of the trainer, in
+/// the order the trainer's streams give (the same on resume).
+fn spawn_prefetch<'scope, 'env: 'scope>(
+    scope: &'scope std::thread::Scope<'scope, 'env>,
+    train_set: &'env dyn Dataset,
+    streams: Streams,
+    config: &'env Config,
+    steps: std::ops::Range<usize>,
+    device: &'env Device,
+) -> Receiver<Result<TensorBatch>> {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Result<TensorBatch>>(2);
+    let spe = steps_per_epoch(config, train_set.len());
+    let batch_size = config.data.batch_size;
+    scope.spawn(move || {
+        let mut order = Vec::new();
+        for step in steps {
+            let (epoch, b) = (step / spe, step % spe);
+            if b == 0 || order.is_empty() {
+                order = streams.epoch_order(epoch, train_set.len());
+            }
+            let indices = &order[b * batch_size..(b + 1) * batch_size];
+            let batch = load_batch(
+                train_set,
+                indices,
+                &streams.augmentation(epoch),
+                config.data.color_jitter,
+                config.data.flip,
+                device,
+            )
+            .map_err(AlldayError::from);
+            if tx.send(batch).is_err() {
+                break;
+            }
+        }
+    });
+    rx
 }
 
 /// Trains `config` on `data`, writing into `config.run.dir`. With `resume`, continues from
@@ -263,30 +374,7 @@ pub fn train(
     if config.run.max_steps > 0 {
         total = total.min(config.run.max_steps);
     }
-    let mut trainer = Trainer::new(config, device)?;
-    let (mut nan_streak, mut skipped, mut elapsed0, mut best) = (0, 0, 0.0, None);
-    match (checkpoint::latest(dir), resume) {
-        (Some(last), true) => {
-            let state = checkpoint::restore(&last, &mut trainer)?;
-            (nan_streak, skipped, elapsed0, best) =
-                (state.nan_streak, state.skipped_steps, state.elapsed_s, state.best);
-        }
-        (Some(last), false) => {
-            return Err(AlldayError::Invalid {
-                arg: "run.dir",
-                reason: format!(
-                    "{} already holds checkpoints (newest {}); resume it or choose another folder",
-                    dir.display(),
-                    last.display()
-                ),
-            });
-        }
-        (None, _) => {
-            if !config.model.init.as_os_str().is_empty() {
-                checkpoint::initialise_from(&config.model.init, &trainer.depth, &trainer.motion)?;
-            }
-        }
-    }
+    let (mut trainer, mut counters) = start(config, resume, device)?;
     std::fs::create_dir_all(dir).map_err(|source| AlldayError::Write { path: dir.clone(), source })?;
     std::fs::write(dir.join("config.toml"), config.to_toml())
         .map_err(|source| AlldayError::Write { path: dir.join("config.toml"), source })?;
@@ -295,78 +383,54 @@ pub fn train(
     on_event(Event::Start { first_step: first, total_steps: total, steps_per_epoch: spe });
 
     let started = Instant::now();
-    let elapsed = |started: &Instant| elapsed0 + started.elapsed().as_secs_f64();
+    let elapsed_before_s = counters.elapsed_before_s;
+    let elapsed = |started: &Instant| elapsed_before_s + started.elapsed().as_secs_f64();
     let mut last_checkpoint = checkpoint::latest(dir);
     let mut last_validation = None;
     let mut stop_reason = StopReason::Finished;
     let batch_size = config.data.batch_size;
     let source_offsets = crate::session::offsets(config)[1..].to_vec();
     let streams = trainer.streams().clone();
-    let train_set = data.train;
 
     let outcome: Result<()> = std::thread::scope(|scope| {
-        // Loads batches ahead of the step on a second thread (bounded: two in flight).
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<TensorBatch>>(2);
-        let loader_streams = streams.clone();
-        scope.spawn(move || {
-            let mut order = Vec::new();
-            for step in first..total {
-                let (epoch, b) = (step / spe, step % spe);
-                if b == 0 || order.is_empty() {
-                    order = loader_streams.epoch_order(epoch, train_set.len());
-                }
-                let indices = &order[b * batch_size..(b + 1) * batch_size];
-                let batch = load_batch(
-                    train_set,
-                    indices,
-                    &loader_streams.augmentation(epoch),
-                    config.data.color_jitter,
-                    config.data.flip,
-                    device,
-                )
-                .map_err(AlldayError::from);
-                if tx.send(batch).is_err() {
-                    break;
-                }
-            }
-        });
-        let save = |trainer: &Trainer,
-                    best: &Option<Best>,
-                    lr: f64,
-                    nan_streak: usize,
-                    skipped: usize,
-                    t: f64|
-         -> Result<PathBuf> {
-            let path = checkpoint::step_dir(dir, trainer.steps_done());
-            checkpoint::save(&path, trainer, &state_of(trainer, nan_streak, skipped, t, best, lr))?;
-            checkpoint::prune(dir, config.run.keep_last)?;
+        let batches = spawn_prefetch(scope, data.train, streams, config, first..total, device);
+        let save = |path: PathBuf, trainer: &Trainer, counters: &Counters, lr: f64, t: f64| -> Result<PathBuf> {
+            checkpoint::save(&path, trainer, &state_of(trainer, counters, t, lr))?;
             Ok(path)
         };
         for step in first..total {
             let epoch = step / spe;
             let lr = learning_rate_at(config, epoch);
             trainer.set_learning_rate(lr);
-            let batch =
-                rx.recv().map_err(|_| AlldayError::Invalid { arg: "loader", reason: "stopped early".into() })??;
+            let batch = batches
+                .recv()
+                .map_err(|_| AlldayError::Invalid { arg: "loader", reason: "stopped early".into() })??;
             let report = trainer.step(&as_batch(&batch, &source_offsets))?;
             if report.skipped {
-                nan_streak += 1;
-                skipped += 1;
+                counters.nan_streak += 1;
+                counters.skipped += 1;
             } else {
-                nan_streak = 0;
+                counters.nan_streak = 0;
             }
             let done = step + 1;
             let samples_per_s = ((done - first) * batch_size) as f64 / started.elapsed().as_secs_f64().max(1e-9);
             if step % config.run.log_every.max(1) == 0 || report.skipped {
-                log.write(serde_json::json!({
-                    "step": step, "epoch": epoch, "learning_rate": lr, "loss": num(report.loss),
-                    "photometric": num(report.photometric), "smoothness": num(report.smoothness),
-                    "sparsity": num(report.sparsity), "grad_norm": num(report.grad_norm),
-                    "skipped": report.skipped, "samples_per_s": num(samples_per_s), "elapsed_s": num(elapsed(&started)),
-                }))?;
+                log.write(&StepRow {
+                    step,
+                    epoch,
+                    learning_rate: lr,
+                    loss: finite(report.loss),
+                    photometric: finite(report.photometric),
+                    smoothness: finite(report.smoothness),
+                    sparsity: finite(report.sparsity),
+                    grad_norm: finite(report.grad_norm),
+                    skipped: report.skipped,
+                    samples_per_s: finite(samples_per_s),
+                    elapsed_s: finite(elapsed(&started)),
+                })?;
             }
             on_event(Event::Step { report: &report, learning_rate: lr, samples_per_s });
-            if nan_streak >= config.run.nan_patience.max(1) {
+            if counters.nan_streak >= config.run.nan_patience.max(1) {
                 stop_reason = StopReason::NonFinite;
                 return Ok(());
             }
@@ -377,26 +441,25 @@ pub fn train(
             let last = done == total || out_of_time || interrupted;
             if let (Some(val), true) = (data.val.filter(|v| !v.is_empty()), epoch_end || last) {
                 let v = validate(&trainer, val, device)?;
-                log.write(serde_json::json!({
-                    "step": step, "epoch": epoch, "val_photometric": num(v.photometric),
-                    "val_abs_rel": v.depth.map_or(serde_json::Value::Null, |d| num(d.abs_rel)),
-                    "val_d1": v.depth.map_or(serde_json::Value::Null, |d| num(d.a1)),
-                }))?;
+                log.write(&ValidationRow {
+                    step,
+                    epoch,
+                    val_photometric: finite(v.photometric),
+                    val_abs_rel: v.depth.and_then(|d| finite(d.abs_rel)),
+                    val_d1: v.depth.and_then(|d| finite(d.a1)),
+                })?;
                 on_event(Event::Validated(&v));
-                if best.as_ref().is_none_or(|b: &Best| v.photometric < b.val_photometric) {
-                    best = Some(Best { step: done, val_photometric: v.photometric });
-                    let path = checkpoint::best_dir(dir);
-                    checkpoint::save(
-                        &path,
-                        &trainer,
-                        &state_of(&trainer, nan_streak, skipped, elapsed(&started), &best, lr),
-                    )?;
+                if counters.best.as_ref().is_none_or(|b: &Best| v.photometric < b.val_photometric) {
+                    counters.best = Some(Best { step: done, val_photometric: v.photometric });
+                    save(checkpoint::best_dir(dir), &trainer, &counters, lr, elapsed(&started))?;
                 }
                 last_validation = Some(v);
             }
             // No checkpoint inside a run of non-finite steps: the last good one stays newest.
-            if nan_streak == 0 && (epoch_end || last || done % config.run.checkpoint_every.max(1) == 0) {
-                let path = save(&trainer, &best, lr, nan_streak, skipped, elapsed(&started))?;
+            if counters.nan_streak == 0 && (epoch_end || last || done % config.run.checkpoint_every.max(1) == 0) {
+                let path =
+                    save(checkpoint::step_dir(dir, trainer.steps_done()), &trainer, &counters, lr, elapsed(&started))?;
+                checkpoint::prune(dir, config.run.keep_last)?;
                 on_event(Event::Checkpointed(&path));
                 last_checkpoint = Some(path);
             }
@@ -417,8 +480,8 @@ pub fn train(
         steps: trainer.steps_done(),
         stop: stop_reason,
         last_checkpoint,
-        best,
-        skipped_steps: skipped,
+        best: counters.best,
+        skipped_steps: counters.skipped,
         elapsed_s: elapsed(&started),
         last_validation,
     })
