@@ -7,16 +7,14 @@
 //! `target/robotcar-bench`): a 20 s drive from `allday-synth` rendered at 320x240 and
 //! upsampled to 1280x960, a barrel-distortion LUT, VO, GPS and 1000 `lms_front` scans.
 
-use allday::robotcar::synthetic_layout;
-use allday::robotcar_data::calibration::{Camera, CameraModel};
-use allday::robotcar_data::ground_truth::ground_truth;
-use allday::robotcar_data::image::BayerImage;
-use allday::robotcar_data::lidar::{GroundTruthConfig, LidarAccumulator, PoseSource};
-use allday::robotcar_data::prepare::{
-    PrepareConfig, prepare, prepare_image, prepare_image_composed, prepared_intrinsics,
-};
-use allday::robotcar_data::{Lut, Traversal};
+use allday::robotcar::calibration::{Camera, CameraModel};
+use allday::robotcar::ground_truth::ground_truth;
+use allday::robotcar::image::BayerImage;
+use allday::robotcar::lidar::{GroundTruthConfig, LidarAccumulator, PoseSource};
+use allday::robotcar::prepare::{PrepareConfig, prepare, prepare_image, prepare_image_composed, prepared_intrinsics};
+use allday::robotcar::{Lut, Traversal};
 use allday::synth::{Sequence, SynthConfig};
+use allday::workflow::robotcar::synthetic_layout;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Matrix4;
 use std::hint::black_box;
@@ -99,7 +97,7 @@ fn setup() -> (Traversal, Lut, CameraModel, PathBuf) {
 }
 
 /// One image's preparation, fused or composed.
-type Prepare = fn(&BayerImage, &Lut, &PrepareConfig) -> allday::robotcar_data::Result<Vec<u8>>;
+type Prepare = fn(&BayerImage, &Lut, &PrepareConfig) -> allday::robotcar::Result<Vec<u8>>;
 
 fn bench(c: &mut Criterion) {
     // As the `allday` binary does (src/allocator.rs): freed buffers are reused, not unmapped.

@@ -5,14 +5,12 @@
 //!
 //!     cargo run --release --example robotcar_synthetic
 
-use allday::robotcar::synthetic_layout;
-use allday::robotcar_data::ground_truth::{GroundTruthWriter, ground_truth};
-use allday::robotcar_data::lidar::OcclusionFilter;
-use allday::robotcar_data::prepare::{PrepareConfig, prepare};
-use allday::robotcar_data::{
-    Camera, GroundTruthConfig, LidarAccumulator, Lut, PixelRule, PoseMode, PoseSource, Traversal,
-};
+use allday::robotcar::ground_truth::{GroundTruthWriter, ground_truth};
+use allday::robotcar::lidar::OcclusionFilter;
+use allday::robotcar::prepare::{PrepareConfig, prepare};
+use allday::robotcar::{Camera, GroundTruthConfig, LidarAccumulator, Lut, PixelRule, PoseMode, PoseSource, Traversal};
 use allday::synth::{Sequence, SynthConfig};
+use allday::workflow::robotcar::synthetic_layout;
 use nalgebra::Matrix4;
 use std::path::Path;
 
@@ -90,7 +88,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                 }
                 let (w, h) = (full.width as u32, full.height as u32);
-                allday::robotcar_data::image::write_png(
+                allday::robotcar::image::write_png(
                     &out.join("error_map.png"),
                     &map[..3 * (w * h) as usize],
                     full.width,

@@ -3,10 +3,18 @@
 //! *When the Sun Goes Down* (Vankadari et al., CoRL 2022) — a per-pixel lighting-change
 //! transform, a residual flow for moving objects and blur, and denoised loss images.
 //!
-//! This root crate is the trainer (library and the `allday` binary): [`config`] ->
-//! [`data`] -> [`denoised`] -> [`method`] (the loss) -> [`optim`] -> [`train`] (one step)
-//! -> [`run`] (epochs, checkpoints, validation) -> [`session`]; [`evaluate`], [`predict`],
-//! [`quickstart`], [`ablate`]. It re-exports the crates it composes:
+//! This root crate holds three jobs, and the `allday` binary (`src/bin/allday`, one module
+//! per subcommand) on top of them:
+//!
+//! - **the trainer**: [`config`] -> [`data`] -> [`denoised`] -> [`method`] (the loss) ->
+//!   [`optim`] -> [`train`] (one step) -> [`run`] (epochs, checkpoints, validation) ->
+//!   [`session`];
+//! - **evaluation and prediction**: [`evaluate`] (a model or another method's maps on a
+//!   dataset, beside constant depth and the layout prior), [`predict`];
+//! - **experiment workflows**: [`workflow`] (the quick-start, the ablation, the RobotCar and
+//!   KITTI preparation steps, their reports).
+//!
+//! It re-exports the crates it composes:
 //!
 //! | module | crate | what |
 //! |---|---|---|
@@ -15,11 +23,12 @@
 //! | [`photometric`] | `allday-photometric` | SSIM, photometric error, min reprojection + auto-mask, smoothness |
 //! | [`lighting`] | `allday-lighting` | the lighting-change model (affine / scale-only) |
 //! | [`flow`] | `allday-flow` | residual-flow sparsity loss, upsampling, colour rendering |
-//! | [`eval`] | `allday-eval` | depth metrics and the evaluation protocol |
+//! | [`metrics`] | `allday-eval` | depth metrics, ATE and the evaluation protocols (RobotCar, KITTI) |
 //! | [`nets`] | `allday-nets` | ResNet encoders, depth / pose decoders, MotionNet with flow and lighting heads |
 //! | [`denoise`] | `allday-denoise` | Neighbor2Neighbor denoising of the loss images (training and frozen inference) |
 //! | [`synth`] | `allday-synth` | the synthetic all-day benchmark with exact depth, pose, flow and lighting change |
-//! | [`robotcar_data`] | `allday-robotcar` | Oxford RobotCar read in place: demosaic, undistortion, poses, splits, LiDAR ground truth |
+//! | [`robotcar`] | `allday-robotcar` | Oxford RobotCar read in place: demosaic, undistortion, poses, splits, LiDAR ground truth |
+//! | [`kitti`] | `allday-kitti` | KITTI raw read in place: calibration, Velodyne, split lists, ground truth as Monodepth2 exports it |
 //!
 //! ```
 //! use allday::{geometry, photometric};
@@ -37,7 +46,6 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-pub mod ablate;
 pub mod allocator;
 pub mod checkpoint;
 pub mod config;
@@ -45,28 +53,26 @@ pub mod data;
 pub mod denoised;
 mod error;
 pub mod evaluate;
-pub mod kitti;
 pub mod method;
 pub mod optim;
 pub mod plot;
 pub mod predict;
-pub mod quickstart;
-pub mod robotcar;
 pub mod run;
 pub mod session;
-pub mod study;
 pub mod threads;
 pub mod train;
+pub mod workflow;
 
 pub use error::{AlldayError, Result};
 
 pub use allday_denoise as denoise;
-pub use allday_eval as eval;
+pub use allday_eval as metrics;
 pub use allday_flow as flow;
 pub use allday_geometry as geometry;
+pub use allday_kitti as kitti;
 pub use allday_lighting as lighting;
 pub use allday_nets as nets;
 pub use allday_ops as ops;
 pub use allday_photometric as photometric;
-pub use allday_robotcar as robotcar_data;
+pub use allday_robotcar as robotcar;
 pub use allday_synth as synth;

@@ -2,7 +2,7 @@
 //! denoising repair's loss images prepared (and cached) when it is on, then the run.
 
 use crate::config::{Config, DataSource};
-use crate::data::{Dataset, FolderDataset, MixedDataset, SynthDataset, SynthSplit};
+use crate::data::{Dataset, FolderDataset, MixedDataset, SynthDataset};
 use crate::denoised::{DenoisedLossImages, DenoiserSource, LossImages, cache_denoised, denoiser_for};
 use crate::error::Result;
 use crate::run::{Event, RunData, Summary, train};
@@ -10,16 +10,7 @@ use allday_denoise::Guard;
 use candle_core::Device;
 use std::sync::atomic::AtomicBool;
 
-/// Which part of the data.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Split {
-    /// Training triplets (at `data.stride`).
-    Train,
-    /// Validation triplets.
-    Val,
-    /// Test triplets.
-    Test,
-}
+pub use crate::data::Split;
 
 /// The sample offsets of `config` in the loader's order: the target 0 first.
 pub fn offsets(config: &Config) -> Vec<i32> {
@@ -34,12 +25,8 @@ pub fn open_dataset(config: &Config, split: Split) -> Result<Box<dyn Dataset>> {
     let offsets = offsets(config);
     match d.source {
         DataSource::Synth => {
-            let (s, stride) = match split {
-                Split::Train => (SynthSplit::Train, d.stride),
-                Split::Val => (SynthSplit::Val, 1),
-                Split::Test => (SynthSplit::Test, 1),
-            };
-            Ok(Box::new(SynthDataset::open(&d.path, s, stride, &offsets, d.width, d.height)?))
+            let stride = if split == Split::Train { d.stride } else { 1 };
+            Ok(Box::new(SynthDataset::open(&d.path, split, stride, &offsets, d.width, d.height)?))
         }
         DataSource::Folder => {
             let stride = if split == Split::Train { d.stride } else { 1 };

@@ -5,8 +5,8 @@
 //! pose never learned the direction of motion; a test of the loss alone passed.
 
 use allday::config::Config;
-use allday::eval::{DepthMap, EvalConfig, evaluate_image};
 use allday::method::{Batch, motion_to_source};
+use allday::metrics::{DepthMap, EvalConfig, evaluate_image};
 use allday::synth::{Condition, Frame, Sequence, SynthConfig};
 use allday::train::Trainer;
 use candle_core::{Device, Tensor};

@@ -5,11 +5,11 @@
 use allday::config::{Config, DataSource};
 use allday::data::{Dataset, RobotcarDataset};
 use allday::evaluate::{Predictor, evaluate_dataset};
-use allday::robotcar::{synthetic_layout, write_ground_truth};
-use allday::robotcar_data::prepare::{PrepareConfig, prepare};
-use allday::robotcar_data::{Camera, Demosaic, GroundTruthConfig, Lut, PoseFile, Traversal};
+use allday::robotcar::prepare::{PrepareConfig, prepare};
+use allday::robotcar::{Camera, Demosaic, GroundTruthConfig, Lut, PoseFile, Traversal};
 use allday::session::{Split, open_dataset};
 use allday::synth::{Sequence, SynthConfig};
+use allday::workflow::robotcar::{synthetic_layout, write_ground_truth};
 
 #[test]
 fn prepared_robotcar_data_trains_and_evaluates() {
@@ -24,7 +24,7 @@ fn prepared_robotcar_data_trains_and_evaluates() {
     let traversal = Traversal::open(&drive).unwrap();
 
     // With gps/ins.csv present the split rebuild uses it, as the authors did.
-    let splits_report = allday::robotcar::rebuild(&traversal, 1, None).unwrap();
+    let splits_report = allday::workflow::robotcar::rebuild(&traversal, 1, None).unwrap();
     assert!(splits_report.source.contains("ins.csv"), "{}", splits_report.source);
     assert!(splits_report.triplets.0 + splits_report.triplets.1 + splits_report.triplets.2 > 0);
     assert!(splits_report.overlap.is_none()); // not one of the paper's traversals

@@ -3,7 +3,7 @@
 //! without a checkpoint, and the denoising repair's cache feeds the loss.
 
 use allday::config::Config;
-use allday::data::{DataError, Dataset, Frame, Sample, SynthDataset, SynthSplit};
+use allday::data::{DataError, Dataset, Frame, Sample, Split, SynthDataset};
 use allday::run::{RunData, StopReason, train};
 use allday::synth::{Condition, Sequence, SynthConfig};
 use candle_core::Device;
@@ -21,7 +21,7 @@ fn street(root: &Path) -> SynthDataset {
         SynthConfig { condition: Condition::Night, width: 96, height: 64, frames: 40, seed: 2, ..Default::default() };
     let seq = Sequence::new(&config).unwrap();
     allday::synth::write::write_sequence(&seq, &root.join("street"), |_, _| {}).unwrap();
-    SynthDataset::open(root, SynthSplit::Train, 1, &[0, -1, 1], 64, 64).unwrap()
+    SynthDataset::open(root, Split::Train, 1, &[0, -1, 1], 64, 64).unwrap()
 }
 
 fn tiny(dir: &Path, max_steps: usize) -> Config {
@@ -167,7 +167,7 @@ fn a_checkpoint_evaluates_and_predicts() {
     let trainer = allday::train::Trainer::new(&config, &dev).unwrap();
     allday::checkpoint::load_networks(summary.last_checkpoint.as_deref().unwrap(), &trainer.depth, &trainer.motion)
         .unwrap();
-    let test = SynthDataset::open(&data_root, SynthSplit::Test, 1, &[0, -1, 1], 64, 64).unwrap();
+    let test = SynthDataset::open(&data_root, Split::Test, 1, &[0, -1, 1], 64, 64).unwrap();
     let networks = Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion };
     let e = evaluate_synth(networks, &config, &test, &dev).unwrap();
     let night = &e["night"];

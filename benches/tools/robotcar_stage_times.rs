@@ -1,8 +1,8 @@
 //! Times each preparation stage on one image of the bench recording (made by
 //! `cargo bench --bench robotcar_prepare`): a profiling aid.
-use allday::robotcar_data::Lut;
-use allday::robotcar_data::demosaic::{BayerPattern, Demosaic, demosaic};
-use allday::robotcar_data::image::{BayerImage, resize_area};
+use allday::robotcar::Lut;
+use allday::robotcar::demosaic::{BayerPattern, Demosaic, demosaic};
+use allday::robotcar::image::{BayerImage, resize_area};
 use std::path::Path;
 use std::time::Instant;
 
@@ -29,10 +29,10 @@ fn main() {
         let t5 = t.elapsed();
         let bytes = small.to_u8_saturating();
         let t6 = t.elapsed();
-        let config = allday::robotcar_data::PrepareConfig::default();
-        let fused = allday::robotcar_data::prepare::prepare_image(&raw, &lut, &config).unwrap();
+        let config = allday::robotcar::PrepareConfig::default();
+        let fused = allday::robotcar::prepare::prepare_image(&raw, &lut, &config).unwrap();
         let t7 = t.elapsed();
-        let composed = allday::robotcar_data::prepare::prepare_image_composed(&raw, &lut, &config).unwrap();
+        let composed = allday::robotcar::prepare::prepare_image_composed(&raw, &lut, &config).unwrap();
         let t8 = t.elapsed();
         println!("prepare_image (fused) {:?}, composed {:?} ({} {})", t7 - t6, t8 - t7, fused.len(), composed.len());
         println!(

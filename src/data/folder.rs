@@ -4,8 +4,8 @@
 //! Without split files, the first 90 % of each sequence's triplets train and the rest
 //! validate. Every image must have the size `intrinsics.toml` states.
 
+use super::Split;
 use super::{DataError, Dataset, Frame, Sample};
-use crate::session::Split;
 use allday_geometry::Intrinsics;
 use std::path::{Path, PathBuf};
 

@@ -3,8 +3,8 @@
 //! `splits/eigen_zhou` or `splits/eigen`), each with its date's calibration, and the depth
 //! ground truth `allday kitti ground-truth` wrote under `<data.split_dir>/ground_truth/`.
 
+use super::Split;
 use super::{DataError, Dataset, Sample};
-use crate::session::Split;
 use allday_eval::KittiGroundTruth;
 use allday_geometry::Intrinsics;
 use allday_kitti::{Camera, RawRoot, SplitEntry};

@@ -18,10 +18,24 @@ pub use kitti::{
 pub use loader::{TensorBatch, load_batch, stack_frames};
 pub use mixed::MixedDataset;
 pub use robotcar::RobotcarDataset;
-pub use synth::{SynthDataset, SynthSplit, SynthTruth};
+#[allow(deprecated)]
+pub use synth::SynthSplit;
+pub use synth::{SynthDataset, SynthTruth};
 
 use allday_geometry::Intrinsics;
 use std::path::PathBuf;
+
+/// Which part of a dataset: every reader (synthetic, folder, RobotCar, KITTI) reads the
+/// same three.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    /// Training triplets (at `data.stride`).
+    Train,
+    /// Validation triplets.
+    Val,
+    /// Test triplets.
+    Test,
+}
 
 /// A data error, naming the file (and line) at fault.
 #[derive(Debug, thiserror::Error)]

@@ -2,20 +2,13 @@
 //! files name `<previous> <centre> <next>` timestamps, `rgb/<t>.png` holds the frames and
 //! `sequence.toml` the intrinsics.
 
-use super::{DataError, Dataset, Frame, Sample};
+use super::{DataError, Dataset, Frame, Sample, Split};
 use allday_geometry::Intrinsics;
 use std::path::{Path, PathBuf};
 
-/// Which split file to read.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SynthSplit {
-    /// `splits/train_stride_{stride}.txt`.
-    Train,
-    /// `splits/val.txt`.
-    Val,
-    /// `splits/test.txt`.
-    Test,
-}
+/// The synthetic reader's split was its own enum; it is [`Split`] now.
+#[deprecated(since = "0.1.0", note = "use allday::data::Split (the same three splits, shared by every reader)")]
+pub type SynthSplit = Split;
 
 #[derive(Clone, Debug)]
 struct Entry {
@@ -120,7 +113,7 @@ impl SynthDataset {
     /// frames at `offsets` (a subset of -1, 0, 1 with 0 first) resized to `width x height`.
     pub fn open(
         root: &Path,
-        split: SynthSplit,
+        split: Split,
         stride: usize,
         offsets: &[i32],
         width: usize,
@@ -135,9 +128,9 @@ impl SynthDataset {
         }
         let dirs = super::sequence_dirs(root, "sequence.toml", "synthetic sequence")?;
         let file = match split {
-            SynthSplit::Train => format!("train_stride_{stride}.txt"),
-            SynthSplit::Val => "val.txt".into(),
-            SynthSplit::Test => "test.txt".into(),
+            Split::Train => format!("train_stride_{stride}.txt"),
+            Split::Val => "val.txt".into(),
+            Split::Test => "test.txt".into(),
         };
         let mut sequences = Vec::new();
         let mut entries = Vec::new();
@@ -327,7 +320,7 @@ mod tests {
         let config = SynthConfig { width: 64, height: 32, frames: 40, ..Default::default() };
         let seq = Sequence::new(&config).unwrap();
         allday_synth::write::write_sequence(&seq, &root.join("street-1"), |_, _| {}).unwrap();
-        let ds = SynthDataset::open(&root, SynthSplit::Train, 1, &[0, -1, 1], 32, 32).unwrap();
+        let ds = SynthDataset::open(&root, Split::Train, 1, &[0, -1, 1], 32, 32).unwrap();
         assert!(!ds.is_empty());
         let s = ds.sample(0).unwrap();
         assert_eq!((s.frames.len(), s.frames[0].width, s.frames[0].height), (3, 32, 32));
@@ -336,7 +329,7 @@ mod tests {
         // A corrupt split line is named with its file and line.
         let split = root.join("street-1").join("splits").join("val.txt");
         std::fs::write(&split, "1 2 3\n4 five 6\n").unwrap();
-        let err = SynthDataset::open(&root, SynthSplit::Val, 1, &[0, 1], 32, 32).unwrap_err().to_string();
+        let err = SynthDataset::open(&root, Split::Val, 1, &[0, 1], 32, 32).unwrap_err().to_string();
         assert!(err.contains("val.txt:2") && err.contains("timestamp"), "{err}");
         std::fs::remove_dir_all(&root).unwrap();
     }

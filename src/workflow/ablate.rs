@@ -5,12 +5,12 @@
 //! again with a second seed for the seed-to-seed spread. Runs are resumable and finished
 //! ones are skipped, so an interrupted study continues where it stopped.
 
+use super::study::{evaluate_checkpoint, render_street, test_split, write_report};
 use crate::config::Config;
 use crate::error::{AlldayError, Result};
 use crate::evaluate::{Evaluation, Predictor, evaluate_synth};
 use crate::run::Event;
 use crate::session::{Preparation, Split, open_dataset, train_session};
-use crate::study::{evaluate_checkpoint, render_street, test_split, write_report};
 use allday_eval::{DepthErrors, markdown_table};
 use allday_synth::Condition;
 use candle_core::Device;
@@ -167,7 +167,7 @@ pub fn ablate(
                     &config,
                     summary.last_checkpoint.as_deref(),
                     &config.data.path,
-                    crate::data::SynthSplit::Test,
+                    crate::data::Split::Test,
                     device,
                 )?;
                 let errors = night(&e)

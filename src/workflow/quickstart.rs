@@ -6,13 +6,13 @@
 //! network, a constant-depth predictor and the layout prior. Running it again continues
 //! from the last checkpoint with a fresh budget.
 
+use super::study::{abs_rel, depth_strip, evaluate_checkpoint, first_of, render_street, test_split, write_report};
 use crate::config::Config;
 use crate::denoised::LossImages;
 use crate::error::{AlldayError, Result};
 use crate::evaluate::{Evaluation, Predictor, evaluate_synth, layout_prior, markdown};
 use crate::run::{Event, StopReason, validate};
 use crate::session::{Preparation, Split, open_dataset, train_session};
-use crate::study::{abs_rel, depth_strip, evaluate_checkpoint, first_of, render_street, test_split, write_report};
 use crate::train::Trainer;
 use allday_synth::Condition;
 use candle_core::Device;
@@ -158,13 +158,8 @@ pub fn quickstart(
         )?;
         first_chunk = false;
         let checkpoint = summary.last_checkpoint.clone();
-        let evaluation = evaluate_checkpoint(
-            &config,
-            checkpoint.as_deref(),
-            &config.data.path,
-            crate::data::SynthSplit::Test,
-            device,
-        )?;
+        let evaluation =
+            evaluate_checkpoint(&config, checkpoint.as_deref(), &config.data.path, crate::data::Split::Test, device)?;
         let row = ProgressRow {
             steps: summary.steps,
             minutes: summary.elapsed_s / 60.0,

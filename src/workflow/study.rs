@@ -3,7 +3,7 @@
 //! a report.
 
 use crate::config::Config;
-use crate::data::{Dataset, Frame, SynthDataset, SynthSplit};
+use crate::data::{Dataset, Frame, Split, SynthDataset};
 use crate::error::{AlldayError, Result};
 use crate::evaluate::{Evaluation, Predictor, evaluate_synth};
 use crate::predict::{Colormap, colorize_inverse_depth, frame_tensor};
@@ -46,7 +46,7 @@ pub fn evaluate_checkpoint(
     config: &Config,
     checkpoint: Option<&Path>,
     data_root: &Path,
-    split: SynthSplit,
+    split: Split,
     device: &Device,
 ) -> Result<Evaluation> {
     let trainer = Trainer::new(config, device)?;
@@ -59,7 +59,7 @@ pub fn evaluate_checkpoint(
 
 /// The synthetic test split under `data_root` at `config`'s resolution.
 pub fn test_split(config: &Config, data_root: &Path) -> Result<SynthDataset> {
-    Ok(SynthDataset::open(data_root, SynthSplit::Test, 1, &offsets(config), config.data.width, config.data.height)?)
+    Ok(SynthDataset::open(data_root, Split::Test, 1, &offsets(config), config.data.width, config.data.height)?)
 }
 
 /// Abs Rel of `condition` under `protocol` in `e`.
@@ -109,8 +109,7 @@ pub fn first_of(test: &SynthDataset, condition: &str) -> Option<usize> {
     (0..test.len()).find(|&i| test.condition(i).is_ok_and(|c| c == condition))
 }
 
-/// Writes `markdown` to `path` and an HTML rendering of it beside it (headings,
-/// paragraphs, pipe tables, images and code blocks — what the reports use).
+/// Writes `markdown` to `path` and an HTML rendering of it beside it.
 pub fn write_report(path: &Path, markdown: &str) -> Result<PathBuf> {
     std::fs::write(path, markdown).map_err(|e| io(path, e))?;
     let html_path = path.with_extension("html");
@@ -118,39 +117,7 @@ pub fn write_report(path: &Path, markdown: &str) -> Result<PathBuf> {
     Ok(html_path)
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
-}
-
-/// Inline Markdown: images, bold and code spans.
-fn inline(s: &str) -> String {
-    let mut out = escape(s);
-    while let (Some(a), Some(b)) = (out.find("!["), out.find("](")) {
-        let Some(c) = out[b..].find(')').map(|c| b + c) else { break };
-        if b < a {
-            break;
-        }
-        let (alt, src) = (out[a + 2..b].to_string(), out[b + 2..c].to_string());
-        out.replace_range(a..=c, &format!("<img alt=\"{alt}\" src=\"{src}\">"));
-    }
-    for (marker, tag) in [("**", "strong"), ("`", "code")] {
-        let mut parts = out.split(marker).collect::<Vec<_>>();
-        if parts.len() % 2 == 1 && parts.len() > 1 {
-            let mut s = String::new();
-            for (i, p) in parts.drain(..).enumerate() {
-                if i % 2 == 1 {
-                    s.push_str(&format!("<{tag}>{p}</{tag}>"));
-                } else {
-                    s.push_str(p);
-                }
-            }
-            out = s;
-        }
-    }
-    out
-}
-
-/// A small Markdown-to-HTML conversion for the reports.
+/// The reports' Markdown (CommonMark with pipe tables) as a standalone HTML page.
 pub fn markdown_to_html(markdown: &str) -> String {
     let mut html = String::from(
         "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>allday report</title><style>\
@@ -159,52 +126,8 @@ pub fn markdown_to_html(markdown: &str) -> String {
          td:first-child,th:first-child{text-align:left}img{max-width:100%;image-rendering:pixelated}\
          pre{background:#f4f4f4;padding:.5em}</style></head><body>\n",
     );
-    let mut lines = markdown.lines().peekable();
-    while let Some(line) = lines.next() {
-        if line.starts_with("```") {
-            html.push_str("<pre>");
-            for l in lines.by_ref() {
-                if l.starts_with("```") {
-                    break;
-                }
-                html.push_str(&escape(l));
-                html.push('\n');
-            }
-            html.push_str("</pre>\n");
-        } else if let Some(level) = (1..=4).find(|&n| line.starts_with(&format!("{} ", "#".repeat(n)))) {
-            html.push_str(&format!("<h{level}>{}</h{level}>\n", inline(&line[level + 1..])));
-        } else if line.starts_with('|') {
-            html.push_str("<table>\n");
-            let mut rows = vec![line];
-            while let Some(l) = lines.peek().filter(|l| l.starts_with('|')) {
-                rows.push(l);
-                lines.next();
-            }
-            for (i, row) in rows.iter().enumerate() {
-                let cells: Vec<&str> = row.trim().trim_matches('|').split('|').map(str::trim).collect();
-                if cells.iter().all(|c| c.chars().all(|ch| matches!(ch, '-' | ':'))) {
-                    continue;
-                }
-                let tag = if i == 0 { "th" } else { "td" };
-                html.push_str("<tr>");
-                for c in cells {
-                    html.push_str(&format!("<{tag}>{}</{tag}>", inline(c)));
-                }
-                html.push_str("</tr>\n");
-            }
-            html.push_str("</table>\n");
-        } else if let Some(item) = line.strip_prefix("- ") {
-            html.push_str("<ul>\n");
-            html.push_str(&format!("<li>{}</li>\n", inline(item)));
-            while let Some(l) = lines.peek().filter(|l| l.starts_with("- ")) {
-                html.push_str(&format!("<li>{}</li>\n", inline(&l[2..])));
-                lines.next();
-            }
-            html.push_str("</ul>\n");
-        } else if !line.trim().is_empty() {
-            html.push_str(&format!("<p>{}</p>\n", inline(line)));
-        }
-    }
+    let parser = pulldown_cmark::Parser::new_ext(markdown, pulldown_cmark::Options::ENABLE_TABLES);
+    pulldown_cmark::html::push_html(&mut html, parser);
     html.push_str("</body></html>\n");
     html
 }
@@ -218,11 +141,12 @@ mod tests {
         let html = markdown_to_html(
             "# Title\n\n| a | b |\n|---|---:|\n| x & y | 1.0 |\n\n![depth](night.png)\n- **one**\n- `two`\n",
         );
-        assert!(html.contains("<h1>Title</h1>"));
-        assert!(html.contains("<tr><th>a</th><th>b</th></tr>"));
-        assert!(html.contains("<td>x &amp; y</td><td>1.0</td>"));
-        assert!(!html.contains("---"));
-        assert!(html.contains("<img alt=\"depth\" src=\"night.png\">"));
-        assert!(html.contains("<li><strong>one</strong></li>") && html.contains("<li><code>two</code></li>"));
+        assert!(html.contains("<h1>Title</h1>"), "{html}");
+        assert!(html.contains("<th>a</th>") && html.contains(">b</th>"), "{html}");
+        assert!(html.contains("<td>x &amp; y</td>") && html.contains(">1.0</td>"), "{html}");
+        assert!(!html.contains("---"), "{html}");
+        assert!(html.contains("<img src=\"night.png\" alt=\"depth\""), "{html}");
+        assert!(html.contains("<li><strong>one</strong></li>") && html.contains("<li><code>two</code></li>"), "{html}");
+        assert!(html.starts_with("<!doctype html>") && html.ends_with("</body></html>\n"));
     }
 }
