@@ -1,9 +1,10 @@
-//! The `allday` command line: `quickstart`, `train`, `eval`, `predict`, `ablate`, `synth`,
+//! The `allday` command line: `quickstart`, `train`, `eval`, `predict`, `ablate`, `synth`, `average`,
 //! `denoise train | apply`, `robotcar prepare | ground-truth | splits | vo-report` and
 //! `kitti ground-truth` (README.md has the reference). One module per subcommand, each
 //! with its own arguments; the work itself is in the `allday` library.
 
 mod ablate;
+mod average;
 mod denoise;
 mod eval;
 mod kitti;
@@ -45,6 +46,9 @@ enum Command {
     Ablate(ablate::AblateArgs),
     /// Render a synthetic sequence (images and exact ground truth) to a folder.
     Synth(synth::SynthArgs),
+    /// Average the network weights of checkpoints of one run into a new checkpoint (for
+    /// eval and predict; it cannot be resumed).
+    Average(average::AverageArgs),
     /// Neighbor2Neighbor denoising.
     Denoise {
         #[command(subcommand)]
@@ -73,6 +77,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Predict(args) => predict::run(args, &device),
         Command::Ablate(args) => ablate::run(args, &STOP, &device),
         Command::Synth(args) => synth::run(args),
+        Command::Average(args) => average::run(args),
         Command::Denoise { command } => denoise::run(command, &device),
         Command::Robotcar { command } => robotcar::run(command),
         Command::Kitti { command } => kitti::run(command),
