@@ -5,6 +5,7 @@
 //! so a crash or a full disk never leaves a half-written checkpoint where a complete one
 //! is expected, and older checkpoints are deleted only after the new one is complete.
 
+use crate::average::WeightAverage;
 use crate::error::{AlldayError, Result};
 use crate::train::Trainer;
 use serde::{Deserialize, Serialize};
@@ -48,6 +49,13 @@ pub struct RunState {
     pub best: Option<Best>,
     /// The configuration, as TOML.
     pub config: String,
+    /// Sets of weights in the run's running average (`average.safetensors` beside), 0
+    /// when it has none.
+    #[serde(default)]
+    pub average_count: usize,
+    /// The step the running average started at (`run.average_from` when it began).
+    #[serde(default)]
+    pub average_from: usize,
 }
 
 fn io(path: &Path, e: impl std::fmt::Display) -> AlldayError {
@@ -84,9 +92,10 @@ pub fn latest(run_dir: &Path) -> Option<PathBuf> {
     list(run_dir).pop().map(|(_, p)| p)
 }
 
-/// Writes the trainer and `state` to `dir` atomically (a temporary folder renamed into
-/// place; an existing `dir` is replaced only once the new one is complete).
-pub fn save(dir: &Path, trainer: &Trainer, state: &RunState) -> Result<()> {
+/// Writes the trainer, `state` and the sums of the run's weight average (where it has one)
+/// to `dir` atomically (a temporary folder renamed into place; an existing `dir` is
+/// replaced only once the new one is complete).
+pub fn save(dir: &Path, trainer: &Trainer, state: &RunState, average: Option<&WeightAverage>) -> Result<()> {
     let tmp = dir.with_extension("tmp");
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
@@ -97,6 +106,9 @@ pub fn save(dir: &Path, trainer: &Trainer, state: &RunState) -> Result<()> {
     let moments = trainer.optimiser().moments()?;
     let optimiser = tmp.join("optimiser.safetensors");
     candle_core::safetensors::save(&moments, &optimiser).map_err(|e| io(&optimiser, e))?;
+    if let Some(average) = average.filter(|a| a.count() > 0) {
+        average.save_sums(&tmp)?;
+    }
     let json = serde_json::to_string_pretty(state).map_err(|e| io(dir, e))?;
     std::fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp.join("state.json"), e))?;
     let old = dir.with_extension("old");
@@ -196,156 +208,12 @@ pub fn prune(run_dir: &Path, keep: usize) -> Result<()> {
     Ok(())
 }
 
-/// The networks' weight files of a checkpoint.
-const NETWORK_FILES: [&str; 2] = ["depth.safetensors", "motion.safetensors"];
-
-/// The checkpoint folder of the weight average of a run's last checkpoints.
+/// The checkpoint folder of the weight average of a run ([`crate::average`]).
 pub fn average_dir(run_dir: &Path) -> PathBuf {
     run_dir.join("checkpoints").join("average")
-}
-
-/// Writes the mean of the network weights of `checkpoints` (of one run) to `out`:
-/// every floating-point tensor is the element-wise mean of theirs (batch-norm statistics
-/// included), any other tensor the last one's, and `state.json` is the last one's. Averaging
-/// the weights of a run's last checkpoints evens out the step-to-step wander of a small
-/// run. The average is for evaluation and prediction: it has no optimiser state, so it
-/// cannot be resumed. `out` must not exist; it is written atomically.
-pub fn average(checkpoints: &[PathBuf], out: &Path) -> Result<()> {
-    let (Some(last), true) = (checkpoints.last(), checkpoints.len() >= 2) else {
-        return Err(AlldayError::Invalid { arg: "checkpoints", reason: "averaging needs at least two".into() });
-    };
-    if out.exists() {
-        return Err(io(out, "already exists; the average is written into a new folder"));
-    }
-    let state = read_state(last)?;
-    for dir in checkpoints {
-        // One run: the same seed and random streams (its learning rate may change on the way).
-        let other = read_state(dir)?;
-        if (other.seed, &other.rng_key) != (state.seed, &state.rng_key) {
-            return Err(io(&dir.join("state.json"), format!("belongs to another run (seed) than {}", last.display())));
-        }
-    }
-    // Every file is read and checked before anything is written.
-    let [depth, motion] = NETWORK_FILES.map(|file| mean_tensors(checkpoints, file));
-    let means = [depth?, motion?];
-    let tmp = out.with_extension("tmp");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-    for (file, mean) in NETWORK_FILES.into_iter().zip(means) {
-        let path = tmp.join(file);
-        candle_core::safetensors::save(&mean, &path).map_err(|e| io(&path, e))?;
-    }
-    let json = serde_json::to_string_pretty(&state).map_err(|e| io(out, e))?;
-    std::fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp.join("state.json"), e))?;
-    std::fs::rename(&tmp, out).map_err(|e| io(out, e))?;
-    Ok(())
-}
-
-/// The element-wise mean of the tensors of `file` in each of `checkpoints` (non-float
-/// tensors: the last one's). Every checkpoint must hold the same names and shapes.
-fn mean_tensors(checkpoints: &[PathBuf], file: &str) -> Result<std::collections::HashMap<String, candle_core::Tensor>> {
-    let cpu = candle_core::Device::Cpu;
-    let load = |dir: &PathBuf| {
-        let path = dir.join(file);
-        candle_core::safetensors::load(&path, &cpu).map_err(|e| io(&path, e))
-    };
-    let mut sum = load(&checkpoints[0])?;
-    for dir in &checkpoints[1..] {
-        let path = dir.join(file);
-        let next = load(dir)?;
-        if next.len() != sum.len() || next.keys().any(|k| !sum.contains_key(k)) {
-            return Err(io(&path, format!("holds other tensors than {}", checkpoints[0].join(file).display())));
-        }
-        for (name, tensor) in next {
-            let acc = &sum[&name];
-            if acc.dims() != tensor.dims() {
-                return Err(io(&path, format!("`{name}` has shape {:?}, {:?} elsewhere", tensor.dims(), acc.dims())));
-            }
-            let updated = if tensor.dtype().is_float() { (acc + &tensor)? } else { tensor };
-            sum.insert(name, updated);
-        }
-    }
-    let n = checkpoints.len() as f64;
-    sum.into_iter()
-        .map(|(name, t)| {
-            let t = if t.dtype().is_float() { (t / n)? } else { t };
-            Ok((name, t))
-        })
-        .collect()
 }
 
 /// Lower-case hex of `bytes`.
 pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use candle_core::{Device, Tensor};
-    use std::collections::HashMap;
-
-    fn state(seed: u64) -> RunState {
-        RunState {
-            format_version: FORMAT_VERSION,
-            step: 10,
-            adam_steps: 10,
-            learning_rate: 1e-4,
-            nan_streak: 0,
-            skipped_steps: 0,
-            elapsed_s: 1.0,
-            seed,
-            rng_key: format!("{seed:02x}"),
-            best: None,
-            config: "[run]".into(),
-        }
-    }
-
-    /// A checkpoint folder with `depth` as depth.safetensors and a one-tensor motion file.
-    fn write(dir: &Path, depth: &[(&str, Tensor)], seed: u64) {
-        std::fs::create_dir_all(dir).unwrap();
-        let depth: HashMap<String, Tensor> = depth.iter().map(|(k, t)| (k.to_string(), t.clone())).collect();
-        candle_core::safetensors::save(&depth, dir.join("depth.safetensors")).unwrap();
-        let motion = HashMap::from([("w".to_string(), Tensor::new(&[1f32], &Device::Cpu).unwrap())]);
-        candle_core::safetensors::save(&motion, dir.join("motion.safetensors")).unwrap();
-        std::fs::write(dir.join("state.json"), serde_json::to_string(&state(seed)).unwrap()).unwrap();
-    }
-
-    #[test]
-    fn average_is_the_mean_of_float_tensors_and_the_last_of_the_rest() {
-        let root = std::env::temp_dir().join(format!("allday-average-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
-        let cpu = Device::Cpu;
-        let (a, b, out) = (root.join("a"), root.join("b"), root.join("avg"));
-        let counter = |n: u32| Tensor::new(&[n], &cpu).unwrap();
-        write(&a, &[("x", Tensor::new(&[1f32, 2., -4.], &cpu).unwrap()), ("n", counter(3))], 7);
-        write(&b, &[("x", Tensor::new(&[3f32, 6., 0.], &cpu).unwrap()), ("n", counter(5))], 7);
-        average(&[a.clone(), b.clone()], &out).unwrap();
-        let depth = candle_core::safetensors::load(out.join("depth.safetensors"), &cpu).unwrap();
-        assert_eq!(depth["x"].to_vec1::<f32>().unwrap(), vec![2., 4., -2.]);
-        assert_eq!(depth["n"].to_vec1::<u32>().unwrap(), vec![5]);
-        assert_eq!(read_state(&out).unwrap(), state(7));
-        assert!(!out.join("optimiser.safetensors").exists(), "an average cannot be resumed");
-
-        // Nothing is overwritten; mismatches name the file.
-        let e = average(&[a.clone(), b.clone()], &out).unwrap_err().to_string();
-        assert!(e.contains("already exists"), "{e}");
-        let c = root.join("c");
-        write(&c, &[("x", Tensor::new(&[1f32, 2.], &cpu).unwrap()), ("n", counter(1))], 7);
-        let e = average(&[a.clone(), c.clone()], &root.join("o1")).unwrap_err().to_string();
-        assert!(e.contains("`x` has shape [2]") && e.contains("c/depth.safetensors"), "{e}");
-        let d = root.join("d");
-        write(&d, &[("y", Tensor::new(&[1f32, 2., 3.], &cpu).unwrap()), ("n", counter(1))], 7);
-        let e = average(&[a.clone(), d], &root.join("o2")).unwrap_err().to_string();
-        assert!(e.contains("other tensors"), "{e}");
-        let f = root.join("f");
-        write(&f, &[("x", Tensor::new(&[1f32, 2., 3.], &cpu).unwrap()), ("n", counter(1))], 8);
-        let e = average(&[a.clone(), f], &root.join("o3")).unwrap_err().to_string();
-        assert!(e.contains("another run"), "{e}");
-        assert!(average(&[a], &root.join("o4")).is_err(), "one checkpoint is no average");
-        assert!(!root.join("o1").exists() && !root.join("o2").exists() && !root.join("o3").exists());
-        std::fs::remove_dir_all(&root).unwrap();
-    }
 }

@@ -177,6 +177,11 @@ pub struct RunConfig {
     pub max_minutes: f64,
     /// Non-finite steps in a row that stop the run.
     pub nan_patience: usize,
+    /// From this step on, the run keeps the running mean of the networks' weights and
+    /// writes it as `checkpoints/average` at its end (0: off).
+    pub average_from: usize,
+    /// Steps between the weights added to that mean.
+    pub average_every: usize,
 }
 
 /// The whole configuration.
@@ -264,6 +269,8 @@ impl Default for RunConfig {
             max_steps: 0,
             max_minutes: 0.0,
             nan_patience: 5,
+            average_from: 0,
+            average_every: 10,
         }
     }
 }
@@ -482,6 +489,9 @@ impl Config {
         }
         if r.nan_patience == 0 {
             return bad("run.nan_patience", "must be at least 1".into());
+        }
+        if r.average_every == 0 {
+            return bad("run.average_every", "must be at least 1".into());
         }
         Ok(())
     }

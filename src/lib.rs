@@ -7,8 +7,8 @@
 //! per subcommand) on top of them:
 //!
 //! - **the trainer**: [`config`] -> [`data`] -> [`denoised`] -> [`method`] (the loss) ->
-//!   [`optim`] -> [`train`] (one step) -> [`run`] (epochs, checkpoints, validation) ->
-//!   [`session`];
+//!   [`optim`] -> [`train`] (one step) -> [`run`] (epochs, checkpoints, validation, the
+//!   [`average`] of the weights) -> [`session`];
 //! - **evaluation and prediction**: [`evaluate`] (a model or another method's maps on a
 //!   dataset, beside constant depth and the layout prior), [`predict`];
 //! - **experiment workflows**: [`workflow`] (the quick-start, the ablation, the RobotCar and
@@ -47,6 +47,7 @@
 //! ```
 
 pub mod allocator;
+pub mod average;
 pub mod checkpoint;
 pub mod config;
 pub mod data;

@@ -4,6 +4,7 @@
 //! minutes, a stop flag (Ctrl-C), and a run of non-finite steps stopping the run with the
 //! last good checkpoint intact.
 
+use crate::average::WeightAverage;
 use crate::checkpoint::{self, Best, RunState};
 use crate::config::Config;
 use crate::data::{Dataset, TensorBatch, load_batch};
@@ -99,6 +100,8 @@ pub struct Summary {
     pub elapsed_s: f64,
     /// The last validation.
     pub last_validation: Option<Validation>,
+    /// The weight average's checkpoint (`run.average_from`), where the run reached it.
+    pub average: Option<PathBuf>,
 }
 
 /// Steps per epoch (the last partial batch is dropped, as Monodepth2's loader does).
@@ -261,11 +264,13 @@ fn state_of(trainer: &Trainer, counters: &Counters, elapsed_s: f64, lr: f64) -> 
         rng_key: checkpoint::hex(&trainer.streams().root_state().seed),
         best: counters.best.clone(),
         config: config.to_toml(),
+        average_count: counters.average.count(),
+        average_from: config.run.average_from,
     }
 }
 
 /// The counters a checkpoint carries besides the tensors; they continue on resume.
-#[derive(Clone, Debug, Default)]
+#[derive(Debug, Default)]
 struct Counters {
     /// Non-finite steps in a row, up to now.
     nan_streak: usize,
@@ -275,6 +280,8 @@ struct Counters {
     elapsed_before_s: f64,
     /// The best validation so far.
     best: Option<Best>,
+    /// The running mean of the weights (`run.average_from`), empty before it starts.
+    average: WeightAverage,
 }
 
 /// The trainer of `config` and its counters: with `resume`, restored from the newest
@@ -286,11 +293,17 @@ fn start(config: &Config, resume: bool, device: &Device) -> Result<(Trainer, Cou
     let counters = match (checkpoint::latest(dir), resume) {
         (Some(last), true) => {
             let state = checkpoint::restore(&last, &mut trainer)?;
+            // The sums continue where the average started at the same step; a changed
+            // `run.average_from` starts a new one.
+            let same_average = state.average_count > 0 && state.average_from == config.run.average_from;
+            let average =
+                if same_average { WeightAverage::load_sums(&last, state.average_count)? } else { WeightAverage::new() };
             Counters {
                 nan_streak: state.nan_streak,
                 skipped: state.skipped_steps,
                 elapsed_before_s: state.elapsed_s,
                 best: state.best,
+                average,
             }
         }
         (Some(last), false) => {
@@ -395,7 +408,7 @@ pub fn train(
     let outcome: Result<()> = std::thread::scope(|scope| {
         let batches = spawn_prefetch(scope, data.train, streams, config, first..total, device);
         let save = |path: PathBuf, trainer: &Trainer, counters: &Counters, lr: f64, t: f64| -> Result<PathBuf> {
-            checkpoint::save(&path, trainer, &state_of(trainer, counters, t, lr))?;
+            checkpoint::save(&path, trainer, &state_of(trainer, counters, t, lr), Some(&counters.average))?;
             Ok(path)
         };
         for step in first..total {
@@ -413,6 +426,10 @@ pub fn train(
                 counters.nan_streak = 0;
             }
             let done = step + 1;
+            let from = config.run.average_from;
+            if from > 0 && done >= from && (done - from).is_multiple_of(config.run.average_every) && !report.skipped {
+                counters.average.add(&trainer)?;
+            }
             let samples_per_s = ((done - first) * batch_size) as f64 / started.elapsed().as_secs_f64().max(1e-9);
             if step % config.run.log_every.max(1) == 0 || report.skipped {
                 log.write(&StepRow {
@@ -476,7 +493,21 @@ pub fn train(
     });
     outcome?;
     crate::plot::loss_curve(&dir.join("log.jsonl"), &dir.join("loss.svg"))?;
+    let average = if counters.average.count() > 0 {
+        let path = checkpoint::average_dir(dir);
+        let state = state_of(
+            &trainer,
+            &counters,
+            elapsed(&started),
+            learning_rate_at(config, trainer.steps_done().saturating_sub(1) / spe),
+        );
+        counters.average.write_mean(&path, &RunState { average_count: 0, ..state })?;
+        Some(path)
+    } else {
+        None
+    };
     Ok(Summary {
+        average,
         steps: trainer.steps_done(),
         stop: stop_reason,
         last_checkpoint,

@@ -100,6 +100,71 @@ impl Dataset for Poisoned {
     }
 }
 
+/// The mean of `files` (safetensors of the same names), computed here tensor by tensor.
+fn mean_of(files: &[PathBuf]) -> std::collections::HashMap<String, Vec<f32>> {
+    let mut sums: std::collections::HashMap<String, Vec<f32>> = Default::default();
+    for f in files {
+        for (name, t) in candle_core::safetensors::load(f, &Device::Cpu).unwrap() {
+            let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let acc = sums.entry(name).or_insert_with(|| vec![0.0; v.len()]);
+            acc.iter_mut().zip(v).for_each(|(a, x)| *a += x);
+        }
+    }
+    sums.values_mut().for_each(|v| v.iter_mut().for_each(|a| *a /= files.len() as f32));
+    sums
+}
+
+#[test]
+fn the_weight_average_is_the_mean_of_the_steps_it_covers_and_survives_a_resume() {
+    let data_root = temp("avg-data");
+    let data = street(&data_root);
+    let (dev, stop) = (Device::Cpu, AtomicBool::new(false));
+    let config = |dir: &Path, steps: usize| {
+        let mut c = tiny(dir, steps);
+        (c.run.checkpoint_every, c.run.keep_last, c.run.average_from, c.run.average_every) = (1, 10, 2, 2);
+        c
+    };
+    let run = |dir: &Path, steps: usize, resume: bool| {
+        train(&config(dir, steps), RunData { train: &data, val: None }, resume, &stop, &dev, |_| {})
+    };
+    // Steps 2 and 4 go into the mean (average_from 2, every 2); step 3 does not.
+    let whole = temp("avg-whole");
+    let summary = run(&whole, 5, false).unwrap();
+    let average = summary.average.expect("the run reached average_from");
+    assert_eq!(average, allday::checkpoint::average_dir(&whole));
+    let step =
+        |dir: &Path, n: usize, net: &str| allday::checkpoint::step_dir(dir, n).join(format!("{net}.safetensors"));
+    for net in ["depth", "motion"] {
+        let expected = mean_of(&[step(&whole, 2, net), step(&whole, 4, net)]);
+        let got = mean_of(&[average.join(format!("{net}.safetensors"))]);
+        assert_eq!(got.len(), expected.len());
+        for (name, e) in &expected {
+            let g = &got[name];
+            let worst = g.iter().zip(e).map(|(g, e)| (g - e).abs() / e.abs().max(1e-3)).fold(0f32, f32::max);
+            assert!(worst < 1e-5, "{net} {name}: relative error {worst}");
+        }
+    }
+    // Interrupted after step 3 and resumed: the same mean.
+    let parted = temp("avg-parted");
+    run(&parted, 3, false).unwrap();
+    let state = allday::checkpoint::read_state(&allday::checkpoint::latest(&parted).unwrap()).unwrap();
+    assert_eq!((state.average_count, state.average_from), (1, 2));
+    let resumed = run(&parted, 5, true).unwrap().average.unwrap();
+    for net in ["depth", "motion"] {
+        let (a, b) = (
+            mean_of(&[average.join(format!("{net}.safetensors"))]),
+            mean_of(&[resumed.join(format!("{net}.safetensors"))]),
+        );
+        assert_eq!(a, b, "{net}: the resumed run's average differs");
+    }
+    // The average evaluates like any checkpoint but cannot be resumed.
+    assert!(!average.join("optimiser.safetensors").exists());
+    assert_eq!(allday::checkpoint::latest(&whole).unwrap(), allday::checkpoint::step_dir(&whole, 5));
+    for d in [data_root, whole, parted] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
 #[test]
 fn non_finite_steps_stop_the_run_without_a_checkpoint() {
     let dir = temp("nan");

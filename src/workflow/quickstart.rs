@@ -74,6 +74,12 @@ pub struct ProgressRow {
 /// same point of a 436-step run it held (docs/results.md, "Making it learn" §7).
 pub const DECAY_POINT: f64 = 0.75;
 
+/// The fraction of each invocation's training time after which the networks' weights are
+/// averaged (`run.average_from`, every `run.average_every` steps): the report's model is
+/// the mean over the last half (docs/results.md §7: a small run wanders by 0.1 Abs Rel
+/// between checkpoints; the mean of its last half does not).
+pub const AVERAGE_POINT: f64 = 0.5;
+
 /// The protocol the progress and the headline use.
 pub const HEADLINE: &str = "tau=50 m, tau'=100 m";
 
@@ -124,8 +130,14 @@ pub fn quickstart(
     // Monodepth2's step decay, by time: the last quarter of this invocation's training time
     // at `optim.decay_factor` times the learning rate (the step count is not known ahead).
     let training_start_s = started.elapsed().as_secs_f64();
-    let decay_at_s = training_start_s + DECAY_POINT * (deadline_s - reserve_s - training_start_s).max(0.0);
+    let training_s = (deadline_s - reserve_s - training_start_s).max(0.0);
+    let decay_at_s = training_start_s + DECAY_POINT * training_s;
+    let average_at_s = training_start_s + AVERAGE_POINT * training_s;
     let mut first_chunk = true;
+    let mut steps_done = crate::checkpoint::latest(&config.run.dir)
+        .and_then(|c| crate::checkpoint::read_state(&c).ok())
+        .map_or(0, |s| s.step);
+    let mut average_from = None;
     loop {
         let now_s = started.elapsed().as_secs_f64();
         let left_s = deadline_s - now_s - reserve_s;
@@ -133,16 +145,23 @@ pub fn quickstart(
             break;
         }
         // Chunks of a sixth of the budget (at least 1.5 minutes): the learning curve gets
-        // five or more points in the default 10 minutes. A chunk ends at the decay point.
+        // five or more points in the default 10 minutes. A chunk ends at the averaging
+        // and at the decay point.
         let decayed = now_s >= decay_at_s;
+        let averaging = now_s >= average_at_s;
         let mut chunk_min = (left_s / 60.0).clamp(0.25, (options.minutes / 6.0).max(1.5));
-        if !decayed {
-            chunk_min = chunk_min.min(((decay_at_s - now_s) / 60.0).max(0.25));
+        for point_s in [average_at_s, decay_at_s] {
+            if now_s < point_s {
+                chunk_min = chunk_min.min(((point_s - now_s) / 60.0).max(0.25));
+            }
         }
         let mut run = config.clone();
         run.run.max_minutes = chunk_min;
         if decayed {
             run.optim.learning_rate *= config.optim.decay_factor;
+        }
+        if averaging {
+            run.run.average_from = *average_from.get_or_insert(steps_done.max(1));
         }
         on_event(QuickstartEvent::Phase("training"));
         let resume = crate::checkpoint::latest(&run.run.dir).is_some();
@@ -157,6 +176,7 @@ pub fn quickstart(
             |e| (shared.borrow_mut())(QuickstartEvent::Training(&e)),
         )?;
         first_chunk = false;
+        steps_done = summary.steps;
         let checkpoint = summary.last_checkpoint.clone();
         let evaluation =
             evaluate_checkpoint(&config, checkpoint.as_deref(), &config.data.path, crate::data::Split::Test, device)?;
@@ -176,7 +196,9 @@ pub fn quickstart(
         }
     }
     on_event(QuickstartEvent::Phase("evaluating and writing the report"));
-    report(options, &config, &test, &progress, &loss_quality, started.elapsed().as_secs_f64(), device)
+    let wall_s = started.elapsed().as_secs_f64();
+    let invocation = Invocation { progress: &progress, loss_quality: &loss_quality, wall_s, average_from };
+    report(options, &config, &test, &invocation, device)
 }
 
 /// The loss images of one condition against the renderer's clean frames.
@@ -241,32 +263,59 @@ pub fn loss_image_quality(loss: &LossImages) -> Result<Vec<LossImageQuality>> {
     Ok(rows)
 }
 
+/// What an invocation measured on its way, for its report.
+struct Invocation<'a> {
+    /// The learning curve so far (every invocation's chunks).
+    progress: &'a [ProgressRow],
+    /// The loss images against the clean frames.
+    loss_quality: &'a [LossImageQuality],
+    /// Wall-clock seconds of this invocation.
+    wall_s: f64,
+    /// The step this invocation's weight average started at, if it got there.
+    average_from: Option<usize>,
+}
+
 fn report(
     options: &QuickstartOptions,
     config: &Config,
     test: &crate::data::SynthDataset,
-    progress: &[ProgressRow],
-    loss_quality: &[LossImageQuality],
-    wall_s: f64,
+    invocation: &Invocation<'_>,
     device: &Device,
 ) -> Result<PathBuf> {
+    let Invocation { progress, loss_quality, wall_s, average_from } = *invocation;
     let checkpoint = crate::checkpoint::latest(&config.run.dir);
     let state = checkpoint.as_deref().map(crate::checkpoint::read_state).transpose()?;
-    let trained = Trainer::new(config, device)?;
+    let last = Trainer::new(config, device)?;
     if let Some(dir) = &checkpoint {
-        crate::checkpoint::load_networks(dir, &trained.depth, &trained.motion)?;
+        crate::checkpoint::load_networks(dir, &last.depth, &last.motion)?;
     }
+    // The weight average of this invocation's last half, where it is as new as the last
+    // checkpoint (an older one is left from an earlier invocation).
+    let average_dir = crate::checkpoint::average_dir(&config.run.dir);
+    let average_state = crate::checkpoint::read_state(&average_dir)
+        .ok()
+        .filter(|a| Some(a.average_from) == average_from && state.as_ref().is_some_and(|s| s.step == a.step));
+    let averaged = match &average_state {
+        Some(_) => {
+            let t = Trainer::new(config, device)?;
+            crate::checkpoint::load_networks(&average_dir, &t.depth, &t.motion)?;
+            Some(t)
+        }
+        None => None,
+    };
+    let trained = averaged.as_ref().unwrap_or(&last);
     let untrained = Trainer::new(config, device)?;
     let eval = |t: &Trainer| -> Result<Evaluation> {
         evaluate_synth(Predictor::Networks { depth: &t.depth, motion: &t.motion }, config, test, device)
     };
-    let (e_trained, e_untrained) = (eval(&trained)?, eval(&untrained)?);
+    let (e_trained, e_untrained) = (eval(trained)?, eval(&untrained)?);
+    let e_last = if averaged.is_some() { Some(eval(&last)?) } else { None };
     let e_constant = evaluate_synth(Predictor::ConstantDepth, config, test, device)?;
     let prior = layout_prior(open_dataset(config, Split::Train)?.as_ref())?;
     let e_prior = evaluate_synth(Predictor::LayoutPrior(&prior), config, test, device)?;
     let val = open_dataset(config, Split::Val)?;
     let (v_trained, v_untrained) =
-        (validate(&trained, val.as_ref(), device)?, validate(&untrained, val.as_ref(), device)?);
+        (validate(trained, val.as_ref(), device)?, validate(&untrained, val.as_ref(), device)?);
     let relative = 100.0 * (1.0 - v_trained.photometric / v_untrained.photometric);
 
     let out = options.dir.join("report");
@@ -295,7 +344,7 @@ fn report(
          synthetic street by day and by night, `{w}x{h}`, batch {b}, learning rate {lr:e} (times {decay} for the last \
          quarter of each invocation's training time), seed {seed}; \
          {steps} steps in {train_min:.1} training minutes ({wall:.1} minutes of wall clock in this invocation, \
-         rendering and denoiser included). The denoiser: {denoiser}.\n\n{verdict}\n\n\
+         rendering and denoiser included). {model} The denoiser: {denoiser}.\n\n{verdict}\n\n\
          ## Validation photometric loss\n\nOn the validation frames ({vn}), networks in eval mode, raw frames as loss images.\n\n\
          | Model | photometric loss |\n|---|---:|\n| trained | {vt:.4} |\n| untrained | {vu:.4} |\n\n\
          The trained network's validation photometric loss is {relative:.1} % below the untrained one's.\n\n\
@@ -309,16 +358,30 @@ fn report(
         seed = config.seed,
         wall = wall_s / 60.0,
         denoiser = denoiser_sentence(config, loss_quality),
+        model = match (&average_state, average_from) {
+            (Some(a), Some(from)) => format!(
+                "The model reported is the mean of the networks' weights over the last half of this invocation's \
+                 training ({} sets, every {} steps from step {from} to {}; the last checkpoint's numbers beside it).",
+                state.as_ref().map_or(0, |s| s.average_count),
+                config.run.average_every,
+                a.step
+            ),
+            _ => "The model reported is the last checkpoint.".to_string(),
+        },
         vn = v_trained.samples,
         vt = v_trained.photometric,
         vu = v_untrained.photometric,
     );
-    md.push_str(&markdown(&[
-        ("trained", &e_trained),
+    let mut rows = vec![("trained", &e_trained)];
+    if let Some(e) = &e_last {
+        rows.push(("trained, last checkpoint", e));
+    }
+    rows.extend([
         ("untrained", &e_untrained),
         ("constant depth", &e_constant),
         ("layout prior (training truth)", &e_prior),
-    ]));
+    ]);
+    md.push_str(&markdown(&rows));
     let reference = |e: &Evaluation, condition: &str| f3(abs_rel(e, condition, HEADLINE));
     md.push_str(&format!(
         "## Learning progress (test split, Abs Rel, {HEADLINE})\n\n\

@@ -13,7 +13,7 @@ pub struct AverageArgs {
 }
 
 pub fn run(args: AverageArgs) -> anyhow::Result<()> {
-    allday::checkpoint::average(&args.checkpoints, &args.out)?;
+    allday::average::average_checkpoints(&args.checkpoints, &args.out)?;
     eprintln!("wrote the average of {} checkpoints to {}", args.checkpoints.len(), args.out.display());
     Ok(())
 }

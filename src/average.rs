@@ -1,0 +1,240 @@
+//! The running mean of the networks' weights over the last part of a run: stochastic
+//! weight averaging (Izmailov et al., 2018) on the run's own schedule. A small run wanders
+//! by 0.1 Abs Rel between checkpoints 50 steps apart (docs/results.md §7); the mean of its
+//! weights over the last half holds what single end points only touch. Batch-norm
+//! statistics are averaged with the weights, not recomputed. The sums travel with each
+//! checkpoint ([`SUMS_FILE`]) so a resumed run continues them; the mean is a checkpoint of
+//! its own (`checkpoints/average`), for `eval` and `predict`.
+
+use crate::checkpoint::{RunState, read_state};
+use crate::error::{AlldayError, Result};
+use crate::train::Trainer;
+use candle_core::{Device, Tensor};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// The sums of a checkpoint's running average (keys `depth/<name>`, `motion/<name>`).
+pub const SUMS_FILE: &str = "average.safetensors";
+
+/// The networks, by the stem of their weight file in a checkpoint.
+const NETWORKS: [&str; 2] = ["depth", "motion"];
+
+fn err(path: &Path, reason: impl std::fmt::Display) -> AlldayError {
+    AlldayError::Checkpoint { path: path.to_path_buf(), reason: reason.to_string() }
+}
+
+/// A running sum of network weights and how many were added.
+#[derive(Debug, Default)]
+pub struct WeightAverage {
+    sums: HashMap<String, Tensor>,
+    count: usize,
+}
+
+impl WeightAverage {
+    /// An empty average.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// How many sets of weights were added.
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// Adds the trainer's current weights (both networks, running statistics included).
+    pub fn add(&mut self, trainer: &Trainer) -> Result<()> {
+        let mut tensors = Vec::new();
+        for (net, params) in [("depth", trainer.depth.params()), ("motion", trainer.motion.params())] {
+            // A copy: the variables are updated in place by the next step.
+            for (name, var) in params.named() {
+                tensors.push((format!("{net}/{name}"), var.as_tensor().copy()?));
+            }
+        }
+        self.add_tensors(tensors, Path::new("the trainer"))
+    }
+
+    /// Adds the weights of checkpoint folder `dir`.
+    pub fn add_checkpoint(&mut self, dir: &Path) -> Result<()> {
+        let mut tensors = Vec::new();
+        for net in NETWORKS {
+            let path = dir.join(format!("{net}.safetensors"));
+            let file = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| err(&path, e))?;
+            tensors.extend(file.into_iter().map(|(name, t)| (format!("{net}/{name}"), t)));
+        }
+        self.add_tensors(tensors, dir)
+    }
+
+    /// Adds one set of weights; after the first, it must hold the same names and shapes.
+    /// Floating-point tensors are summed, any other keeps the newest value.
+    fn add_tensors(&mut self, tensors: Vec<(String, Tensor)>, source: &Path) -> Result<()> {
+        if self.count > 0
+            && (tensors.len() != self.sums.len() || tensors.iter().any(|(k, _)| !self.sums.contains_key(k)))
+        {
+            return Err(err(source, "holds other tensors than the weights averaged so far"));
+        }
+        let mut sums = HashMap::with_capacity(tensors.len());
+        for (name, t) in tensors {
+            let sum = match self.sums.get(&name) {
+                Some(acc) if acc.dims() != t.dims() => {
+                    return Err(err(source, format!("`{name}` has shape {:?}, {:?} before", t.dims(), acc.dims())));
+                }
+                Some(acc) if t.dtype().is_float() => (acc + &t.to_device(acc.device())?)?,
+                _ => t,
+            };
+            sums.insert(name, sum);
+        }
+        self.sums = sums;
+        self.count += 1;
+        Ok(())
+    }
+
+    /// Writes the sums into checkpoint folder `dir` (the count goes into its state).
+    pub fn save_sums(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(SUMS_FILE);
+        candle_core::safetensors::save(&self.sums, &path).map_err(|e| err(&path, e))
+    }
+
+    /// Reads the sums of `count` sets of weights from checkpoint folder `dir`.
+    pub fn load_sums(dir: &Path, count: usize) -> Result<Self> {
+        let path = dir.join(SUMS_FILE);
+        let sums = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| err(&path, e))?;
+        Ok(WeightAverage { sums, count })
+    }
+
+    /// The mean, per network (names as in the networks' weight files).
+    fn means(&self) -> Result<[HashMap<String, Tensor>; 2]> {
+        let n = self.count.max(1) as f64;
+        let mut out = [HashMap::new(), HashMap::new()];
+        for (key, t) in &self.sums {
+            let Some((net, name)) = key.split_once('/') else { continue };
+            let Some(i) = NETWORKS.iter().position(|&n| n == net) else { continue };
+            let mean = if t.dtype().is_float() { (t / n)? } else { t.clone() };
+            out[i].insert(name.to_string(), mean);
+        }
+        Ok(out)
+    }
+
+    /// Writes the mean as checkpoint folder `out` (the two weight files and `state`),
+    /// atomically; an existing `out` is replaced once the new one is complete. It has no
+    /// optimiser state: it cannot be resumed.
+    pub fn write_mean(&self, out: &Path, state: &RunState) -> Result<()> {
+        if self.count == 0 {
+            return Err(AlldayError::Invalid { arg: "average", reason: "no weights were added".into() });
+        }
+        let means = self.means()?;
+        let tmp = out.with_extension("tmp");
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+        for (net, mean) in NETWORKS.into_iter().zip(means) {
+            let path = tmp.join(format!("{net}.safetensors"));
+            candle_core::safetensors::save(&mean, &path).map_err(|e| err(&path, e))?;
+        }
+        let json = serde_json::to_string_pretty(state).map_err(|e| err(out, e))?;
+        std::fs::write(tmp.join("state.json"), json).map_err(|e| err(&tmp.join("state.json"), e))?;
+        let old = out.with_extension("old");
+        if out.exists() {
+            std::fs::rename(out, &old).map_err(|e| err(out, e))?;
+        }
+        std::fs::rename(&tmp, out).map_err(|e| err(out, e))?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(|e| err(&old, e))?;
+        }
+        Ok(())
+    }
+}
+
+/// Writes the mean of the network weights of `checkpoints` (of one run: the same seed and
+/// random streams) to the new folder `out`, with the last one's `state.json`. Every
+/// checkpoint is read and checked before anything is written; `out` must not exist.
+pub fn average_checkpoints(checkpoints: &[PathBuf], out: &Path) -> Result<()> {
+    let (Some(last), true) = (checkpoints.last(), checkpoints.len() >= 2) else {
+        return Err(AlldayError::Invalid { arg: "checkpoints", reason: "averaging needs at least two".into() });
+    };
+    if out.exists() {
+        return Err(err(out, "already exists; the average is written into a new folder"));
+    }
+    let state = read_state(last)?;
+    let mut average = WeightAverage::new();
+    for dir in checkpoints {
+        let other = read_state(dir)?;
+        if (other.seed, &other.rng_key) != (state.seed, &state.rng_key) {
+            return Err(err(&dir.join("state.json"), format!("belongs to another run (seed) than {}", last.display())));
+        }
+        average.add_checkpoint(dir)?;
+    }
+    average.write_mean(out, &RunState { average_count: 0, ..state })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::checkpoint::FORMAT_VERSION;
+    use candle_core::{Device, Tensor};
+    use std::collections::HashMap;
+
+    fn state(seed: u64) -> RunState {
+        RunState {
+            format_version: FORMAT_VERSION,
+            step: 10,
+            adam_steps: 10,
+            learning_rate: 1e-4,
+            nan_streak: 0,
+            skipped_steps: 0,
+            elapsed_s: 1.0,
+            seed,
+            rng_key: format!("{seed:02x}"),
+            best: None,
+            config: "[run]".into(),
+            average_count: 0,
+            average_from: 0,
+        }
+    }
+
+    /// A checkpoint folder with `depth` as depth.safetensors and a one-tensor motion file.
+    fn write(dir: &Path, depth: &[(&str, Tensor)], seed: u64) {
+        std::fs::create_dir_all(dir).unwrap();
+        let depth: HashMap<String, Tensor> = depth.iter().map(|(k, t)| (k.to_string(), t.clone())).collect();
+        candle_core::safetensors::save(&depth, dir.join("depth.safetensors")).unwrap();
+        let motion = HashMap::from([("w".to_string(), Tensor::new(&[1f32], &Device::Cpu).unwrap())]);
+        candle_core::safetensors::save(&motion, dir.join("motion.safetensors")).unwrap();
+        std::fs::write(dir.join("state.json"), serde_json::to_string(&state(seed)).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn average_is_the_mean_of_float_tensors_and_the_last_of_the_rest() {
+        let root = std::env::temp_dir().join(format!("allday-average-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let cpu = Device::Cpu;
+        let (a, b, out) = (root.join("a"), root.join("b"), root.join("avg"));
+        let counter = |n: u32| Tensor::new(&[n], &cpu).unwrap();
+        write(&a, &[("x", Tensor::new(&[1f32, 2., -4.], &cpu).unwrap()), ("n", counter(3))], 7);
+        write(&b, &[("x", Tensor::new(&[3f32, 6., 0.], &cpu).unwrap()), ("n", counter(5))], 7);
+        average_checkpoints(&[a.clone(), b.clone()], &out).unwrap();
+        let depth = candle_core::safetensors::load(out.join("depth.safetensors"), &cpu).unwrap();
+        assert_eq!(depth["x"].to_vec1::<f32>().unwrap(), vec![2., 4., -2.]);
+        assert_eq!(depth["n"].to_vec1::<u32>().unwrap(), vec![5]);
+        assert_eq!(read_state(&out).unwrap(), state(7));
+        assert!(!out.join("optimiser.safetensors").exists(), "an average cannot be resumed");
+
+        // Nothing is overwritten; mismatches name the file.
+        let e = average_checkpoints(&[a.clone(), b.clone()], &out).unwrap_err().to_string();
+        assert!(e.contains("already exists"), "{e}");
+        let c = root.join("c");
+        write(&c, &[("x", Tensor::new(&[1f32, 2.], &cpu).unwrap()), ("n", counter(1))], 7);
+        let e = average_checkpoints(&[a.clone(), c.clone()], &root.join("o1")).unwrap_err().to_string();
+        assert!(e.contains("`depth/x` has shape [2]") && e.contains("/c:"), "{e}");
+        let d = root.join("d");
+        write(&d, &[("y", Tensor::new(&[1f32, 2., 3.], &cpu).unwrap()), ("n", counter(1))], 7);
+        let e = average_checkpoints(&[a.clone(), d], &root.join("o2")).unwrap_err().to_string();
+        assert!(e.contains("other tensors"), "{e}");
+        let f = root.join("f");
+        write(&f, &[("x", Tensor::new(&[1f32, 2., 3.], &cpu).unwrap()), ("n", counter(1))], 8);
+        let e = average_checkpoints(&[a.clone(), f], &root.join("o3")).unwrap_err().to_string();
+        assert!(e.contains("another run"), "{e}");
+        assert!(average_checkpoints(&[a], &root.join("o4")).is_err(), "one checkpoint is no average");
+        assert!(!root.join("o1").exists() && !root.join("o2").exists() && !root.join("o3").exists());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}
