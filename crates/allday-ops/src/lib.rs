@@ -1,30 +1,25 @@
 #![doc = include_str!("../README.md")]
 
-mod activation;
-mod backward;
-mod batch_norm;
-mod channel_min;
-pub mod check;
-mod conv;
-mod conv_batch_norm;
-mod conv_direct;
-mod conv_kernels;
-mod cpu;
+mod convolution;
 mod error;
-mod filter;
-mod finite_mean;
-mod matmul;
-mod pad;
-pub mod photometric;
-mod plane;
-mod policy;
-mod pool;
-mod real;
-mod resize;
-mod rng;
-pub mod sample;
-pub mod ssim;
-pub mod warp;
+mod layers;
+mod losses;
+mod normalisation;
+mod planes;
+mod runtime;
+mod sampling;
+
+// The ops grouped by family; each module keeps its flat name inside the crate
+// (`crate::conv`) and the public ones outside it (`allday_ops::sample`).
+use convolution::{conv, conv_batch_norm, conv_direct, conv_kernels, matmul};
+use layers::{activation, channel_min, finite_mean, pool};
+pub use losses::{photometric, ssim};
+use normalisation::batch_norm;
+use planes::{filter, plane};
+pub use runtime::check;
+use runtime::{backward, cpu, policy, real, rng};
+use sampling::{pad, resize};
+pub use sampling::{sample, warp};
 
 pub use activation::{elu, elu_composed};
 pub use backward::backward;
