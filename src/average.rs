@@ -9,7 +9,7 @@
 use crate::checkpoint::{RunState, read_state};
 use crate::error::{AlldayError, Result};
 use crate::train::Trainer;
-use candle_core::{Device, Tensor};
+use candle_core::{DType, Device, Tensor};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -26,8 +26,68 @@ fn err(path: &Path, reason: impl std::fmt::Display) -> AlldayError {
 /// A running sum of network weights and how many were added.
 #[derive(Debug, Default)]
 pub struct WeightAverage {
-    sums: HashMap<String, Tensor>,
+    sums: HashMap<String, Sum>,
     count: usize,
+}
+
+/// One tensor's running sum: f32 tensors are summed on the host in place (no copy of the
+/// networks per addition), any other keeps its newest value.
+#[derive(Debug)]
+enum Sum {
+    F32 { values: Vec<f32>, shape: Vec<usize> },
+    Newest(Tensor),
+}
+
+impl Sum {
+    fn first(t: &Tensor) -> Result<Self> {
+        Ok(match t.dtype() {
+            DType::F32 => Sum::F32 { values: t.flatten_all()?.to_vec1::<f32>()?, shape: t.dims().to_vec() },
+            _ => Sum::Newest(t.copy()?),
+        })
+    }
+
+    fn shape(&self) -> &[usize] {
+        match self {
+            Sum::F32 { shape, .. } => shape,
+            Sum::Newest(t) => t.dims(),
+        }
+    }
+
+    fn add(&mut self, t: &Tensor) -> Result<()> {
+        match self {
+            Sum::F32 { values, .. } if t.dtype() == DType::F32 => add_into(values, t),
+            _ => {
+                *self = Sum::Newest(t.copy()?);
+                Ok(())
+            }
+        }
+    }
+
+    /// The sum (`scale` 1) or the mean (`scale` 1/n) as a tensor.
+    fn tensor(&self, scale: f32) -> Result<Tensor> {
+        Ok(match self {
+            Sum::F32 { values, shape } => Tensor::from_vec(
+                values.iter().map(|v| v * scale).collect::<Vec<f32>>(),
+                shape.as_slice(),
+                &Device::Cpu,
+            )?,
+            Sum::Newest(t) => t.clone(),
+        })
+    }
+}
+
+/// `acc += t` element by element, reading a contiguous CPU tensor in place.
+fn add_into(acc: &mut [f32], t: &Tensor) -> Result<()> {
+    let (storage, layout) = t.storage_and_layout();
+    if let (candle_core::Storage::Cpu(cpu), Some((start, end))) = (&*storage, layout.contiguous_offsets()) {
+        let values = &cpu.as_slice::<f32>()?[start..end];
+        acc.iter_mut().zip(values).for_each(|(a, v)| *a += v);
+        return Ok(());
+    }
+    drop(storage);
+    let values = t.flatten_all()?.to_vec1::<f32>()?;
+    acc.iter_mut().zip(&values).for_each(|(a, v)| *a += v);
+    Ok(())
 }
 
 impl WeightAverage {
@@ -45,9 +105,8 @@ impl WeightAverage {
     pub fn add(&mut self, trainer: &Trainer) -> Result<()> {
         let mut tensors = Vec::new();
         for (net, params) in [("depth", trainer.depth.params()), ("motion", trainer.motion.params())] {
-            // A copy: the variables are updated in place by the next step.
             for (name, var) in params.named() {
-                tensors.push((format!("{net}/{name}"), var.as_tensor().copy()?));
+                tensors.push((format!("{net}/{name}"), var.as_tensor().clone()));
             }
         }
         self.add_tensors(tensors, Path::new("the trainer"))
@@ -65,51 +124,56 @@ impl WeightAverage {
     }
 
     /// Adds one set of weights; after the first, it must hold the same names and shapes.
-    /// Floating-point tensors are summed, any other keeps the newest value.
     fn add_tensors(&mut self, tensors: Vec<(String, Tensor)>, source: &Path) -> Result<()> {
-        if self.count > 0
-            && (tensors.len() != self.sums.len() || tensors.iter().any(|(k, _)| !self.sums.contains_key(k)))
-        {
+        if self.count == 0 {
+            self.sums = tensors.iter().map(|(k, t)| Ok((k.clone(), Sum::first(t)?))).collect::<Result<_>>()?;
+            self.count = 1;
+            return Ok(());
+        }
+        if tensors.len() != self.sums.len() || tensors.iter().any(|(k, _)| !self.sums.contains_key(k)) {
             return Err(err(source, "holds other tensors than the weights averaged so far"));
         }
-        let mut sums = HashMap::with_capacity(tensors.len());
-        for (name, t) in tensors {
-            let sum = match self.sums.get(&name) {
-                Some(acc) if acc.dims() != t.dims() => {
-                    return Err(err(source, format!("`{name}` has shape {:?}, {:?} before", t.dims(), acc.dims())));
-                }
-                Some(acc) if t.dtype().is_float() => (acc + &t.to_device(acc.device())?)?,
-                _ => t,
-            };
-            sums.insert(name, sum);
+        // Checked before anything is added, so an error leaves the sums as they were.
+        for (name, t) in &tensors {
+            let before = self.sums[name].shape();
+            if before != t.dims() {
+                return Err(err(source, format!("`{name}` has shape {:?}, {:?} before", t.dims(), before)));
+            }
         }
-        self.sums = sums;
+        for (name, t) in &tensors {
+            if let Some(sum) = self.sums.get_mut(name) {
+                sum.add(&t.to_device(&Device::Cpu)?)?;
+            }
+        }
         self.count += 1;
         Ok(())
+    }
+
+    fn tensors(&self, scale: f32) -> Result<HashMap<String, Tensor>> {
+        self.sums.iter().map(|(k, s)| Ok((k.clone(), s.tensor(scale)?))).collect()
     }
 
     /// Writes the sums into checkpoint folder `dir` (the count goes into its state).
     pub fn save_sums(&self, dir: &Path) -> Result<()> {
         let path = dir.join(SUMS_FILE);
-        candle_core::safetensors::save(&self.sums, &path).map_err(|e| err(&path, e))
+        candle_core::safetensors::save(&self.tensors(1.0)?, &path).map_err(|e| err(&path, e))
     }
 
     /// Reads the sums of `count` sets of weights from checkpoint folder `dir`.
     pub fn load_sums(dir: &Path, count: usize) -> Result<Self> {
         let path = dir.join(SUMS_FILE);
-        let sums = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| err(&path, e))?;
+        let file = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| err(&path, e))?;
+        let sums = file.iter().map(|(k, t)| Ok((k.clone(), Sum::first(t)?))).collect::<Result<_>>()?;
         Ok(WeightAverage { sums, count })
     }
 
     /// The mean, per network (names as in the networks' weight files).
     fn means(&self) -> Result<[HashMap<String, Tensor>; 2]> {
-        let n = self.count.max(1) as f64;
         let mut out = [HashMap::new(), HashMap::new()];
-        for (key, t) in &self.sums {
+        for (key, t) in self.tensors(1.0 / self.count.max(1) as f32)? {
             let Some((net, name)) = key.split_once('/') else { continue };
             let Some(i) = NETWORKS.iter().position(|&n| n == net) else { continue };
-            let mean = if t.dtype().is_float() { (t / n)? } else { t.clone() };
-            out[i].insert(name.to_string(), mean);
+            out[i].insert(name.to_string(), t);
         }
         Ok(out)
     }
