@@ -6,7 +6,7 @@
 //! checkpoint ([`SUMS_FILE`]) so a resumed run continues them; the mean is a checkpoint of
 //! its own (`checkpoints/average`), for `eval` and `predict`.
 
-use crate::checkpoint::{RunState, read_state};
+use crate::checkpoint::{RunState, begin_folder, finish_folder, read_state};
 use crate::error::{AlldayError, Result};
 use crate::train::Trainer;
 use candle_core::{DType, Device, Tensor};
@@ -186,26 +186,12 @@ impl WeightAverage {
             return Err(AlldayError::Invalid { arg: "average", reason: "no weights were added".into() });
         }
         let means = self.means()?;
-        let tmp = out.with_extension("tmp");
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
-        }
-        std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e))?;
+        let tmp = begin_folder(out)?;
         for (net, mean) in NETWORKS.into_iter().zip(means) {
             let path = tmp.join(format!("{net}.safetensors"));
             candle_core::safetensors::save(&mean, &path).map_err(|e| err(&path, e))?;
         }
-        let json = serde_json::to_string_pretty(state).map_err(|e| err(out, e))?;
-        std::fs::write(tmp.join("state.json"), json).map_err(|e| err(&tmp.join("state.json"), e))?;
-        let old = out.with_extension("old");
-        if out.exists() {
-            std::fs::rename(out, &old).map_err(|e| err(out, e))?;
-        }
-        std::fs::rename(&tmp, out).map_err(|e| err(out, e))?;
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(|e| err(&old, e))?;
-        }
-        Ok(())
+        finish_folder(&tmp, out, state)
     }
 }
 

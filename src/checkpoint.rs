@@ -96,11 +96,7 @@ pub fn latest(run_dir: &Path) -> Option<PathBuf> {
 /// to `dir` atomically (a temporary folder renamed into place; an existing `dir` is
 /// replaced only once the new one is complete).
 pub fn save(dir: &Path, trainer: &Trainer, state: &RunState, average: Option<&WeightAverage>) -> Result<()> {
-    let tmp = dir.with_extension("tmp");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    let tmp = begin_folder(dir)?;
     trainer.depth.params().save(tmp.join("depth.safetensors"))?;
     trainer.motion.params().save(tmp.join("motion.safetensors"))?;
     let moments = trainer.optimiser().moments()?;
@@ -109,13 +105,29 @@ pub fn save(dir: &Path, trainer: &Trainer, state: &RunState, average: Option<&We
     if let Some(average) = average.filter(|a| a.count() > 0) {
         average.save_sums(&tmp)?;
     }
+    finish_folder(&tmp, dir, state)
+}
+
+/// A fresh `<dir>.tmp/` to write a checkpoint into (any leftover of a crash removed).
+pub(crate) fn begin_folder(dir: &Path) -> Result<PathBuf> {
+    let tmp = dir.with_extension("tmp");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    Ok(tmp)
+}
+
+/// Writes `state.json` into `tmp` and renames `tmp` into place as `dir`; an existing
+/// `dir` is set aside first and deleted only once the new one is in place.
+pub(crate) fn finish_folder(tmp: &Path, dir: &Path, state: &RunState) -> Result<()> {
     let json = serde_json::to_string_pretty(state).map_err(|e| io(dir, e))?;
     std::fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp.join("state.json"), e))?;
     let old = dir.with_extension("old");
     if dir.exists() {
         std::fs::rename(dir, &old).map_err(|e| io(dir, e))?;
     }
-    std::fs::rename(&tmp, dir).map_err(|e| io(dir, e))?;
+    std::fs::rename(tmp, dir).map_err(|e| io(dir, e))?;
     if old.exists() {
         std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
     }
