@@ -67,6 +67,26 @@ pub struct ModelConfig {
     /// `.safetensors` of `model.encoder`'s depth (both encoders; conv1 of the motion
     /// encoder repeated over its frames, as Monodepth2 does). A resumed run ignores it.
     pub init: PathBuf,
+    /// Where the dense heads (residual flow, C, B) of the previous frame come from
+    /// (docs/training.md, "The step").
+    pub dense_heads: DenseHeads,
+}
+
+/// Where the MotionNet's dense heads for the previous source frame come from. The pose
+/// always reads each pair in temporal order (Monodepth2's convention).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DenseHeads {
+    /// A second pass reads (target, previous) and its maps are used: the heads must tell
+    /// from the images whether their second input is earlier or later.
+    TargetFirst,
+    /// Both heads predict maps on both frames' grids from the temporal-order pass, and the
+    /// previous frame's loss uses the later (the target's) grid: one pass per source, and
+    /// the heads always know the order of their inputs. A deviation from the paper, which
+    /// has one set of maps.
+    BothDirections,
+    /// Only the lighting head predicts both directions; the flow stays target-first.
+    LightingBothDirections,
 }
 
 /// The three repairs of the photometric loss, and auto-masking.
@@ -105,6 +125,9 @@ pub struct LossConfig {
     pub ssim_weight: f64,
     /// lambda_g: edge-aware smoothness weight.
     pub smoothness: f64,
+    /// Order of the smoothness term: 1, Monodepth2's (the paper's) first differences; 2,
+    /// second differences (a deviation), which leave a plane's disparity ramp unpenalised.
+    pub smoothness_order: usize,
     /// lambda_r: residual-flow sparsity weight.
     pub sparsity: f64,
     /// The in-bounds mask M_t (the paper's Eq. 1, its baseline included), with zero
@@ -209,7 +232,14 @@ pub struct Config {
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        ModelConfig { encoder: "resnet18".into(), scales: 4, min_depth: 0.1, max_depth: 100.0, init: PathBuf::new() }
+        ModelConfig {
+            encoder: "resnet18".into(),
+            scales: 4,
+            min_depth: 0.1,
+            max_depth: 100.0,
+            init: PathBuf::new(),
+            dense_heads: DenseHeads::TargetFirst,
+        }
     }
 }
 
@@ -231,7 +261,14 @@ impl Default for RepairConfig {
 
 impl Default for LossConfig {
     fn default() -> Self {
-        LossConfig { ssim_weight: 0.85, smoothness: 1e-3, sparsity: 1e-3, in_bounds_mask: true, lighting_fit: 0.0 }
+        LossConfig {
+            ssim_weight: 0.85,
+            smoothness: 1e-3,
+            smoothness_order: 1,
+            sparsity: 1e-3,
+            in_bounds_mask: true,
+            lighting_fit: 0.0,
+        }
     }
 }
 
@@ -427,6 +464,9 @@ impl Config {
         }
         if !(self.loss.lighting_fit.is_finite() && self.loss.lighting_fit >= 0.0) {
             return bad("loss.lighting_fit", format!("must be a finite weight >= 0, got {}", self.loss.lighting_fit));
+        }
+        if !(1..=2).contains(&self.loss.smoothness_order) {
+            return bad("loss.smoothness_order", format!("must be 1 or 2, got {}", self.loss.smoothness_order));
         }
         if !(0.0..=1.0).contains(&self.loss.ssim_weight) {
             return bad("loss.ssim_weight", format!("must be in [0, 1], got {}", self.loss.ssim_weight));

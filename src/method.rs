@@ -6,10 +6,11 @@
 use crate::config::{Config, LightingMode};
 use crate::error::{AlldayError, Result};
 use allday_geometry::{Padding, reconstruct, transformation_from_parameters};
-use allday_nets::{DepthNet, MotionNet, disp_to_depth};
+use allday_nets::{DenseMaps, DepthNet, MotionNet, disp_to_depth};
 use allday_ops::{SeededRng, resize_bilinear};
 use allday_photometric::{
-    edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection, photometric_error,
+    edge_aware_second_order_smoothness, edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection,
+    photometric_error,
 };
 use candle_core::Tensor;
 
@@ -80,8 +81,10 @@ pub struct SourceMotion {
 /// transform is inverted. Fed (target, source) for both neighbours, the pose has to infer
 /// the direction of motion from the input order alone; it did not learn to, and the two
 /// sources' translation gradients cancelled (issue 22). The dense heads (`dense`) stay on
-/// the target's grid: for a later source they come from the same pass, for an earlier one
-/// from a second, target-first pass.
+/// the target's grid: for a later source they come from the same pass; for an earlier one
+/// a head that predicts both directions ([`allday_nets::MotionNetConfig`]) gives its maps
+/// for the temporal-order pass's second frame, and the others come from a second,
+/// target-first pass.
 pub fn motion_to_source(
     motion: &MotionNet,
     target: &Tensor,
@@ -103,13 +106,27 @@ pub fn motion_to_source(
             Ok(SourceMotion { pose: pose((m.axisangle, m.translation), false)?, flow: m.flow, lighting: m.lighting })
         }
         _ => {
-            let pose = pose(motion.pose(source, target, train)?, true)?;
-            let (flow, lighting) = if dense {
-                let m = motion.forward(target, source, train)?;
-                (m.flow, m.lighting)
-            } else {
-                (None, None)
-            };
+            let (two_way_flow, two_way_lighting) = motion.both_directions();
+            if !dense || !(two_way_flow || two_way_lighting) {
+                let pose = pose(motion.pose(source, target, train)?, true)?;
+                let (flow, lighting) = if dense {
+                    let m = motion.forward(target, source, train)?;
+                    (m.flow, m.lighting)
+                } else {
+                    (None, None)
+                };
+                return Ok(SourceMotion { pose, flow, lighting });
+            }
+            let m = motion.forward(source, target, train)?;
+            let pose = pose((m.axisangle, m.translation), true)?;
+            let reverse = m.reverse.unwrap_or(DenseMaps { flow: None, lighting: None });
+            let (has_flow, has_lighting) = motion.dense_heads();
+            let (mut flow, mut lighting) = (reverse.flow, reverse.lighting);
+            if (has_flow && flow.is_none()) || (has_lighting && lighting.is_none()) {
+                let first = motion.forward(target, source, train)?;
+                flow = flow.or(first.flow);
+                lighting = lighting.or(first.lighting);
+            }
             Ok(SourceMotion { pose, flow, lighting })
         }
     }
@@ -203,7 +220,11 @@ pub fn training_loss(
         let (dh, dw) = (disp.dim(2)?, disp.dim(3)?);
         let image_s = if s == 0 { batch.target_loss.clone() } else { resize_bilinear(batch.target_loss, dh, dw)? };
         let normalised = disp.broadcast_div(&disp.mean_keepdim(2)?.mean_keepdim(3)?)?;
-        let smooth = (edge_aware_smoothness(&normalised, &image_s)? * (config.loss.smoothness / 2f64.powi(s as i32)))?;
+        let smooth = match config.loss.smoothness_order {
+            2 => edge_aware_second_order_smoothness(&normalised, &image_s)?,
+            _ => edge_aware_smoothness(&normalised, &image_s)?,
+        };
+        let smooth = (smooth * (config.loss.smoothness / 2f64.powi(s as i32)))?;
         smoothness.push(smooth);
     }
     let n = photometric.len() as f64;
@@ -304,6 +325,48 @@ mod tests {
         let bare = motion_to_source(&motion, &target, &prev, -1, false, false).unwrap();
         assert!(bare.flow.is_none() && bare.lighting.is_none());
         assert!(motion_to_source(&motion, &target, &prev, 0, true, false).is_err());
+    }
+
+    #[test]
+    fn a_two_way_head_serves_the_previous_frame_from_its_temporal_order_pass() {
+        // One pass (prev, target) gives the inverted pose and the two-way head's map on its
+        // second frame's grid; the next frame's pass (target, next) its first-grid maps.
+        let dev = Device::Cpu;
+        let (h, w) = (64, 64);
+        let mut rng = SeededRng::new(6);
+        let img = |rng: &mut SeededRng| rng.uniform((2, 3, h, w), 0.0, 1.0, DType::F32, &dev).unwrap();
+        let (prev, target, next) = (img(&mut rng), img(&mut rng), img(&mut rng));
+        // The lighting head two-way, the flow head target-first.
+        let config = MotionNetConfig { lighting_both_directions: true, ..Default::default() };
+        let motion = MotionNet::new(config, &dev, 9).unwrap();
+        // Off the zero initialisation, so the two directions' maps differ.
+        for (name, v) in motion.params().named() {
+            if name.starts_with("lighting.out") || name.starts_with("flow.out") {
+                let noise = SeededRng::new(name.len() as u64).uniform(v.dims(), -0.05, 0.05, DType::F32, &dev).unwrap();
+                v.set(&noise).unwrap();
+            }
+        }
+        let earlier = motion_to_source(&motion, &target, &prev, -1, true, false).unwrap();
+        let later = motion_to_source(&motion, &target, &next, 1, true, false).unwrap();
+        let pass = motion.forward(&prev, &target, false).unwrap();
+        let expected_pose = transformation_from_parameters(
+            &pass.axisangle.squeeze(1).unwrap(),
+            &pass.translation.squeeze(1).unwrap(),
+            true,
+        )
+        .unwrap();
+        assert!(close(&earlier.pose, &expected_pose) < 1e-6, "t-1: not inv(T(prev, target))");
+        let reverse = pass.reverse.unwrap();
+        assert!(reverse.flow.is_none(), "the flow head is target-first");
+        let (flow, light) = (earlier.flow.unwrap(), earlier.lighting.unwrap());
+        assert_eq!(flow[0].dims(), &[2, 2, h, w]);
+        let target_first = motion.forward(&target, &prev, false).unwrap();
+        assert_eq!(close(&flow[3], &target_first.flow.unwrap()[3]), 0.0, "t-1 flow is not target-first");
+        assert_eq!(close(&light.contrast, &reverse.lighting.unwrap().contrast), 0.0, "t-1 C: not the second grid's");
+        assert!(close(&light.contrast, &pass.lighting.unwrap().contrast) > 1e-4, "the two grids' maps coincide");
+        let forward = motion.forward(&target, &next, false).unwrap();
+        assert_eq!(close(&later.lighting.unwrap().contrast, &forward.lighting.unwrap().contrast), 0.0);
+        assert_eq!(close(&later.flow.unwrap()[0], &forward.flow.unwrap()[0]), 0.0);
     }
 
     #[test]

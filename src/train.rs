@@ -2,7 +2,7 @@
 //! betas (0.9, 0.99), the gradient norm logged, and a non-finite loss or gradient skipping
 //! the step instead of corrupting the weights.
 
-use crate::config::{Config, LightingMode};
+use crate::config::{Config, DenseHeads, LightingMode};
 use crate::error::Result;
 use crate::method::{Batch, training_loss};
 use crate::optim::{Adam, AdamParams};
@@ -87,6 +87,8 @@ pub fn motion_net(config: &Config, device: &Device) -> Result<MotionNet> {
         depth: depth_kind(config),
         residual_flow: config.repairs.residual_flow,
         lighting,
+        flow_both_directions: config.model.dense_heads == DenseHeads::BothDirections,
+        lighting_both_directions: config.model.dense_heads != DenseHeads::TargetFirst,
         ..Default::default()
     };
     Ok(MotionNet::new(motion_config, device, config.seed.wrapping_add(1))?)

@@ -15,29 +15,36 @@ use candle_core::Tensor;
 /// encoder's features with skips, and at each scale s = 3..0 a refinement in the spirit
 /// of Li et al. 2021 — the coarser flow upsampled (x2 in value: pixels of its own scale),
 /// concatenated with the decoder features, a ConvBlock, and a zero-initialised 1x1 conv
-/// whose output is added to the upsampled flow. Outputs `[B,2,H/2^s,W/2^s]` in pixels of
-/// scale s. Names: `up.{i}.{0,1}.conv.conv.*`, `refine.{s}.conv.conv.*`, `out.{s}.*`.
+/// whose output is added to the upsampled flow. Outputs `[B,2M,H/2^s,W/2^s]` in pixels of
+/// scale s, for `M` maps (one per direction the MotionNet predicts, [`MotionNetConfig`]'s
+/// `both_directions`): channels `2m..2m+2` are map m.
+/// Names: `up.{i}.{0,1}.conv.conv.*`, `refine.{s}.conv.conv.*`, `out.{s}.*`.
+///
+/// [`MotionNetConfig`]: crate::MotionNetConfig
 #[derive(Clone, Debug)]
 pub struct ResidualFlowDecoder {
     upconvs: UpconvStack,
     refine: Vec<ConvBlock>, // index s
     out: Vec<Conv>,         // index s
+    maps: usize,
 }
 
 impl ResidualFlowDecoder {
-    /// Builds the decoder under `b` for encoder feature channels `enc`.
-    pub fn new(b: &Builder, enc: [usize; 5]) -> Result<Self> {
+    /// Builds the decoder under `b` for encoder feature channels `enc`, predicting `maps`
+    /// flow maps (1 or 2).
+    pub fn new(b: &Builder, enc: [usize; 5], maps: usize) -> Result<Self> {
+        check_maps(maps)?;
         let upconvs = UpconvStack::new(b, enc, true, |i, j| format!("up.{i}.{j}"))?;
         let refine = (0..4)
-            .map(|s| ConvBlock::new(&b.pp("refine").pp(s), DECODER_CHANNELS[s] + 2, DECODER_CHANNELS[s]))
+            .map(|s| ConvBlock::new(&b.pp("refine").pp(s), DECODER_CHANNELS[s] + 2 * maps, DECODER_CHANNELS[s]))
             .collect::<Result<_>>()?;
         let out = (0..4)
-            .map(|s| Conv::new(&b.pp("out").pp(s), DECODER_CHANNELS[s], 2, 1, 1, 0, true, ConvInit::Zero))
+            .map(|s| Conv::new(&b.pp("out").pp(s), DECODER_CHANNELS[s], 2 * maps, 1, 1, 0, true, ConvInit::Zero))
             .collect::<Result<_>>()?;
-        Ok(ResidualFlowDecoder { upconvs, refine, out })
+        Ok(ResidualFlowDecoder { upconvs, refine, out, maps })
     }
 
-    /// Residual flows at scales 0..3 from the encoder's five feature maps.
+    /// Residual flows at scales 0..3 from the encoder's five feature maps, `[B,2M,h,w]`.
     pub fn forward(&self, feats: &[Tensor]) -> Result<Vec<Tensor>> {
         let mut flows: Vec<Tensor> = Vec::with_capacity(4);
         self.upconvs.forward(feats, |i, x| {
@@ -47,7 +54,7 @@ impl ResidualFlowDecoder {
             let (b, _, h, w) = x.dims4()?;
             let up = match flows.last() {
                 Some(f) => (resize_bilinear(f, h, w)? * 2.0)?,
-                None => Tensor::zeros((b, 2, h, w), x.dtype(), x.device())?,
+                None => Tensor::zeros((b, 2 * self.maps, h, w), x.dtype(), x.device())?,
             };
             let r = self.refine[i].forward(&Tensor::cat(&[x, &up], 1)?)?;
             flows.push((up + self.out[i].forward(&r)?)?);
@@ -63,25 +70,37 @@ impl ResidualFlowDecoder {
 /// skips to one full-resolution map per pair; a zero-initialised `Conv3x3` gives the raw
 /// contrast (and brightness) channels, mapped to `(C, B)` by `allday-lighting`.
 /// One full-resolution map is applied at every loss scale, since every scale's loss is
-/// computed at full resolution. Names: `up.{i}.{0,1}.conv.conv.*`, `out.conv.*`.
+/// computed at full resolution. With `maps = 2` (both directions) the raw output holds
+/// two changes, channels `K m..K (m+1)` for map m. Names: `up.{i}.{0,1}.conv.conv.*`,
+/// `out.conv.*`.
 #[derive(Clone, Debug)]
 pub struct LightingDecoder {
     upconvs: UpconvStack,
     out: Conv3x3,
     model: LightingModel,
     params: LightingParams,
+    maps: usize,
 }
 
 impl LightingDecoder {
-    /// Builds the decoder under `b` for deepest features of `enc_channels` channels.
-    pub fn new(b: &Builder, enc_channels: usize, model: LightingModel, params: LightingParams) -> Result<Self> {
+    /// Builds the decoder under `b` for deepest features of `enc_channels` channels,
+    /// predicting `maps` lighting changes (1 or 2).
+    pub fn new(
+        b: &Builder,
+        enc_channels: usize,
+        model: LightingModel,
+        params: LightingParams,
+        maps: usize,
+    ) -> Result<Self> {
+        check_maps(maps)?;
         let enc = [0, 0, 0, 0, enc_channels]; // no skips: only the deepest map is read
         let upconvs = UpconvStack::new(b, enc, false, |i, j| format!("up.{i}.{j}"))?;
-        let out = Conv3x3::new(&b.pp("out"), DECODER_CHANNELS[0], model.channels(), ConvInit::Zero)?;
-        Ok(LightingDecoder { upconvs, out, model, params })
+        let out = Conv3x3::new(&b.pp("out"), DECODER_CHANNELS[0], model.channels() * maps, ConvInit::Zero)?;
+        Ok(LightingDecoder { upconvs, out, model, params, maps })
     }
 
-    /// The raw output `[B,K,H,W]` (K = 1 scale-only, 2 affine) at the input resolution.
+    /// The raw output `[B,K M,H,W]` (K = 1 scale-only, 2 affine; M maps) at the input
+    /// resolution.
     pub fn forward_raw(&self, last: &Tensor) -> Result<Tensor> {
         let mut top = None;
         self.upconvs.forward(std::slice::from_ref(last), |i, x| {
@@ -93,8 +112,18 @@ impl LightingDecoder {
         self.out.forward(&top.ok_or_else(|| NetsError::invalid("last", "no output"))?)
     }
 
-    /// The lighting change `(C, B)` predicted from the deepest feature map.
-    pub fn forward(&self, last: &Tensor) -> Result<LightingChange> {
-        Ok(lighting_from_raw(&self.forward_raw(last)?, self.model, self.params)?)
+    /// The lighting changes `(C, B)`, one per map, predicted from the deepest feature map.
+    pub fn forward(&self, last: &Tensor) -> Result<Vec<LightingChange>> {
+        let raw = self.forward_raw(last)?;
+        let k = self.model.channels();
+        (0..self.maps).map(|m| Ok(lighting_from_raw(&raw.narrow(1, k * m, k)?, self.model, self.params)?)).collect()
+    }
+}
+
+fn check_maps(maps: usize) -> Result<()> {
+    if maps == 1 || maps == 2 {
+        Ok(())
+    } else {
+        Err(NetsError::invalid("maps", format!("a head predicts 1 or 2 maps, got {maps}")))
     }
 }

@@ -13,7 +13,7 @@ mod resnet;
 pub use depth::{DECODER_CHANNELS, DepthDecoder, DepthNet, disp_to_depth};
 pub use error::{NetsError, Result};
 pub use heads::{LightingDecoder, ResidualFlowDecoder};
-pub use motion::{MotionNet, MotionNetConfig, MotionOutput};
+pub use motion::{DenseMaps, MotionNet, MotionNetConfig, MotionOutput};
 pub use params::{Builder, InitKind, Params};
 pub use pose::{PoseDecoder, PoseNet};
 pub use resnet::{INPUT_MEAN, INPUT_STD, ResnetDepth, ResnetEncoder};

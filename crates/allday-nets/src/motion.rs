@@ -21,6 +21,14 @@ pub struct MotionNetConfig {
     pub lighting: Option<LightingModel>,
     /// Bounds of the lighting parametrisation.
     pub lighting_params: LightingParams,
+    /// The flow head predicts for both frames of the pair: the maps on the first frame's
+    /// grid (the warp to the second, as always) and, in [`MotionOutput::reverse`], the
+    /// maps on the second frame's grid (the warp to the first). Then one pass in temporal
+    /// order serves either neighbour of a target, and the head never has to tell from the
+    /// images which of its inputs is the target. Off: the paper's single set of maps.
+    pub flow_both_directions: bool,
+    /// The same for the lighting head.
+    pub lighting_both_directions: bool,
 }
 
 impl Default for MotionNetConfig {
@@ -31,20 +39,36 @@ impl Default for MotionNetConfig {
             residual_flow: true,
             lighting: Some(LightingModel::Affine),
             lighting_params: LightingParams::default(),
+            flow_both_directions: false,
+            lighting_both_directions: false,
         }
     }
 }
 
-/// What the MotionNet predicts for one (target, source) pair, all on the target's grid.
+/// What the MotionNet predicts for one pair (a, b): the pose T_{b<-a} and the dense maps on
+/// a's grid.
 #[derive(Clone, Debug)]
 pub struct MotionOutput {
-    /// Axis-angle of T_{s<-t}, `[B,1,3]` (x0.01 applied).
+    /// Axis-angle of T_{b<-a}, `[B,1,3]` (x0.01 applied).
     pub axisangle: Tensor,
-    /// Translation of T_{s<-t}, `[B,1,3]`.
+    /// Translation of T_{b<-a}, `[B,1,3]`.
     pub translation: Tensor,
-    /// Residual flow at scales 0..3, `[B,2,H/2^s,W/2^s]` in pixels of scale s.
+    /// Residual flow at scales 0..3, `[B,2,H/2^s,W/2^s]` in pixels of scale s, on a's grid.
     pub flow: Option<Vec<Tensor>>,
-    /// The lighting change, full resolution.
+    /// The lighting change, full resolution, on a's grid (applied to b warped into a).
+    pub lighting: Option<LightingChange>,
+    /// The dense maps on b's grid, for warping a into b, of the heads that predict both
+    /// directions ([`MotionNetConfig::flow_both_directions`], `lighting_both_directions`);
+    /// `None` when neither does.
+    pub reverse: Option<DenseMaps>,
+}
+
+/// The dense heads' maps on one frame's grid.
+#[derive(Clone, Debug)]
+pub struct DenseMaps {
+    /// Residual flow at scales 0..3, `[B,2,H/2^s,W/2^s]` (when that head predicts it).
+    pub flow: Option<Vec<Tensor>>,
+    /// The lighting change, full resolution (when that head predicts it).
     pub lighting: Option<LightingChange>,
 }
 
@@ -52,7 +76,9 @@ pub struct MotionOutput {
 /// and lighting maps on the first frame's pixel grid. The caller chooses the order: the
 /// trainer reads pairs in temporal order for the pose (Monodepth2's convention; the
 /// previous frame's transform is inverted), so the pose never has to tell the direction
-/// of motion from the order of its inputs, and target first for the dense heads.
+/// of motion from the order of its inputs; the dense heads either come from a second,
+/// target-first pass, or, for a head that predicts both directions
+/// ([`MotionNetConfig::flow_both_directions`]), from the same temporal-order pass.
 /// Names: `encoder.*` (torchvision), `pose.net.*`, `flow.*`, `lighting.*`.
 #[derive(Clone, Debug)]
 pub struct MotionNet {
@@ -61,6 +87,8 @@ pub struct MotionNet {
     pose: PoseDecoder,
     flow: Option<ResidualFlowDecoder>,
     lighting: Option<LightingDecoder>,
+    flow_both_directions: bool,
+    lighting_both_directions: bool,
 }
 
 impl MotionNet {
@@ -70,13 +98,28 @@ impl MotionNet {
         let enc = config.depth.channels();
         let encoder = ResnetEncoder::new(&b.pp("encoder"), config.depth, 2)?;
         let pose = PoseDecoder::new(&b.pp("pose"), enc[4], 1)?;
-        let flow = config.residual_flow.then(|| ResidualFlowDecoder::new(&b.pp("flow"), enc)).transpose()?;
+        let maps = |both: bool| if both { 2 } else { 1 };
+        let flow = config
+            .residual_flow
+            .then(|| ResidualFlowDecoder::new(&b.pp("flow"), enc, maps(config.flow_both_directions)))
+            .transpose()?;
         let lighting = config
             .lighting
-            .map(|m| LightingDecoder::new(&b.pp("lighting"), enc[4], m, config.lighting_params))
+            .map(|m| {
+                let maps = maps(config.lighting_both_directions);
+                LightingDecoder::new(&b.pp("lighting"), enc[4], m, config.lighting_params, maps)
+            })
             .transpose()?;
         params.initialise(seed)?;
-        Ok(MotionNet { params, encoder, pose, flow, lighting })
+        Ok(MotionNet {
+            params,
+            encoder,
+            pose,
+            flow,
+            lighting,
+            flow_both_directions: config.flow_both_directions && config.residual_flow,
+            lighting_both_directions: config.lighting_both_directions && config.lighting.is_some(),
+        })
     }
 
     /// Initialises the encoder from torchvision ResNet weights (conv1 repeated over the
@@ -94,9 +137,23 @@ impl MotionNet {
         }
         let feats = self.encoder.forward(&pair, train)?;
         let (axisangle, translation) = self.pose_of(&feats[4], target.dim(0)?)?;
-        let flow = self.flow.as_ref().map(|f| f.forward(&feats)).transpose()?;
-        let lighting = self.lighting.as_ref().map(|l| l.forward(&feats[4])).transpose()?;
-        Ok(MotionOutput { axisangle, translation, flow, lighting })
+        let mut flows = self.flow.as_ref().map(|f| f.forward(&feats)).transpose()?;
+        let mut lightings = self.lighting.as_ref().map(|l| l.forward(&feats[4])).transpose()?;
+        let split =
+            |f: &[Tensor], m: usize| -> Result<Vec<Tensor>> { f.iter().map(|t| Ok(t.narrow(1, 2 * m, 2)?)).collect() };
+        let mut reverse = DenseMaps { flow: None, lighting: None };
+        if self.flow_both_directions {
+            if let Some(f) = flows.take() {
+                reverse.flow = Some(split(&f, 1)?);
+                flows = Some(split(&f, 0)?);
+            }
+        }
+        if self.lighting_both_directions {
+            reverse.lighting = lightings.as_mut().and_then(|l| l.pop());
+        }
+        let (flow, lighting) = (flows, lightings.and_then(|mut l| l.pop()));
+        let reverse = (reverse.flow.is_some() || reverse.lighting.is_some()).then_some(reverse);
+        Ok(MotionOutput { axisangle, translation, flow, lighting, reverse })
     }
 
     /// Only the pose of [`MotionNet::forward`] — axis-angle and translation of
@@ -127,6 +184,16 @@ impl MotionNet {
             .into());
         }
         Ok(Tensor::cat(&[a, b], 1)?)
+    }
+
+    /// Whether [`MotionNet::forward`]'s `reverse` holds the flow and the lighting change.
+    pub fn both_directions(&self) -> (bool, bool) {
+        (self.flow_both_directions, self.lighting_both_directions)
+    }
+
+    /// Whether the network has the residual-flow head and the lighting head.
+    pub fn dense_heads(&self) -> (bool, bool) {
+        (self.flow.is_some(), self.lighting.is_some())
     }
 
     /// The parameters.

@@ -36,6 +36,30 @@ fn untrained_heads_are_exact_no_ops() {
     assert!(values(&out.translation).unwrap().iter().all(|v| v.is_finite()));
 }
 
+#[test]
+fn both_direction_heads_start_as_no_ops_on_both_grids_and_are_off_by_default() {
+    let net = MotionNet::new(
+        MotionNetConfig { flow_both_directions: true, lighting_both_directions: true, ..Default::default() },
+        &DEV,
+        3,
+    )
+    .unwrap();
+    let (t, s) = images(1, 2, 64, 96);
+    let out = net.forward(&t, &s, false).unwrap();
+    let reverse = out.reverse.expect("maps on the second frame's grid");
+    for flows in [out.flow.unwrap(), reverse.flow.unwrap()] {
+        for (k, f) in flows.iter().enumerate() {
+            assert_eq!(f.dims(), &[2, 2, 64 >> k, 96 >> k]);
+            assert!(values(f).unwrap().iter().all(|v| *v == 0.0), "flow at scale {k} is not zero");
+        }
+    }
+    for light in [out.lighting.unwrap(), reverse.lighting.unwrap()] {
+        assert_close(&light.apply(&t).unwrap(), &t, 0.0, "identity lighting").unwrap();
+    }
+    let single = MotionNet::new(MotionNetConfig::default(), &DEV, 3).unwrap();
+    assert!(single.forward(&t, &s, false).unwrap().reverse.is_none());
+}
+
 /// A loss that uses every output of the MotionNet.
 fn loss(net: &MotionNet, t: &Tensor, s: &Tensor, w: &[Tensor]) -> Tensor {
     let out = net.forward(t, s, true).unwrap();

@@ -32,3 +32,39 @@ pub fn edge_aware_smoothness(disp: &Tensor, image: &Tensor) -> Result<Tensor> {
     let sy = (dy(disp)? * wy)?.mean_all()?;
     Ok((sx + sy)?)
 }
+
+/// The second-order edge-aware smoothness: `mean(|dxx d| w_x) + mean(|dyy d| w_y)`, with
+/// `dxx d = d(x-1) - 2 d(x) + d(x+1)` and `w = exp(-mean_c (|dx I|_left + |dx I|_right) / 2)`
+/// at the centre pixel. Disparity is affine in the image coordinates on any plane (road,
+/// facade), so this costs nothing on planes where the first-order term
+/// ([`edge_aware_smoothness`]) flattens a road's disparity ramp. Not Monodepth2's term (a
+/// deviation where the trainer uses it). Needs H, W >= 3.
+pub fn edge_aware_second_order_smoothness(disp: &Tensor, image: &Tensor) -> Result<Tensor> {
+    let d = check::tensor(disp, "disp", 4, "[B,1,H,W]")?;
+    check::dim_eq(d, 1, 1, "disp", "[B,1,H,W]")?;
+    if d[2] < 3 || d[3] < 3 {
+        return Err(OpsError::invalid("disp", format!("needs H, W >= 3, got {d:?}")).into());
+    }
+    let i = check::tensor(image, "image", 4, "[B,C,H,W]")?;
+    if i[0] != d[0] || i[2] != d[2] || i[3] != d[3] {
+        return Err(OpsError::Shape {
+            arg: "image",
+            expected: format!("[{},C,{},{}] (size of `disp`)", d[0], d[2], d[3]),
+            got: i.to_vec(),
+        }
+        .into());
+    }
+    check::same_dtype(disp, image, "image")?;
+    // Along `dim` of length n: first differences (n-1) and second differences (n-2).
+    let first = |t: &Tensor, dim: usize, n: usize| -> Result<Tensor> {
+        Ok((t.narrow(dim, 1, n - 1)? - t.narrow(dim, 0, n - 1)?)?)
+    };
+    let term = |dim: usize, n: usize| -> Result<Tensor> {
+        let g = first(disp, dim, n)?;
+        let dd = (g.narrow(dim, 1, n - 2)? - g.narrow(dim, 0, n - 2)?)?.abs()?;
+        let a = first(image, dim, n)?.abs()?.mean_keepdim(1)?;
+        let w = ((a.narrow(dim, 0, n - 2)? + a.narrow(dim, 1, n - 2)?)? * -0.5)?.exp()?;
+        Ok((dd * w)?.mean_all()?)
+    };
+    Ok((term(3, d[3])? + term(2, d[2])?)?)
+}

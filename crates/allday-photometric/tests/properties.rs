@@ -2,8 +2,8 @@
 
 use allday_ops::SeededRng;
 use allday_photometric::{
-    edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection, photometric_error,
-    photometric_error_composed, ssim_loss, ssim_loss_composed,
+    edge_aware_second_order_smoothness, edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection,
+    photometric_error, photometric_error_composed, ssim_loss, ssim_loss_composed,
 };
 use allday_testkit::{assert_close, check_gradient, values};
 use candle_core::{DType, Device, Tensor, Var};
@@ -188,4 +188,45 @@ fn bad_inputs_name_the_argument() {
     assert!(e.contains("`identity`"), "{e}");
     let e = min_reprojection(&[], &[one], &mut SeededRng::new(0)).unwrap_err().to_string();
     assert!(e.contains("`reprojection`"), "{e}");
+}
+
+#[test]
+fn second_order_smoothness_is_zero_on_planes_and_counts_curvature() {
+    // Disparity affine in (x, y), like a road or a facade: no cost at second order, a
+    // cost at first order.
+    let (h, w) = (6, 7);
+    let plane: Vec<f32> = (0..h * w).map(|i| 0.2 + 0.03 * (i % w) as f32 + 0.05 * (i / w) as f32).collect();
+    let plane = Tensor::from_vec(plane, (1, 1, h, w), &DEV).unwrap();
+    let img = image((1, 3, h, w), 3);
+    let second = edge_aware_second_order_smoothness(&plane, &img).unwrap().to_scalar::<f32>().unwrap();
+    let first = edge_aware_smoothness(&plane, &img).unwrap().to_scalar::<f32>().unwrap();
+    assert!(second.abs() < 1e-6 && first > 1e-3, "second {second}, first {first}");
+    // A unit bump in the centre of a 3x3 map, a flat image (weights 1): the one second
+    // difference per direction is |0 - 2 + 0| = 2, averaged over 3 rows (columns): 2/3 each.
+    let mut bump = vec![0f32; 9];
+    bump[4] = 1.0;
+    let bump = Tensor::from_vec(bump, (1, 1, 3, 3), &DEV).unwrap();
+    let flat = Tensor::full(0.5f32, (1, 3, 3, 3), &DEV).unwrap();
+    let v = edge_aware_second_order_smoothness(&bump, &flat).unwrap().to_scalar::<f32>().unwrap();
+    assert!((v - 4.0 / 3.0).abs() < 1e-6, "got {v}");
+    // An image edge at the bump lowers its cost.
+    let edged =
+        Tensor::from_vec((0..27).map(|i| if i % 3 == 2 { 1f32 } else { 0.0 }).collect::<Vec<_>>(), (1, 3, 3, 3), &DEV)
+            .unwrap();
+    let lower = edge_aware_second_order_smoothness(&bump, &edged).unwrap().to_scalar::<f32>().unwrap();
+    assert!(lower < v, "{lower} vs {v}");
+    let err = edge_aware_second_order_smoothness(&bump.narrow(2, 0, 2).unwrap(), &flat.narrow(2, 0, 2).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("disp") && err.contains(">= 3"), "{err}");
+}
+
+#[test]
+fn second_order_smoothness_gradient_matches_finite_differences() {
+    let mut rng = SeededRng::new(12);
+    let e = |e: allday_photometric::PhotometricError| candle_core::Error::Msg(e.to_string());
+    let img = rng.uniform((1, 3, 5, 6), 0.0, 1.0, DType::F64, &DEV).unwrap();
+    let disp = rng.uniform((1, 1, 5, 6), 0.1, 1.0, DType::F64, &DEV).unwrap();
+    check_gradient(&disp, move |d| edge_aware_second_order_smoothness(d, &img).map_err(e), 1e-6, 1e-5, "second order")
+        .unwrap();
 }
