@@ -16,7 +16,7 @@ use allday_geometry::{Padding, reconstruct};
 use allday_nets::{DepthNet, MotionNet};
 use candle_core::{Device, Tensor};
 use nalgebra::Isometry3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// What predicts depth.
@@ -204,7 +204,7 @@ pub fn protocols() -> [(&'static str, EvalConfig); 4] {
 }
 
 /// The heads against the synthetic truth.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct HeadMetrics {
     /// Pearson correlation of C with C*_img on the pixels where C* is defined.
     pub lighting_pearson: Option<f64>,
@@ -217,10 +217,14 @@ pub struct HeadMetrics {
     /// Zhou et al.'s ATE over 5-frame snippets of consecutive test frames: mean and std of
     /// t_ate (m) and r_ate (rad), and the snippets (allday_eval::trajectory).
     pub ate: Option<AteJson>,
+    /// The same ATE for predicting no motion (every relative pose the identity) on the
+    /// same snippets: the reference a trained pose must beat.
+    #[serde(default)]
+    pub ate_no_motion: Option<AteJson>,
 }
 
 /// [`allday_eval::AteSummary`] for JSON.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct AteJson {
     /// Snippets evaluated.
     pub snippets: usize,
@@ -380,6 +384,9 @@ impl HeadAccumulator {
             rigid_epe: mean(self.rigid_epe),
             total_epe: mean(self.total_epe),
             moving_auroc: auroc(&self.scores, &self.moving),
+            ate_no_motion: trajectory_error(
+                self.motions.iter().map(|m| (m.0, m.1, m.2, Isometry3::identity(), m.4)).collect(),
+            )?,
             ate: trajectory_error(self.motions)?,
         })
     }
@@ -659,7 +666,7 @@ pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
         if !heads.is_empty() {
             let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
             out.push_str(&format!(
-                "**{condition}**, heads against truth\n\n| Model | Pearson(C, C*_img) | EPE rigid (px) | EPE rigid + residual (px) | AUROC moving | t_ate (m) | r_ate (rad) |\n|---|---:|---:|---:|---:|---:|---:|\n"
+                "**{condition}**, heads against truth\n\n| Model | Pearson(C, C*_img) | EPE rigid (px) | EPE rigid + residual (px) | AUROC moving | t_ate (m) | r_ate (rad) | t_ate, no motion (m) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n"
             ));
             for (name, h) in heads {
                 let (t_ate, r_ate) = match h.ate {
@@ -669,11 +676,12 @@ pub fn markdown(results: &[(&str, &Evaluation)]) -> String {
                     None => ("–".to_string(), "–".to_string()),
                 };
                 out.push_str(&format!(
-                    "| {name} | {} | {} | {} | {} | {t_ate} | {r_ate} |\n",
+                    "| {name} | {} | {} | {} | {} | {t_ate} | {r_ate} | {} |\n",
                     f(h.lighting_pearson),
                     f(h.rigid_epe),
                     f(h.total_epe),
-                    f(h.moving_auroc)
+                    f(h.moving_auroc),
+                    f(h.ate_no_motion.map(|a| a.t_mean)),
                 ));
             }
             out.push('\n');
@@ -725,6 +733,20 @@ mod tests {
         assert_eq!(ate.snippets, 4);
         assert!(ate.t_mean < 1e-12 && ate.r_mean < 1e-12);
         assert!(trajectory_error(Vec::new()).unwrap().is_none());
+    }
+
+    #[test]
+    fn the_no_motion_reference_is_the_ate_of_standing_still() {
+        // One run of 4 motions of 1 m along z: one 5-frame snippet at 0, 1, 2, 3, 4 m.
+        // Standing still predicts 0 for every frame: t_ate = sqrt(0+1+4+9+16) / 5.
+        let step = Isometry3::translation(0.0, 0.0, 1.0);
+        let acc =
+            HeadAccumulator { motions: (0..4u64).map(|t| (0, t, t + 1, step, step)).collect(), ..Default::default() };
+        let heads = acc.finish().unwrap();
+        assert!(heads.ate.unwrap().t_mean < 1e-12, "the exact prediction");
+        let still = heads.ate_no_motion.unwrap();
+        assert_eq!(still.snippets, 1);
+        assert!((still.t_mean - 30f64.sqrt() / 5.0).abs() < 1e-12, "got {}", still.t_mean);
     }
 
     /// Three 2x1 "images" of depth truth; sample() is never called by the prior.

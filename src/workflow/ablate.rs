@@ -1,14 +1,17 @@
 //! `allday ablate`: the paper's Table 2 on the synthetic benchmark — trained on the night
 //! street, evaluated on its night test split at tau = 30 m — for the baseline, the
 //! baseline with NIT, with NIT and denoising, and the full model at stride 1, and the
-//! baseline, the baseline with NIT and the full model at stride 2, every run with the same step budget and seed, plus the full model
-//! again with a second seed for the seed-to-seed spread. Runs are resumable and finished
-//! ones are skipped, so an interrupted study continues where it stopped.
+//! baseline, the baseline with NIT and the full model at stride 2, every run with the same
+//! step budget and seed; the baseline and the full model again with a second seed for the
+//! seed-to-seed spread; and the all-day claim: the baseline and the full model trained on
+//! day and night frames together, evaluated on each. Every run's heads are scored against
+//! the synthetic truth. Runs are resumable and finished ones are skipped, so an
+//! interrupted study continues where it stopped.
 
 use super::study::{evaluate_checkpoint, render_street, test_split, write_report};
 use crate::config::Config;
 use crate::error::{AlldayError, Result};
-use crate::evaluate::{Evaluation, Predictor, evaluate_synth};
+use crate::evaluate::{Evaluation, HeadMetrics, Predictor, evaluate_synth};
 use crate::run::Event;
 use crate::session::{Preparation, Split, open_dataset, train_session};
 use allday_eval::{DepthErrors, markdown_table};
@@ -25,7 +28,7 @@ pub struct AblateOptions {
     pub dir: PathBuf,
     /// Optimiser steps per run.
     pub steps: usize,
-    /// Night frames rendered.
+    /// Frames rendered per condition.
     pub frames: usize,
     /// Seed of the street and of every run but the spread run.
     pub seed: u64,
@@ -50,18 +53,72 @@ pub struct Variant {
     pub stride: usize,
     /// Added to the study's seed.
     pub seed_offset: u64,
+    /// Trained on day and night frames (the all-day claim); otherwise on night frames.
+    pub all_day: bool,
 }
 
-/// Table 2's rows, then the seed repeat.
-pub const VARIANTS: [Variant; 8] = [
-    Variant { label: "baseline, stride 1", name: "baseline-s1", preset: "baseline", stride: 1, seed_offset: 0 },
-    Variant { label: "+ NIT, stride 1", name: "nit-s1", preset: "nit", stride: 1, seed_offset: 0 },
-    Variant { label: "+ NIT + denoising, stride 1", name: "nit-dn-s1", preset: "nit-dn", stride: 1, seed_offset: 0 },
-    Variant { label: "full, stride 1", name: "full-s1", preset: "full", stride: 1, seed_offset: 0 },
-    Variant { label: "baseline, stride 2", name: "baseline-s2", preset: "baseline", stride: 2, seed_offset: 0 },
-    Variant { label: "+ NIT, stride 2", name: "nit-s2", preset: "nit", stride: 2, seed_offset: 0 },
-    Variant { label: "full, stride 2", name: "full-s2", preset: "full", stride: 2, seed_offset: 0 },
-    Variant { label: "full, stride 1, second seed", name: "full-s1-seed2", preset: "full", stride: 1, seed_offset: 1 },
+/// Table 2's rows, the seed repeats, then the all-day pair.
+pub const VARIANTS: [Variant; 11] = [
+    Variant {
+        label: "baseline, stride 1",
+        name: "baseline-s1",
+        preset: "baseline",
+        stride: 1,
+        seed_offset: 0,
+        all_day: false,
+    },
+    Variant { label: "+ NIT, stride 1", name: "nit-s1", preset: "nit", stride: 1, seed_offset: 0, all_day: false },
+    Variant {
+        label: "+ NIT + denoising, stride 1",
+        name: "nit-dn-s1",
+        preset: "nit-dn",
+        stride: 1,
+        seed_offset: 0,
+        all_day: false,
+    },
+    Variant { label: "full, stride 1", name: "full-s1", preset: "full", stride: 1, seed_offset: 0, all_day: false },
+    Variant {
+        label: "baseline, stride 2",
+        name: "baseline-s2",
+        preset: "baseline",
+        stride: 2,
+        seed_offset: 0,
+        all_day: false,
+    },
+    Variant { label: "+ NIT, stride 2", name: "nit-s2", preset: "nit", stride: 2, seed_offset: 0, all_day: false },
+    Variant { label: "full, stride 2", name: "full-s2", preset: "full", stride: 2, seed_offset: 0, all_day: false },
+    Variant {
+        label: "baseline, stride 1, second seed",
+        name: "baseline-s1-seed2",
+        preset: "baseline",
+        stride: 1,
+        seed_offset: 1,
+        all_day: false,
+    },
+    Variant {
+        label: "full, stride 1, second seed",
+        name: "full-s1-seed2",
+        preset: "full",
+        stride: 1,
+        seed_offset: 1,
+        all_day: false,
+    },
+    Variant {
+        label: "baseline, day + night",
+        name: "baseline-all-day",
+        preset: "baseline",
+        stride: 1,
+        seed_offset: 0,
+        all_day: true,
+    },
+    Variant {
+        label: "full, day + night",
+        name: "full-all-day",
+        preset: "full",
+        stride: 1,
+        seed_offset: 0,
+        all_day: true,
+    },
 ];
 
 /// The protocol of the paper's Table 2.
@@ -76,6 +133,10 @@ pub struct RunResult {
     pub minutes: f64,
     /// Night test errors under [`PROTOCOL`]: Abs Rel, Sq Rel, RMSE, RMSE log, d1, d2, d3.
     pub errors: [f64; 7],
+    /// The heads against truth on the night test split.
+    pub heads: Option<HeadMetrics>,
+    /// All-day runs: the day test split's errors and heads.
+    pub day: Option<([f64; 7], Option<HeadMetrics>)>,
 }
 
 /// The configuration of `variant`.
@@ -86,14 +147,14 @@ pub fn variant_config(options: &AblateOptions, variant: &Variant) -> Result<Conf
     c.repairs = base.repairs;
     c.seed = options.seed + variant.seed_offset;
     c.data.stride = variant.stride;
-    c.data.path = options.dir.join("data");
+    c.data.path = options.dir.join(if variant.all_day { "data-all-day" } else { "data" });
     c.run.dir = options.dir.join(variant.name);
     c.run.max_steps = options.steps;
     Ok(c)
 }
 
-fn night(e: &Evaluation) -> Option<DepthErrors> {
-    let j = e.get("night")?.depth.get(PROTOCOL)?;
+fn errors_in(e: &Evaluation, condition: &str) -> Option<DepthErrors> {
+    let j = e.get(condition)?.depth.get(PROTOCOL)?;
     Some(DepthErrors {
         abs_rel: j.abs_rel,
         sq_rel: j.sq_rel,
@@ -103,6 +164,19 @@ fn night(e: &Evaluation) -> Option<DepthErrors> {
         a2: j.d2,
         a3: j.d3,
     })
+}
+
+fn night(e: &Evaluation) -> Result<DepthErrors> {
+    errors_in(e, "night").ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })
+}
+
+/// Constant depth and the layout prior on the test split of `config`'s data.
+fn references(config: &Config, device: &Device) -> Result<(Evaluation, Evaluation)> {
+    let test = test_split(config, &config.data.path)?;
+    let constant = evaluate_synth(Predictor::ConstantDepth, config, &test, device)?;
+    let train = open_dataset(config, Split::Train)?;
+    let prior = crate::evaluate::layout_prior(train.as_ref())?;
+    Ok((constant, evaluate_synth(Predictor::LayoutPrior(&prior), config, &test, device)?))
 }
 
 /// What the study reports as it goes.
@@ -124,14 +198,17 @@ pub fn ablate(
     mut on_event: impl FnMut(AblateEvent<'_>),
 ) -> Result<PathBuf> {
     let first = variant_config(options, &VARIANTS[0])?;
-    render_street(
-        &first.data.path.join("night"),
-        Condition::Night,
-        options.frames,
-        (first.data.width, first.data.height),
-        options.seed,
-        |_, _| {},
-    )?;
+    let all_day = variant_config(options, &VARIANTS[VARIANTS.len() - 1])?;
+    let size = (first.data.width, first.data.height);
+    // The all-day folder holds the same night street beside its day twin (one seed).
+    for (root, condition) in [
+        (&first.data.path, Condition::Night),
+        (&all_day.data.path, Condition::Night),
+        (&all_day.data.path, Condition::Day),
+    ] {
+        let name = if condition == Condition::Day { "day" } else { "night" };
+        render_street(&root.join(name), condition, options.frames, size, options.seed, |_, _| {})?;
+    }
     let mut rows = Vec::new();
     for variant in &VARIANTS {
         let config = variant_config(options, variant)?;
@@ -170,10 +247,23 @@ pub fn ablate(
                     crate::data::Split::Test,
                     device,
                 )?;
-                let errors = night(&e)
-                    .ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
-                let r =
-                    RunResult { steps: summary.steps, minutes: summary.elapsed_s / 60.0, errors: errors.to_array() };
+                let heads = |c: &str| e.get(c).and_then(|r| r.heads);
+                let day = if variant.all_day {
+                    let d = errors_in(&e, "day").ok_or_else(|| AlldayError::Invalid {
+                        arg: "ablate",
+                        reason: format!("no day test frames in {}", config.data.path.display()),
+                    })?;
+                    Some((d.to_array(), heads("day")))
+                } else {
+                    None
+                };
+                let r = RunResult {
+                    steps: summary.steps,
+                    minutes: summary.elapsed_s / 60.0,
+                    errors: night(&e)?.to_array(),
+                    heads: heads("night"),
+                    day,
+                };
                 std::fs::write(&done, serde_json::to_string_pretty(&r).unwrap_or_default())
                     .map_err(|source| AlldayError::Write { path: done.clone(), source })?;
                 r
@@ -181,15 +271,18 @@ pub fn ablate(
         };
         rows.push((*variant, result));
     }
-    let test = test_split(&first, &first.data.path)?;
-    let constant = night(&evaluate_synth(Predictor::ConstantDepth, &first, &test, device)?)
-        .ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
-    let train = open_dataset(&first, Split::Train)?;
-    let prior = crate::evaluate::layout_prior(train.as_ref())?;
-    let layout = night(&evaluate_synth(Predictor::LayoutPrior(&prior), &first, &test, device)?)
-        .ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no night test frames".into() })?;
+    let (constant, layout) = references(&first, device)?;
+    let night_refs = References { constant: night(&constant)?, layout: night(&layout)? };
+    let (constant, layout) = references(&all_day, device)?;
+    let day = |e: &Evaluation| {
+        errors_in(e, "day").ok_or_else(|| AlldayError::Invalid { arg: "ablate", reason: "no day test frames".into() })
+    };
+    let all_day_refs = [
+        References { constant: day(&constant)?, layout: day(&layout)? },
+        References { constant: night(&constant)?, layout: night(&layout)? },
+    ];
     let path = options.dir.join("table.md");
-    write_report(&path, &table(options, &rows, &constant, &layout))?;
+    write_report(&path, &table(options, &rows, &night_refs, &all_day_refs))?;
     Ok(path)
 }
 
@@ -197,21 +290,52 @@ fn errors_of(a: &[f64; 7]) -> DepthErrors {
     DepthErrors { abs_rel: a[0], sq_rel: a[1], rmse: a[2], rmse_log: a[3], a1: a[4], a2: a[5], a3: a[6] }
 }
 
-/// The study's Markdown: the table, the budget per run, which models beat constant depth,
-/// the seed spread, and which of the paper's orderings held.
+/// Constant depth and the layout prior on one test split.
+#[derive(Clone, Copy, Debug)]
+pub struct References {
+    /// One depth for every pixel (median-scaled).
+    pub constant: DepthErrors,
+    /// The per-pixel median of the training split's true depth.
+    pub layout: DepthErrors,
+}
+
+/// The spread between two seeds of one variant must be at most this share of the
+/// baseline-to-full difference (issue 22) for the table to separate the variants.
+pub const SPREAD_SHARE: f64 = 1.0 / 3.0;
+
+fn heads_row(label: &str, h: Option<&HeadMetrics>) -> String {
+    let f = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |v| format!("{v:.digits$}"));
+    let h = h.copied().unwrap_or_default();
+    format!(
+        "| {label} | {} | {} | {} | {} | {} |\n",
+        f(h.lighting_pearson, 3),
+        f(h.moving_auroc, 3),
+        f(h.rigid_epe, 2),
+        f(h.ate.map(|a| a.t_mean), 3),
+        f(h.ate_no_motion.map(|a| a.t_mean), 3)
+    )
+}
+
+const HEADS_HEADER: &str = "| run | r(C, C*) | AUROC moving | rigid EPE (px) | ATE (m) | ATE, no motion (m) |\n|---|---:|---:|---:|---:|---:|\n";
+
+/// The study's Markdown: Table 2 on the night street with the references, the budget per
+/// run, the heads against truth, the seed spreads, which of the paper's orderings held,
+/// and the all-day claim. `night` holds the night street's references, `all_day` the
+/// day and the night ones of the day + night data.
 pub fn table(
     options: &AblateOptions,
     rows: &[(Variant, RunResult)],
-    constant: &DepthErrors,
-    layout: &DepthErrors,
+    night: &References,
+    all_day: &[References; 2],
 ) -> String {
-    let mut named: Vec<(&str, DepthErrors)> = rows.iter().map(|(v, r)| (v.label, errors_of(&r.errors))).collect();
-    named.push(("constant depth", *constant));
-    named.push(("layout prior (training truth)", *layout));
+    let table2: Vec<_> = rows.iter().filter(|(v, _)| !v.all_day).collect();
+    let mut named: Vec<(&str, DepthErrors)> = table2.iter().map(|(v, r)| (v.label, errors_of(&r.errors))).collect();
+    named.push(("constant depth", night.constant));
+    named.push(("layout prior (training truth)", night.layout));
     let mut md = format!(
         "# Ablation (the paper's Table 2) on the synthetic night street\n\n\
          Trained on the night sequence only, evaluated on its night test split, {PROTOCOL} (median scaling). \
-         Every run: {} steps, batch 4, 128x64, seed {} (the spread row: seed {}).\n\n{}\n",
+         Every run: {} steps, batch 4, 128x64, seed {} (the second-seed rows: seed {}).\n\n{}\n",
         options.steps,
         options.seed,
         options.seed + 1,
@@ -222,6 +346,8 @@ pub fn table(
     );
     for (v, r) in rows {
         let yes = |reference: f64| if r.errors[0] < reference { "yes" } else { "no" };
+        let (constant, layout) =
+            if v.all_day { (all_day[1].constant, all_day[1].layout) } else { (night.constant, night.layout) };
         md.push_str(&format!(
             "| {} | {} | {:.1} | {} | {} |\n",
             v.label,
@@ -231,18 +357,37 @@ pub fn table(
             yes(layout.abs_rel)
         ));
     }
-    let find = |name: &str| rows.iter().find(|(v, _)| v.name == name).map(|(_, r)| r.errors);
-    if let (Some(a), Some(b)) = (find("full-s1"), find("full-s1-seed2")) {
-        md.push_str(&format!(
-            "\nSeed spread (full, stride 1, seeds {} and {}): Abs Rel {:.3} vs {:.3} (difference {:.3}), RMSE {:.3} vs {:.3}.\n",
-            options.seed,
-            options.seed + 1,
-            a[0],
-            b[0],
-            (a[0] - b[0]).abs(),
-            a[2],
-            b[2]
-        ));
+    md.push_str(
+        "\n(All-day rows: judged on their night test split.)\n\nThe heads against truth, night test split:\n\n",
+    );
+    md.push_str(HEADS_HEADER);
+    for (v, r) in rows {
+        md.push_str(&heads_row(v.label, r.heads.as_ref()));
+    }
+    let find = |name: &str| rows.iter().find(|(v, _)| v.name == name).map(|(_, r)| r);
+    let errors = |name: &str| find(name).map(|r| r.errors);
+    md.push_str("\n## Seed spread\n\n");
+    let difference = match (errors("baseline-s1"), errors("full-s1")) {
+        (Some(b), Some(f)) => Some((b[0] - f[0]).abs()),
+        _ => None,
+    };
+    for (what, a, b) in [("baseline", "baseline-s1", "baseline-s1-seed2"), ("full", "full-s1", "full-s1-seed2")] {
+        if let (Some(a), Some(b)) = (errors(a), errors(b)) {
+            let spread = (a[0] - b[0]).abs();
+            let verdict = difference.map_or(String::new(), |d| {
+                let held = if spread <= SPREAD_SHARE * d { "held" } else { "did not hold" };
+                format!("; at most a third of the baseline-to-full difference ({d:.3}): **{held}**")
+            });
+            md.push_str(&format!(
+                "- {what}, stride 1, seeds {} and {}: Abs Rel {:.3} vs {:.3} (spread {spread:.3}), RMSE {:.3} vs {:.3}{verdict}\n",
+                options.seed,
+                options.seed + 1,
+                a[0],
+                b[0],
+                a[2],
+                b[2]
+            ));
+        }
     }
     md.push_str("\n## The paper's orderings (RMSE, lower is better)\n\n");
     let claims = [
@@ -254,11 +399,124 @@ pub fn table(
         ("the full model is better at stride 2 than at stride 1", "full-s2", "full-s1"),
     ];
     for (claim, better, worse) in claims {
-        if let (Some(b), Some(w)) = (find(better), find(worse)) {
+        if let (Some(b), Some(w)) = (errors(better), errors(worse)) {
             let held = if b[2] < w[2] { "held" } else { "did not hold" };
             md.push_str(&format!("- {claim}: **{held}** ({:.3} vs {:.3})\n", b[2], w[2]));
         }
     }
+    md.push_str(&all_day_section(rows, all_day));
     md.push_str(&format!("\nReproduce: `allday ablate --steps {} --dir {}`\n", options.steps, options.dir.display()));
     md
+}
+
+/// The all-day claim: trained on day and night frames together, the full model's night
+/// error close to its day error and the baseline's clearly worse at night.
+fn all_day_section(rows: &[(Variant, RunResult)], refs: &[References; 2]) -> String {
+    let runs: Vec<(&Variant, [f64; 7], &RunResult)> =
+        rows.iter().filter_map(|(v, r)| Some((v, r.day.as_ref()?.0, r))).collect();
+    if runs.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\n## The all-day claim (trained on day + night)\n\n\
+         | model | day Abs Rel | night Abs Rel | day RMSE | night RMSE | night / day RMSE |\n|---|---:|---:|---:|---:|---:|\n",
+    );
+    for (v, day, r) in &runs {
+        md.push_str(&format!(
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
+            v.label,
+            day[0],
+            r.errors[0],
+            day[2],
+            r.errors[2],
+            r.errors[2] / day[2]
+        ));
+    }
+    for (label, d, n) in [
+        ("constant depth", &refs[0].constant, &refs[1].constant),
+        ("layout prior (training truth)", &refs[0].layout, &refs[1].layout),
+    ] {
+        md.push_str(&format!(
+            "| {label} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
+            d.abs_rel,
+            n.abs_rel,
+            d.rmse,
+            n.rmse,
+            n.rmse / d.rmse
+        ));
+    }
+    let ratio = |name: &str| runs.iter().find(|(v, ..)| v.name == name).map(|(_, day, r)| r.errors[2] / day[2]);
+    if let Some(full) = ratio("full-all-day") {
+        let held = if full <= 1.1 { "held" } else { "did not hold" };
+        md.push_str(&format!(
+            "\n- the full model's night error is close to its day error (night RMSE within 10 % of day): **{held}** ({full:.2})\n"
+        ));
+        if let Some(base) = ratio("baseline-all-day") {
+            let held = if base > full { "held" } else { "did not hold" };
+            md.push_str(&format!(
+                "- the baseline loses more at night than the full model (night / day RMSE): **{held}** ({base:.2} vs {full:.2})\n"
+            ));
+        }
+    }
+    md.push_str("\nThe heads against truth, day test split:\n\n");
+    md.push_str(HEADS_HEADER);
+    for (v, _, r) in &runs {
+        md.push_str(&heads_row(v.label, r.day.as_ref().and_then(|d| d.1.as_ref())));
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn errors(abs_rel: f64, rmse: f64) -> [f64; 7] {
+        [abs_rel, 1.0, rmse, 0.5, 0.5, 0.7, 0.9]
+    }
+
+    fn run(abs_rel: f64, rmse: f64, day: Option<(f64, f64)>) -> RunResult {
+        RunResult {
+            steps: 10,
+            minutes: 1.0,
+            errors: errors(abs_rel, rmse),
+            heads: None,
+            day: day.map(|(a, r)| (errors(a, r), None)),
+        }
+    }
+
+    fn variant(name: &str) -> Variant {
+        *VARIANTS.iter().find(|v| v.name == name).unwrap()
+    }
+
+    #[test]
+    fn the_table_judges_the_seed_spread_and_the_all_day_claim_from_the_numbers() {
+        let reference = References { constant: errors_of(&errors(0.6, 8.0)), layout: errors_of(&errors(0.2, 4.0)) };
+        let options = AblateOptions::default();
+        // Baseline-to-full difference 0.30: the baseline's spread 0.05 passes, the full
+        // model's 0.12 does not (more than 0.10).
+        let rows = vec![
+            (variant("baseline-s1"), run(0.60, 9.0, None)),
+            (variant("full-s1"), run(0.30, 5.0, None)),
+            (variant("baseline-s1-seed2"), run(0.65, 9.5, None)),
+            (variant("full-s1-seed2"), run(0.42, 6.0, None)),
+            // Night / day RMSE: the full model 5.2 / 5.0 = 1.04, the baseline 9 / 6 = 1.5.
+            (variant("baseline-all-day"), run(0.7, 9.0, Some((0.4, 6.0)))),
+            (variant("full-all-day"), run(0.3, 5.2, Some((0.3, 5.0)))),
+        ];
+        let md = table(&options, &rows, &reference, &[reference, reference]);
+        assert!(md.contains("spread 0.050") && md.contains("spread 0.120"), "{md}");
+        let verdicts: Vec<&str> = md.lines().filter(|l| l.contains("a third of")).collect();
+        assert!(verdicts[0].ends_with("**held**") && verdicts[1].ends_with("**did not hold**"), "{verdicts:?}");
+        assert!(md.contains("within 10 % of day): **held** (1.04)"), "{md}");
+        assert!(md.contains("than the full model (night / day RMSE): **held** (1.50 vs 1.04)"), "{md}");
+        // The all-day runs are not rows of Table 2.
+        let table2 = md.split("| run | steps").next().unwrap();
+        assert!(!table2.contains("day + night"));
+        // A full model that loses as much at night as the baseline fails both claims.
+        let mut worse = rows.clone();
+        worse[5].1 = run(0.5, 9.0, Some((0.3, 6.0)));
+        let md = table(&options, &worse, &reference, &[reference, reference]);
+        assert!(md.contains("within 10 % of day): **did not hold** (1.50)"), "{md}");
+        assert!(md.contains("**did not hold** (1.50 vs 1.50)"), "{md}");
+    }
 }
