@@ -101,7 +101,7 @@ pub fn warp_coords(depth: &Tensor, inv_k: &Tensor, k: &Tensor, t: &Tensor) -> Re
         return warp_coords_composed(depth, inv_k, k, t);
     }
     let proj = k.matmul(&t.narrow(1, 0, 3)?)?; // [B,3,4]
-    Ok(allday_ops::warp::warp_coords_fused(depth, inv_k, &proj, PROJECTION_EPS)?)
+    Ok(allday_ops::warp::warp_coords(depth, inv_k, &proj, PROJECTION_EPS)?)
 }
 
 /// Reference of [`warp_coords`] from candle's ops (any device): [`backproject`] then

@@ -2,7 +2,7 @@
 //! with the coordinates in pixels instead of `[-1, 1]`.
 
 use crate::error::Result;
-use allday_ops::{OpsError, Padding, check, sample::sample_fused};
+use allday_ops::{OpsError, Padding, check, sample::bilinear_sample as bilinear_sample_kernel};
 use candle_core::{DType, Tensor};
 
 fn validate(image: &Tensor, coords: &Tensor) -> Result<()> {
@@ -41,7 +41,7 @@ fn validate(image: &Tensor, coords: &Tensor) -> Result<()> {
 pub fn bilinear_sample(image: &Tensor, coords: &Tensor, padding: Padding) -> Result<Tensor> {
     validate(image, coords)?;
     if allday_ops::use_fused_kernels(image.device()) {
-        Ok(sample_fused(image, coords, padding)?)
+        Ok(bilinear_sample_kernel(image, coords, padding)?)
     } else {
         bilinear_sample_composed(image, coords, padding)
     }

@@ -1,7 +1,7 @@
 //! SSIM loss (Monodepth2's 3x3 variant) and the photometric error built on it.
 
 use crate::error::{PhotometricError, Result};
-use allday_ops::ssim::{SSIM_C1, SSIM_C2, ssim_loss_fused};
+use allday_ops::ssim::{SSIM_C1, SSIM_C2};
 use allday_ops::{OpsError, check, reflection_pad2d_composed};
 use candle_core::Tensor;
 
@@ -37,7 +37,7 @@ fn validate_pair(x: &Tensor, y: &Tensor, x_name: &'static str, y_name: &'static 
 /// ```
 pub fn ssim_loss(x: &Tensor, y: &Tensor) -> Result<Tensor> {
     validate_pair(x, y, "x", "y")?;
-    if allday_ops::use_fused_kernels(x.device()) { Ok(ssim_loss_fused(x, y)?) } else { ssim_loss_composed(x, y) }
+    if allday_ops::use_fused_kernels(x.device()) { Ok(allday_ops::ssim::ssim_loss(x, y)?) } else { ssim_loss_composed(x, y) }
 }
 
 /// 3x3 mean of a padded `[B,C,H+2,W+2]` tensor -> `[B,C,H,W]` from shifted slices.
@@ -82,7 +82,7 @@ pub const SSIM_WEIGHT: f64 = 0.85;
 pub fn photometric_error(pred: &Tensor, target: &Tensor, alpha: f64) -> Result<Tensor> {
     validate_error_args(pred, target, alpha)?;
     if allday_ops::use_fused_kernels(pred.device()) {
-        Ok(allday_ops::photometric::photometric_error_fused(pred, target, alpha)?)
+        Ok(allday_ops::photometric::photometric_error(pred, target, alpha)?)
     } else {
         photometric_error_composed(pred, target, alpha)
     }

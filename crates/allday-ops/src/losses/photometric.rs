@@ -21,8 +21,15 @@ use rayon::prelude::*;
 /// The photometric error of `pred` and `target` (both `[B,C,H,W]`, H, W >= 2) with the
 /// fused CPU kernel, differentiable w.r.t. both. Arguments must be validated (same shape
 /// and dtype, `alpha` in [0, 1]) and on the CPU.
-pub fn photometric_error_fused(pred: &Tensor, target: &Tensor, alpha: f64) -> candle_core::Result<Tensor> {
+pub fn photometric_error(pred: &Tensor, target: &Tensor, alpha: f64) -> candle_core::Result<Tensor> {
     pred.contiguous()?.apply_op2(&target.contiguous()?, PhotometricForward { alpha })
+}
+
+/// The old name of [`photometric_error`] (the kernels are named for what they compute; the unfused
+/// version is `_composed` where one exists).
+#[deprecated(since = "0.2.0", note = "renamed to `photometric_error`")]
+pub fn photometric_error_fused(pred: &Tensor, target: &Tensor, alpha: f64) -> candle_core::Result<Tensor> {
+    photometric_error(pred, target, alpha)
 }
 
 struct PhotometricForward {

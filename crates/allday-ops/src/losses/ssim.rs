@@ -2,7 +2,7 @@
 //! C2 = 0.03^2, output `clamp((1 - SSIM) / 2, 0, 1)` per channel) with its hand-derived
 //! backward.
 //!
-//! `allday-photometric::ssim_loss` validates its arguments and calls [`ssim_loss_fused`]
+//! `allday-photometric::ssim_loss` validates its arguments and calls [`ssim_loss`]
 //! on CPU; the composed reference path lives beside it there.
 //!
 //! With the five window moments `mx, my, exx, eyy, exy` (3x3 means of x, y, x^2, y^2, xy
@@ -25,8 +25,15 @@ pub const SSIM_C2: f64 = 0.03 * 0.03;
 
 /// Per-pixel SSIM loss of `x` and `y` (both `[B,C,H,W]`, H, W >= 2) with the fused CPU
 /// kernel; differentiable w.r.t. both. Arguments must be validated and on the CPU.
-pub fn ssim_loss_fused(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
+pub fn ssim_loss(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
     x.contiguous()?.apply_op2(&y.contiguous()?, SsimForward)
+}
+
+/// The old name of [`ssim_loss`] (the kernels are named for what they compute; the unfused
+/// version is `_composed` where one exists).
+#[deprecated(since = "0.2.0", note = "renamed to `ssim_loss`")]
+pub fn ssim_loss_fused(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
+    ssim_loss(x, y)
 }
 
 struct SsimForward;

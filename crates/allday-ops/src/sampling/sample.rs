@@ -1,6 +1,6 @@
 //! The fused bilinear sampler (`grid_sample` in pixel units, `align_corners = true`).
 //!
-//! `allday-geometry::bilinear_sample` validates its arguments and calls [`sample_fused`]
+//! `allday-geometry::bilinear_sample` validates its arguments and calls [`bilinear_sample`]
 //! on CPU; its composed reference path lives beside it there.
 
 use crate::cpu::{View4, slice, threads, with_real, zeroed};
@@ -261,8 +261,15 @@ struct SampleGradImage(Padding);
 /// Samples `image` `[B,C,H,W]` at `coords` `[B,Ho,Wo,2]` (pixels, x first) with the fused
 /// CPU kernel; differentiable w.r.t. both. Arguments must already be validated, contiguous
 /// and on the CPU.
-pub fn sample_fused(image: &Tensor, coords: &Tensor, padding: Padding) -> candle_core::Result<Tensor> {
+pub fn bilinear_sample(image: &Tensor, coords: &Tensor, padding: Padding) -> candle_core::Result<Tensor> {
     image.contiguous()?.apply_op2(&coords.contiguous()?, SampleForward(padding))
+}
+
+/// The old name of [`bilinear_sample`] (the kernels are named for what they compute; the unfused
+/// version is `_composed` where one exists).
+#[deprecated(since = "0.2.0", note = "renamed to `bilinear_sample`")]
+pub fn sample_fused(image: &Tensor, coords: &Tensor, padding: Padding) -> candle_core::Result<Tensor> {
+    bilinear_sample(image, coords, padding)
 }
 
 impl CustomOp2 for SampleForward {

@@ -21,8 +21,15 @@ const ROWS: usize = 8;
 /// Pixel coordinates `[B,H,W,2]` (x first) of the warp of `depth` `[B,1,H,W]` by
 /// `inv_k` `[B,3,3]` and `proj` `[B,3,4]` (= `K T[:3]`), dividing by `z + eps`;
 /// differentiable w.r.t. all three. Arguments must be validated and on the CPU.
-pub fn warp_coords_fused(depth: &Tensor, inv_k: &Tensor, proj: &Tensor, eps: f64) -> candle_core::Result<Tensor> {
+pub fn warp_coords(depth: &Tensor, inv_k: &Tensor, proj: &Tensor, eps: f64) -> candle_core::Result<Tensor> {
     depth.contiguous()?.apply_op3(&inv_k.contiguous()?, &proj.contiguous()?, Warp { eps })
+}
+
+/// The old name of [`warp_coords`] (the kernels are named for what they compute; the unfused
+/// version is `_composed` where one exists).
+#[deprecated(since = "0.2.0", note = "renamed to `warp_coords`")]
+pub fn warp_coords_fused(depth: &Tensor, inv_k: &Tensor, proj: &Tensor, eps: f64) -> candle_core::Result<Tensor> {
+    warp_coords(depth, inv_k, proj, eps)
 }
 
 struct Warp {
