@@ -72,5 +72,12 @@ pub enum AlldayError {
     },
 }
 
+/// Parameter and checkpoint errors of `allday-layers` are the networks' errors.
+impl From<allday_nets::LayersError> for AlldayError {
+    fn from(e: allday_nets::LayersError) -> Self {
+        AlldayError::Nets(e.into())
+    }
+}
+
 /// `Result` with [`AlldayError`].
 pub type Result<T> = std::result::Result<T, AlldayError>;

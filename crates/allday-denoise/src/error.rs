@@ -21,9 +21,9 @@ pub enum DenoiseError {
         /// What went wrong.
         reason: String,
     },
-    /// An error from the network crate (parameters, checkpoints).
+    /// An error from the parameters and layers (a checkpoint that does not fit).
     #[error(transparent)]
-    Nets(#[from] allday_nets::NetsError),
+    Layers(#[from] allday_layers::LayersError),
     /// An error from an `allday-ops` kernel.
     #[error(transparent)]
     Ops(#[from] allday_ops::OpsError),

@@ -8,8 +8,8 @@
 //! All convs 3x3 with zero padding 1 unless noted; init Kaiming-normal (fan-in) x 0.1, zero bias.
 
 use crate::error::{DenoiseError, Result};
-use allday_nets::layers::{Conv, ConvInit};
-use allday_nets::{Builder, InitKind, Params};
+use allday_layers::layers::{Conv, ConvInit};
+use allday_layers::{Builder, InitKind, Params};
 use allday_ops::{MaxPool2d, max_pool2d};
 use candle_core::{DType, Device, Tensor};
 use std::collections::HashMap;
@@ -142,7 +142,7 @@ impl Unet {
     /// `nin_c.bias`); a `module.` prefix (DataParallel) is accepted.
     pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
         let path = path.as_ref();
-        let file = allday_nets::params::read_tensors(path)?;
+        let file = allday_layers::params::read_tensors(path)?;
         Self::from_checkpoint(path, &file, device)
     }
 

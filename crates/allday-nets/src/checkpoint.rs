@@ -12,7 +12,7 @@ use std::path::Path;
 /// Tensors outside `prefix` are left as they are; `fc.*` and `num_batches_tracked` are
 /// ignored.
 pub fn load_torchvision(params: &Params, prefix: &str, frames: usize, path: impl AsRef<Path>) -> Result<()> {
-    params.load_from(
+    Ok(params.load_from(
         path,
         |name| name.strip_prefix(prefix).map(str::to_string),
         |name, t: Tensor, want| {
@@ -23,5 +23,5 @@ pub fn load_torchvision(params: &Params, prefix: &str, frames: usize, path: impl
             }
             Ok(t)
         },
-    )
+    )?)
 }

@@ -28,7 +28,7 @@ impl DepthDecoder {
         let upconvs = UpconvStack::new(b, enc, true, |i, j| (2 * (4 - i) + j).to_string())?;
         let dispconvs = (0..4)
             .map(|s| Conv3x3::new(&b.pp(10 + s), DECODER_CHANNELS[s], 1, ConvInit::Default))
-            .collect::<Result<_>>()?;
+            .collect::<std::result::Result<_, _>>()?;
         Ok(DepthDecoder { upconvs, dispconvs })
     }
 

@@ -30,5 +30,15 @@ impl NetsError {
     }
 }
 
+impl From<allday_layers::LayersError> for NetsError {
+    fn from(e: allday_layers::LayersError) -> Self {
+        match e {
+            allday_layers::LayersError::Ops(e) => NetsError::Ops(e),
+            allday_layers::LayersError::Checkpoint { path, reason } => NetsError::Checkpoint { path, reason },
+            allday_layers::LayersError::Candle(e) => NetsError::Candle(e),
+        }
+    }
+}
+
 /// `Result` with [`NetsError`].
 pub type Result<T> = std::result::Result<T, NetsError>;

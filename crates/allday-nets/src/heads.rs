@@ -37,10 +37,10 @@ impl ResidualFlowDecoder {
         let upconvs = UpconvStack::new(b, enc, true, |i, j| format!("up.{i}.{j}"))?;
         let refine = (0..4)
             .map(|s| ConvBlock::new(&b.pp("refine").pp(s), DECODER_CHANNELS[s] + 2 * maps, DECODER_CHANNELS[s]))
-            .collect::<Result<_>>()?;
+            .collect::<std::result::Result<_, _>>()?;
         let out = (0..4)
             .map(|s| Conv::new(&b.pp("out").pp(s), DECODER_CHANNELS[s], 2 * maps, 1, 1, 0, true, ConvInit::Zero))
-            .collect::<Result<_>>()?;
+            .collect::<std::result::Result<_, _>>()?;
         Ok(ResidualFlowDecoder { upconvs, refine, out, maps })
     }
 
@@ -109,7 +109,7 @@ impl LightingDecoder {
             }
             Ok(())
         })?;
-        self.out.forward(&top.ok_or_else(|| NetsError::invalid("last", "no output"))?)
+        Ok(self.out.forward(&top.ok_or_else(|| NetsError::invalid("last", "no output"))?)?)
     }
 
     /// The lighting changes `(C, B)`, one per map, predicted from the deepest feature map.

@@ -6,10 +6,12 @@ mod error;
 mod heads;
 pub mod layers;
 mod motion;
+mod network;
 pub mod params;
 mod pose;
 mod resnet;
 
+pub use allday_layers::LayersError;
 pub use depth::{DECODER_CHANNELS, DepthDecoder, DepthNet, disp_to_depth};
 pub use error::{NetsError, Result};
 pub use heads::{LightingDecoder, ResidualFlowDecoder};
