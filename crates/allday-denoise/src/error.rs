@@ -13,7 +13,25 @@ pub enum DenoiseError {
         /// What is wrong with it.
         reason: String,
     },
-    /// A file that cannot be read or written.
+    /// A file or folder that cannot be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image that cannot be decoded, encoded or written.
+    #[error("{}: {source}", path.display())]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// The codec's error.
+        #[source]
+        source: image::ImageError,
+    },
+    /// A file that is not what it should be (the reason says why).
     #[error("{path}: {reason}")]
     File {
         /// The file.
@@ -39,6 +57,14 @@ impl DenoiseError {
 
     pub(crate) fn file(path: &std::path::Path, reason: impl std::fmt::Display) -> Self {
         DenoiseError::File { path: path.to_path_buf(), reason: reason.to_string() }
+    }
+
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        DenoiseError::Io { path: path.to_path_buf(), source }
+    }
+
+    pub(crate) fn image(path: &std::path::Path, source: image::ImageError) -> Self {
+        DenoiseError::Image { path: path.to_path_buf(), source }
     }
 }
 

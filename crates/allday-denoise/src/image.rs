@@ -27,7 +27,7 @@ impl Image {
 
     /// Reads a PNG or other 8/16-bit image file as RGB in [0, 1].
     pub fn open(path: &Path) -> Result<Self> {
-        let img = image::open(path).map_err(|e| DenoiseError::file(path, e))?.to_rgb32f();
+        let img = image::open(path).map_err(|e| DenoiseError::image(path, e))?.to_rgb32f();
         let (w, h) = img.dimensions();
         let pixels = img.pixels().map(|p| p.0).collect();
         Image::new(w as usize, h as usize, pixels)
@@ -39,7 +39,7 @@ impl Image {
             let p = self.pixels[y as usize * self.width + x as usize];
             image::Rgb(p.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
         });
-        img.save(path).map_err(|e| DenoiseError::file(path, e))
+        img.save(path).map_err(|e| DenoiseError::image(path, e))
     }
 
     /// The `[1,3,H,W]` tensor of this image.
@@ -88,7 +88,7 @@ pub fn is_image_file(path: &Path) -> bool {
 
 /// The PNG / JPEG files of a folder, sorted by name (possibly none).
 pub fn image_paths(dir: &Path) -> Result<Vec<PathBuf>> {
-    let entries = std::fs::read_dir(dir).map_err(|e| DenoiseError::file(dir, e))?;
+    let entries = std::fs::read_dir(dir).map_err(|e| DenoiseError::io(dir, e))?;
     let mut paths: Vec<PathBuf> =
         entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_image_file(p)).collect();
     paths.sort();
@@ -102,4 +102,29 @@ pub fn load_folder(dir: &Path) -> Result<Vec<Image>> {
         return Err(DenoiseError::file(dir, "no PNG or JPEG images in the folder"));
     }
     paths.iter().map(|p| Image::open(p)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unreadable_folders_and_images_keep_their_causes() {
+        let missing = Path::new("no/such/folder");
+        match image_paths(missing) {
+            Err(DenoiseError::Io { path, source }) => {
+                assert_eq!(path, missing);
+                assert_eq!(source.kind(), std::io::ErrorKind::NotFound);
+            }
+            other => panic!("expected DenoiseError::Io, got {other:?}"),
+        }
+        let dir = std::env::temp_dir().join(format!("allday-denoise-image-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fake = dir.join("not-an-image.png");
+        std::fs::write(&fake, b"text, not a PNG").unwrap();
+        let err = Image::open(&fake).unwrap_err();
+        assert!(matches!(&err, DenoiseError::Image { path, .. } if *path == fake), "{err:?}");
+        assert!(std::error::Error::source(&err).is_some(), "the decoder's error is kept");
+        std::fs::remove_dir_all(dir).ok();
+    }
 }

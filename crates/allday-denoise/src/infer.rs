@@ -141,7 +141,7 @@ pub fn denoise_folder(
     if batch == 0 {
         return Err(DenoiseError::invalid("batch", "must be at least 1"));
     }
-    std::fs::create_dir_all(output).map_err(|e| DenoiseError::file(output, e))?;
+    std::fs::create_dir_all(output).map_err(|e| DenoiseError::io(output, e))?;
     let todo: Vec<std::path::PathBuf> = crate::image::image_paths(input)?
         .into_iter()
         .filter(|p| !output.join(p.with_extension("png").file_name().unwrap_or_default()).exists())

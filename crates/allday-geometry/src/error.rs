@@ -9,7 +9,16 @@ pub enum GeometryError {
     /// An error raised by candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
-    /// A file that cannot be read or written, or whose contents are malformed.
+    /// A file that cannot be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file whose contents are malformed.
     #[error("{path}: {reason}")]
     File {
         /// The file.

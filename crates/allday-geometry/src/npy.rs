@@ -11,8 +11,8 @@ fn format_error(path: &Path, reason: impl Into<String>) -> GeometryError {
     GeometryError::File { path: path.to_path_buf(), reason: reason.into() }
 }
 
-fn io_error(path: &Path, e: std::io::Error) -> GeometryError {
-    GeometryError::File { path: path.to_path_buf(), reason: e.to_string() }
+fn io_error(path: &Path, source: std::io::Error) -> GeometryError {
+    GeometryError::Io { path: path.to_path_buf(), source }
 }
 
 /// Writes `data` with `shape` (C order) as a version 1.0 `.npy` file of `<f4`.
@@ -130,6 +130,11 @@ mod tests {
         std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
         let err = read_npy(&path).unwrap_err().to_string();
         assert!(err.contains("a.npy") && err.contains("bytes"), "{err}");
+        assert!(matches!(read_npy(&path), Err(GeometryError::File { .. })), "a truncated file is malformed");
+        match read_npy(&dir.join("missing.npy")) {
+            Err(GeometryError::Io { source, .. }) => assert_eq!(source.kind(), std::io::ErrorKind::NotFound),
+            other => panic!("expected GeometryError::Io, got {other:?}"),
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -249,7 +249,7 @@ impl SynthConfig {
 
     /// Reads and validates a TOML file.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| SynthError::file(path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| SynthError::io(path, e))?;
         Self::from_toml(&text, path)
     }
 
@@ -317,6 +317,18 @@ impl SynthConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_missing_file_is_an_io_error_that_keeps_its_cause() {
+        let path = Path::new("no/such/synth.toml");
+        match SynthConfig::from_file(path) {
+            Err(SynthError::Io { path: p, source }) => {
+                assert_eq!(p, path);
+                assert_eq!(source.kind(), std::io::ErrorKind::NotFound);
+            }
+            other => panic!("expected SynthError::Io, got {other:?}"),
+        }
+    }
 
     #[test]
     fn toml_round_trip_and_errors_name_the_key() {

@@ -21,7 +21,25 @@ pub enum SynthError {
         /// The parser's message, which names the key and line.
         reason: String,
     },
-    /// A file that cannot be written or read.
+    /// A file or folder that cannot be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image that cannot be encoded or written.
+    #[error("{}: {source}", path.display())]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's error.
+        #[source]
+        source: image::ImageError,
+    },
+    /// A file whose contents cannot be produced (the reason says why).
     #[error("{path}: {reason}")]
     File {
         /// The file.
@@ -41,6 +59,14 @@ impl SynthError {
 
     pub(crate) fn file(path: &std::path::Path, reason: impl std::fmt::Display) -> Self {
         SynthError::File { path: path.to_path_buf(), reason: reason.to_string() }
+    }
+
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        SynthError::Io { path: path.to_path_buf(), source }
+    }
+
+    pub(crate) fn image(path: &std::path::Path, source: image::ImageError) -> Self {
+        SynthError::Image { path: path.to_path_buf(), source }
     }
 }
 

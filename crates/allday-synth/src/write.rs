@@ -45,19 +45,19 @@ struct Metadata<'a> {
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> SynthError + '_ {
-    move |e| SynthError::file(path, e)
+    move |e| SynthError::io(path, e)
 }
 
 fn write_rgb(path: &Path, p: &Plane<[f32; 3]>) -> Result<()> {
     let img =
         RgbImage::from_fn(p.width as u32, p.height as u32, |x, y| image::Rgb(p.at(x as usize, y as usize).map(to_u8)));
-    img.save(path).map_err(|e| SynthError::file(path, e))
+    img.save(path).map_err(|e| SynthError::image(path, e))
 }
 
 fn write_gray(path: &Path, width: usize, height: usize, value: impl Fn(usize) -> u8) -> Result<()> {
     let img =
         GrayImage::from_fn(width as u32, height as u32, |x, y| image::Luma([value(y as usize * width + x as usize)]));
-    img.save(path).map_err(|e| SynthError::file(path, e))
+    img.save(path).map_err(|e| SynthError::image(path, e))
 }
 
 /// Writes one frame's files into the folders under `dir`.
