@@ -372,6 +372,9 @@ impl Config {
         (c.data.width, c.data.height, c.data.batch_size) = (128, 64, 4);
         (c.optim.epochs, c.optim.decay_epoch) = (1000, 1000);
         (c.run.log_every, c.run.checkpoint_every, c.run.keep_last) = (5, 50, 2);
+        // A tenth of Monodepth2's smoothness weight: with the weight average it lowers the
+        // near road's error without the far rows' noise (docs/training.md, the quick-start).
+        c.loss.smoothness = 1e-4;
         c
     }
 

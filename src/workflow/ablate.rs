@@ -5,8 +5,10 @@
 //! step budget and seed; the baseline and the full model again with a second seed for the
 //! seed-to-seed spread; and the all-day claim: the baseline and the full model trained on
 //! day and night frames together, evaluated on each. Every run's heads are scored against
-//! the synthetic truth. Runs are resumable and finished ones are skipped, so an
-//! interrupted study continues where it stopped.
+//! the synthetic truth. Every run uses the quick-start preset's settings and is judged,
+//! as the quick-start is, by the mean of its weights over its second half. Runs are
+//! resumable and finished ones are skipped, so an interrupted study continues where it
+//! stopped.
 
 use super::study::{evaluate_checkpoint, render_street, test_split, write_report};
 use crate::config::Config;
@@ -150,6 +152,8 @@ pub fn variant_config(options: &AblateOptions, variant: &Variant) -> Result<Conf
     c.data.path = options.dir.join(if variant.all_day { "data-all-day" } else { "data" });
     c.run.dir = options.dir.join(variant.name);
     c.run.max_steps = options.steps;
+    // Judged as the quick-start is: the mean of the weights over the second half.
+    c.run.average_from = ((options.steps as f64 * super::quickstart::AVERAGE_POINT) as usize).max(1);
     Ok(c)
 }
 
@@ -242,7 +246,7 @@ pub fn ablate(
                 }
                 let e = evaluate_checkpoint(
                     &config,
-                    summary.last_checkpoint.as_deref(),
+                    summary.average.as_deref().or(summary.last_checkpoint.as_deref()),
                     &config.data.path,
                     crate::data::Split::Test,
                     device,
@@ -335,7 +339,8 @@ pub fn table(
     let mut md = format!(
         "# Ablation (the paper's Table 2) on the synthetic night street\n\n\
          Trained on the night sequence only, evaluated on its night test split, {PROTOCOL} (median scaling). \
-         Every run: {} steps, batch 4, 128x64, seed {} (the second-seed rows: seed {}).\n\n{}\n",
+         Every run: {} steps, batch 4, 128x64, the quick-start preset's settings, seed {} (the second-seed rows: seed {}); \
+         each judged as the mean of its weights over its second half (every 10 steps), as the quick-start is.\n\n{}\n",
         options.steps,
         options.seed,
         options.seed + 1,
