@@ -37,7 +37,11 @@ fn validate_pair(x: &Tensor, y: &Tensor, x_name: &'static str, y_name: &'static 
 /// ```
 pub fn ssim_loss(x: &Tensor, y: &Tensor) -> Result<Tensor> {
     validate_pair(x, y, "x", "y")?;
-    if allday_ops::use_fused_kernels(x.device()) { Ok(allday_ops::ssim::ssim_loss(x, y)?) } else { ssim_loss_composed(x, y) }
+    if allday_ops::use_fused_kernels(x.device()) {
+        Ok(allday_ops::ssim::ssim_loss(x, y)?)
+    } else {
+        ssim_loss_composed(x, y)
+    }
 }
 
 /// 3x3 mean of a padded `[B,C,H+2,W+2]` tensor -> `[B,C,H,W]` from shifted slices.
