@@ -142,11 +142,11 @@ impl MotionNet {
         let split =
             |f: &[Tensor], m: usize| -> Result<Vec<Tensor>> { f.iter().map(|t| Ok(t.narrow(1, 2 * m, 2)?)).collect() };
         let mut reverse = DenseMaps { flow: None, lighting: None };
-        if self.flow_both_directions {
-            if let Some(f) = flows.take() {
-                reverse.flow = Some(split(&f, 1)?);
-                flows = Some(split(&f, 0)?);
-            }
+        if self.flow_both_directions
+            && let Some(f) = flows.take()
+        {
+            reverse.flow = Some(split(&f, 1)?);
+            flows = Some(split(&f, 0)?);
         }
         if self.lighting_both_directions {
             reverse.lighting = lightings.as_mut().and_then(|l| l.pop());
