@@ -15,7 +15,7 @@ pub struct AblateArgs {
     /// Output folder.
     #[arg(long, default_value = "runs/ablate")]
     dir: PathBuf,
-    /// Night frames rendered.
+    /// Frames rendered per condition and street.
     #[arg(long, default_value_t = 400)]
     frames: usize,
 }

@@ -42,7 +42,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Depth for images, folders of images or list files (.txt, one path per line).
     Predict(predict::PredictArgs),
-    /// The paper's Table 2 on the synthetic night street (resumable; finished runs are skipped).
+    /// The paper's Table 2 on the synthetic night street, seed repeats, the all-day pair and
+    /// every run's heads (resumable; finished runs are skipped).
     Ablate(ablate::AblateArgs),
     /// Render a synthetic sequence (images and exact ground truth) to a folder.
     Synth(synth::SynthArgs),
