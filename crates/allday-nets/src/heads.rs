@@ -80,6 +80,7 @@ pub struct LightingDecoder {
     model: LightingModel,
     params: LightingParams,
     maps: usize,
+    skips: bool,
 }
 
 impl LightingDecoder {
@@ -92,18 +93,48 @@ impl LightingDecoder {
         params: LightingParams,
         maps: usize,
     ) -> Result<Self> {
-        check_maps(maps)?;
         let enc = [0, 0, 0, 0, enc_channels]; // no skips: only the deepest map is read
-        let upconvs = UpconvStack::new(b, enc, false, |i, j| format!("up.{i}.{j}"))?;
+        Self::with_input(b, enc, false, model, params, maps)
+    }
+
+    /// The decoder reading every encoder level through skips (`enc`: their channels), like
+    /// the depth decoder, instead of the deepest map alone: a deviation from the paper, for
+    /// the diagnostic that asks whether the 1/32-resolution input limits the head.
+    pub fn with_skips(
+        b: &Builder,
+        enc: [usize; 5],
+        model: LightingModel,
+        params: LightingParams,
+        maps: usize,
+    ) -> Result<Self> {
+        Self::with_input(b, enc, true, model, params, maps)
+    }
+
+    fn with_input(
+        b: &Builder,
+        enc: [usize; 5],
+        skips: bool,
+        model: LightingModel,
+        params: LightingParams,
+        maps: usize,
+    ) -> Result<Self> {
+        check_maps(maps)?;
+        let upconvs = UpconvStack::new(b, enc, skips, |i, j| format!("up.{i}.{j}"))?;
         let out = Conv3x3::new(&b.pp("out"), DECODER_CHANNELS[0], model.channels() * maps, ConvInit::Zero)?;
-        Ok(LightingDecoder { upconvs, out, model, params, maps })
+        Ok(LightingDecoder { upconvs, out, model, params, maps, skips })
+    }
+
+    /// Whether it reads every encoder level (skips) or only the deepest.
+    pub fn reads_skips(&self) -> bool {
+        self.skips
     }
 
     /// The raw output `[B,K M,H,W]` (K = 1 scale-only, 2 affine; M maps) at the input
-    /// resolution.
-    pub fn forward_raw(&self, last: &Tensor) -> Result<Tensor> {
+    /// resolution, from the deepest feature map alone (`feats` of one map) or, with skips,
+    /// from all five.
+    pub fn forward_raw(&self, feats: &[Tensor]) -> Result<Tensor> {
         let mut top = None;
-        self.upconvs.forward(std::slice::from_ref(last), |i, x| {
+        self.upconvs.forward(feats, |i, x| {
             if i == 0 {
                 top = Some(x.clone());
             }
@@ -112,9 +143,11 @@ impl LightingDecoder {
         Ok(self.out.forward(&top.ok_or_else(|| NetsError::invalid("last", "no output"))?)?)
     }
 
-    /// The lighting changes `(C, B)`, one per map, predicted from the deepest feature map.
-    pub fn forward(&self, last: &Tensor) -> Result<Vec<LightingChange>> {
-        let raw = self.forward_raw(last)?;
+    /// The lighting changes `(C, B)`, one per map, from the encoder's feature maps (the
+    /// deepest alone unless the decoder reads skips).
+    pub fn forward(&self, feats: &[Tensor]) -> Result<Vec<LightingChange>> {
+        let feats = if self.skips { feats } else { &feats[feats.len().saturating_sub(1)..] };
+        let raw = self.forward_raw(feats)?;
         let k = self.model.channels();
         (0..self.maps).map(|m| Ok(lighting_from_raw(&raw.narrow(1, k * m, k)?, self.model, self.params)?)).collect()
     }

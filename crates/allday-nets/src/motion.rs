@@ -29,6 +29,9 @@ pub struct MotionNetConfig {
     pub flow_both_directions: bool,
     /// The same for the lighting head.
     pub lighting_both_directions: bool,
+    /// The lighting decoder reads every encoder level through skips instead of the
+    /// deepest map alone (a deviation from the paper; off).
+    pub lighting_skips: bool,
 }
 
 impl Default for MotionNetConfig {
@@ -41,6 +44,7 @@ impl Default for MotionNetConfig {
             lighting_params: LightingParams::default(),
             flow_both_directions: false,
             lighting_both_directions: false,
+            lighting_skips: false,
         }
     }
 }
@@ -106,8 +110,12 @@ impl MotionNet {
         let lighting = config
             .lighting
             .map(|m| {
-                let maps = maps(config.lighting_both_directions);
-                LightingDecoder::new(&b.pp("lighting"), enc[4], m, config.lighting_params, maps)
+                let (b, maps) = (b.pp("lighting"), maps(config.lighting_both_directions));
+                if config.lighting_skips {
+                    LightingDecoder::with_skips(&b, enc, m, config.lighting_params, maps)
+                } else {
+                    LightingDecoder::new(&b, enc[4], m, config.lighting_params, maps)
+                }
             })
             .transpose()?;
         params.initialise(seed)?;
@@ -138,7 +146,7 @@ impl MotionNet {
         let feats = self.encoder.forward(&pair, train)?;
         let (axisangle, translation) = self.pose_of(&feats[4], target.dim(0)?)?;
         let mut flows = self.flow.as_ref().map(|f| f.forward(&feats)).transpose()?;
-        let mut lightings = self.lighting.as_ref().map(|l| l.forward(&feats[4])).transpose()?;
+        let mut lightings = self.lighting.as_ref().map(|l| l.forward(&feats)).transpose()?;
         let split =
             |f: &[Tensor], m: usize| -> Result<Vec<Tensor>> { f.iter().map(|t| Ok(t.narrow(1, 2 * m, 2)?)).collect() };
         let mut reverse = DenseMaps { flow: None, lighting: None };

@@ -60,6 +60,17 @@ fn both_direction_heads_start_as_no_ops_on_both_grids_and_are_off_by_default() {
     assert!(single.forward(&t, &s, false).unwrap().reverse.is_none());
 }
 
+#[test]
+fn a_lighting_head_with_skips_reads_every_level_and_starts_as_the_identity() {
+    let cfg = |lighting_skips| MotionNetConfig { residual_flow: false, lighting_skips, ..Default::default() };
+    let (deepest, skips) = (MotionNet::new(cfg(false), &DEV, 4).unwrap(), MotionNet::new(cfg(true), &DEV, 4).unwrap());
+    // Skips add the encoder levels' channels to the second block of levels 1..4.
+    assert!(skips.params().num_parameters() > deepest.params().num_parameters());
+    let (t, s) = images(6, 1, 64, 64);
+    let light = skips.forward(&t, &s, false).unwrap().lighting.unwrap();
+    assert_close(&light.apply(&s).unwrap(), &s, 0.0, "identity lighting").unwrap();
+}
+
 /// A loss that uses every output of the MotionNet.
 fn loss(net: &MotionNet, t: &Tensor, s: &Tensor, w: &[Tensor]) -> Tensor {
     let out = net.forward(t, s, true).unwrap();
