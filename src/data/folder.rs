@@ -27,7 +27,7 @@ pub struct FolderDataset {
 
 /// Reads an `intrinsics.toml` (fx, fy, cx, cy, width, height; no other key).
 pub fn read_intrinsics_file(path: &Path) -> Result<Intrinsics, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
     let table: toml::Table = text.parse().map_err(|e| DataError::file(path, None, e))?;
     let num = |key: &str| -> Result<f64, DataError> {
         table
@@ -73,7 +73,7 @@ impl FolderDataset {
                     .iter()
                     .map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default())
                     .collect();
-                let text = std::fs::read_to_string(&split_file).map_err(|e| DataError::file(&split_file, None, e))?;
+                let text = std::fs::read_to_string(&split_file).map_err(|e| DataError::io(&split_file, e))?;
                 for (l, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
                     let idx: Vec<usize> = line
                         .split_whitespace()
@@ -167,7 +167,7 @@ impl Dataset for FolderDataset {
             }
             (npy, data)
         } else if png.is_file() {
-            let img = image::open(&png).map_err(|e| DataError::file(&png, None, e))?;
+            let img = image::open(&png).map_err(|e| DataError::image(&png, e))?;
             if !matches!(img.color(), image::ColorType::L16) {
                 return Err(DataError::file(
                     &png,

@@ -41,13 +41,13 @@ pub fn write_ground_truth_kind(dir: &Path, kind: KittiGroundTruth) -> Result<(),
         KittiGroundTruth::Eigen => "velodyne\n",
         KittiGroundTruth::Improved => "improved\n",
     };
-    std::fs::write(&path, text).map_err(|e| DataError::file(&path, None, e))
+    std::fs::write(&path, text).map_err(|e| DataError::io(&path, e))
 }
 
 /// Which ground truth `dir` holds: `velodyne` (the Eigen protocol) or `improved`.
 pub fn ground_truth_kind(dir: &Path) -> Result<KittiGroundTruth, DataError> {
     let path = dir.join(KIND_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|e| DataError::file(&path, None, e))?;
+    let text = std::fs::read_to_string(&path).map_err(|e| DataError::io(&path, e))?;
     match text.trim() {
         "velodyne" => Ok(KittiGroundTruth::Eigen),
         "improved" => Ok(KittiGroundTruth::Improved),

@@ -40,7 +40,7 @@ pub enum Split {
 /// A data error, naming the file (and line) at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
-    /// A file that cannot be read or is malformed.
+    /// A file that is malformed (or missing what it should hold).
     #[error("{path}{}: {reason}", line.map(|l| format!(":{l}")).unwrap_or_default())]
     File {
         /// The file.
@@ -49,6 +49,24 @@ pub enum DataError {
         line: Option<usize>,
         /// What is wrong.
         reason: String,
+    },
+    /// A file or folder that cannot be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image that cannot be decoded.
+    #[error("{}: {source}", path.display())]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's error.
+        #[source]
+        source: image::ImageError,
     },
     /// From the KITTI reader (it names the file).
     #[error(transparent)]
@@ -66,6 +84,14 @@ pub enum DataError {
 impl DataError {
     pub(crate) fn file(path: &std::path::Path, line: Option<usize>, reason: impl std::fmt::Display) -> Self {
         DataError::File { path: path.to_path_buf(), line, reason: reason.to_string() }
+    }
+
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        DataError::Io { path: path.to_path_buf(), source }
+    }
+
+    pub(crate) fn image(path: &std::path::Path, source: image::ImageError) -> Self {
+        DataError::Image { path: path.to_path_buf(), source }
     }
 }
 
@@ -97,7 +123,7 @@ pub fn sequence_dirs(root: &std::path::Path, marker: &str, what: &str) -> Result
         vec![root.to_path_buf()]
     } else {
         std::fs::read_dir(root)
-            .map_err(|e| DataError::file(root, None, e))?
+            .map_err(|e| DataError::io(root, e))?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.join(marker).is_file())
             .collect()
@@ -136,7 +162,7 @@ pub(crate) fn unique_sorted(files: impl IntoIterator<Item = PathBuf>) -> Vec<Pat
 
 /// Reads an RGB image, resized (triangle filter) to `size` (width, height) if it differs.
 pub fn load_frame(path: &std::path::Path, size: (usize, usize)) -> Result<Frame, DataError> {
-    let img = image::open(path).map_err(|e| DataError::file(path, None, e))?.to_rgb32f();
+    let img = image::open(path).map_err(|e| DataError::image(path, e))?.to_rgb32f();
     let (w, h) = img.dimensions();
     let frame = Frame { width: w as usize, height: h as usize, pixels: img.pixels().map(|p| p.0).collect() };
     resize_frame(&frame, size.0, size.1)
@@ -211,5 +237,32 @@ pub trait Dataset: Send + Sync {
     /// (a part's name, e.g. `day` or `night`); None: the caller's label.
     fn condition(&self, _index: usize) -> Option<&str> {
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unreadable_folders_and_images_keep_their_causes() {
+        let missing = std::path::Path::new("no/such/dataset");
+        match sequence_dirs(missing, "sequence.toml", "synthetic sequence") {
+            Err(DataError::Io { path, source }) => {
+                assert_eq!(path, missing);
+                assert_eq!(source.kind(), std::io::ErrorKind::NotFound);
+            }
+            other => panic!("expected DataError::Io, got {other:?}"),
+        }
+        let dir = std::env::temp_dir().join(format!("allday-data-errors-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fake = dir.join("frame.png");
+        std::fs::write(&fake, b"not a PNG").unwrap();
+        let err = load_frame(&fake, (4, 4)).unwrap_err();
+        assert!(matches!(&err, DataError::Image { path, .. } if *path == fake), "{err:?}");
+        assert!(std::error::Error::source(&err).is_some(), "the decoder's error is kept");
+        // An empty folder is malformed, not unreadable.
+        assert!(matches!(sequence_dirs(&dir, "sequence.toml", "synthetic sequence"), Err(DataError::File { .. })));
+        std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -27,7 +27,7 @@ struct SequenceDir {
 
 /// Reads `poses.txt`: a comment line, then `timestamp r00 r01 r02 tx r10 ... tz` per frame.
 fn read_poses(path: &Path) -> Result<std::collections::HashMap<u64, nalgebra::Isometry3<f64>>, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
     let mut out = std::collections::HashMap::new();
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#')) {
         let v: Vec<f64> = line
@@ -63,7 +63,7 @@ pub struct SynthDataset {
 
 /// The intrinsics and the condition (`day`, `dusk`, `night`) of a `sequence.toml`.
 fn read_header(path: &Path) -> Result<(Intrinsics, String), DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
     let table: toml::Table = text.parse().map_err(|e| DataError::file(path, None, e))?;
     let condition = table
         .get("condition")
@@ -86,7 +86,7 @@ fn read_header(path: &Path) -> Result<(Intrinsics, String), DataError> {
 }
 
 fn read_split(path: &Path, sequence: usize) -> Result<Vec<Entry>, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::file(path, None, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
     let mut entries = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -210,7 +210,7 @@ impl SynthDataset {
             .ok_or_else(|| DataError::file(&path, None, "empty map"))
         };
         let mask_path = Self::path(seq, "mask", t, "png");
-        let mask = image::open(&mask_path).map_err(|e| DataError::file(&mask_path, None, e))?.to_luma8();
+        let mask = image::open(&mask_path).map_err(|e| DataError::image(&mask_path, e))?.to_luma8();
         let (mw, mh) = (mask.width() as usize, mask.height() as usize);
         let mask: Vec<f32> = mask.pixels().map(|p| if p.0[0] > 127 { 1.0 } else { 0.0 }).collect();
         let moving = resample_nearest(&mask, mw, mh, 1, w, h, (1.0, 1.0))
