@@ -149,7 +149,10 @@ pub fn variant_config(options: &AblateOptions, variant: &Variant) -> Result<Conf
     c.repairs = base.repairs;
     c.seed = options.seed + variant.seed_offset;
     c.data.stride = variant.stride;
-    c.data.path = options.dir.join(if variant.all_day { "data-all-day" } else { "data" });
+    // One folder holds the night street and its day twin (one seed); the night-only runs
+    // read its night sequence alone.
+    let data = options.dir.join("data");
+    c.data.path = if variant.all_day { data } else { data.join("night") };
     c.run.dir = options.dir.join(variant.name);
     c.run.max_steps = options.steps;
     // Judged as the quick-start is: the mean of the weights over the second half.
@@ -204,14 +207,8 @@ pub fn ablate(
     let first = variant_config(options, &VARIANTS[0])?;
     let all_day = variant_config(options, &VARIANTS[VARIANTS.len() - 1])?;
     let size = (first.data.width, first.data.height);
-    // The all-day folder holds the same night street beside its day twin (one seed).
-    for (root, condition) in [
-        (&first.data.path, Condition::Night),
-        (&all_day.data.path, Condition::Night),
-        (&all_day.data.path, Condition::Day),
-    ] {
-        let name = if condition == Condition::Day { "day" } else { "night" };
-        render_street(&root.join(name), condition, options.frames, size, options.seed, |_, _| {})?;
+    for (name, condition) in [("night", Condition::Night), ("day", Condition::Day)] {
+        render_street(&all_day.data.path.join(name), condition, options.frames, size, options.seed, |_, _| {})?;
     }
     let mut rows = Vec::new();
     for variant in &VARIANTS {
