@@ -14,8 +14,8 @@ use candle_core::Device;
 use image::RgbImage;
 use std::path::{Path, PathBuf};
 
-fn io(path: &Path, e: impl std::fmt::Display) -> AlldayError {
-    AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() }
+fn write_error(path: &Path, source: std::io::Error) -> AlldayError {
+    AlldayError::Write { path: path.to_path_buf(), source }
 }
 
 /// Renders the street of `seed` under `condition` into `dir` unless a complete sequence
@@ -35,8 +35,8 @@ pub fn render_street(
     // A short street (a few hundred frames, ~150 m): 4 m gaps between the splits instead of
     // 30 m, which would swallow the validation part.
     config.split.gap_m = 4.0;
-    let sequence = Sequence::new(&config).map_err(|e| io(dir, e))?;
-    allday_synth::write::write_sequence(&sequence, dir, progress).map_err(|e| io(dir, e))?;
+    let sequence = Sequence::new(&config)?;
+    allday_synth::write::write_sequence(&sequence, dir, progress)?;
     Ok(())
 }
 
@@ -111,9 +111,9 @@ pub fn first_of(test: &SynthDataset, condition: &str) -> Option<usize> {
 
 /// Writes `markdown` to `path` and an HTML rendering of it beside it.
 pub fn write_report(path: &Path, markdown: &str) -> Result<PathBuf> {
-    std::fs::write(path, markdown).map_err(|e| io(path, e))?;
+    std::fs::write(path, markdown).map_err(|e| write_error(path, e))?;
     let html_path = path.with_extension("html");
-    std::fs::write(&html_path, markdown_to_html(markdown)).map_err(|e| io(&html_path, e))?;
+    std::fs::write(&html_path, markdown_to_html(markdown)).map_err(|e| write_error(&html_path, e))?;
     Ok(html_path)
 }
 
