@@ -205,6 +205,9 @@ pub struct RunConfig {
     pub average_from: usize,
     /// Steps between the weights added to that mean.
     pub average_every: usize,
+    /// Where the networks train: `cpu`, `cuda` or `cuda:N` (a CUDA build only; the
+    /// `--device` flag overrides it).
+    pub device: crate::device::DeviceSpec,
 }
 
 /// The whole configuration.
@@ -308,6 +311,7 @@ impl Default for RunConfig {
             nan_patience: 5,
             average_from: 0,
             average_every: 10,
+            device: crate::device::DeviceSpec::Cpu,
         }
     }
 }

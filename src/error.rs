@@ -62,6 +62,9 @@ pub enum AlldayError {
     /// From the evaluation.
     #[error(transparent)]
     Eval(#[from] allday_eval::EvalError),
+    /// A device that cannot be named or opened.
+    #[error(transparent)]
+    Device(#[from] crate::device::DeviceError),
     /// A bad argument.
     #[error("`{arg}`: {reason}")]
     Invalid {

@@ -52,6 +52,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod denoised;
+pub mod device;
 mod error;
 pub mod evaluate;
 pub mod method;

@@ -233,4 +233,60 @@ mod tests {
         eprintln!("photometric {first:.4} -> {last:.4}");
         assert!(last < 0.7 * first, "over-fitting one triplet: photometric {first:.4} -> {last:.4}");
     }
+
+    /// The loss and every gradient of the full model on a batch of two, on the path a GPU
+    /// runs (every op composed from candle's primitives: `use_fused_kernels` is false off
+    /// the CPU) against the fused CPU kernels. Holds the CUDA path's maths on a machine
+    /// without a GPU; tests/gpu.rs and scripts/gpu-check.sh hold its kernels.
+    ///
+    /// The loss has kinks (ReLU, the minimum over sources, max-pooling) where two correct
+    /// paths that round differently can pick different sides: on one of three random
+    /// batches (seed 3) one pose-decoder channel's gradient differs by 20 % and with it
+    /// the whole motion encoder's by 1-5 %, on the others everything agrees to 1e-4. So a
+    /// gradient must agree on at least one of three batches: a wrong op breaks all three.
+    #[test]
+    fn the_composed_path_a_gpu_runs_gives_the_fused_loss_and_gradients() {
+        let dev = Device::Cpu;
+        let mut config = Config::preset("full").unwrap();
+        (config.data.width, config.data.height, config.data.batch_size) = (96, 64, 2);
+        let k = allday_synth::camera::robotcar_intrinsics(96, 64).unwrap();
+        let (kt, ik) = (k.to_tensor(2, &dev).unwrap(), k.inverse_to_tensor(2, &dev).unwrap());
+        let mut best: std::collections::HashMap<String, f32> = Default::default();
+        for seed in [3, 4, 5] {
+            let mut rng = SeededRng::new(seed);
+            let mut frame = || rng.uniform((2, 3, 64, 96), 0.0, 1.0, candle_core::DType::F32, &dev).unwrap();
+            let (earlier, target, later) = (frame(), frame(), frame());
+            let sources = [earlier, later];
+            let batch = Batch::same_frames(&target, &sources, &[-1, 1], &kt, &ik);
+            let run = || {
+                let trainer = Trainer::new(&config, &dev).unwrap();
+                let losses =
+                    training_loss(&trainer.depth, &trainer.motion, &batch, &config, &mut SeededRng::new(5), true)
+                        .unwrap();
+                let grads = crate::ops::backward(&losses.total).unwrap();
+                let grads: Vec<(String, Option<Tensor>)> = Trainer::trainable(&trainer.depth, &trainer.motion)
+                    .into_iter()
+                    .map(|(name, var)| (name, grads.get(var.as_tensor()).cloned()))
+                    .collect();
+                (losses.total.to_scalar::<f32>().unwrap(), grads)
+            };
+            let (fused_loss, fused) = run();
+            let (composed_loss, composed) = allday_ops::KernelPolicy::composed().scope(run);
+            assert!((fused_loss - composed_loss).abs() <= 1e-5 * fused_loss.abs(), "{fused_loss} vs {composed_loss}");
+            for ((name, a), (_, b)) in fused.iter().zip(&composed) {
+                let (Some(a), Some(b)) = (a, b) else {
+                    assert_eq!(a.is_some(), b.is_some(), "{name}: a gradient on one path only");
+                    continue;
+                };
+                let scale = a.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                let relative = if scale > 0.0 { diff / scale } else { diff };
+                let entry = best.entry(name.clone()).or_insert(f32::INFINITY);
+                *entry = entry.min(relative);
+            }
+        }
+        assert!(best.len() > 100, "only {} gradients compared", best.len());
+        let worst = best.iter().max_by(|a, b| a.1.total_cmp(b.1)).unwrap();
+        assert!(*worst.1 < 1e-4, "{}: fused and composed gradients differ by {:e} on every batch", worst.0, worst.1);
+    }
 }

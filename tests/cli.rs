@@ -251,3 +251,29 @@ fn eval_scores_a_folder_dataset_with_its_own_depth() {
     assert!(!output.status.success());
     assert!(stderr(&output).contains("2 maps for the split's 3 samples"), "{}", stderr(&output));
 }
+
+/// A CPU-only build asked for a GPU says what is missing, for every command that runs a
+/// network, before it reads or writes anything; an unknown device is refused by name.
+#[cfg(not(feature = "cuda"))]
+#[test]
+fn a_cpu_build_refuses_cuda_devices_clearly() {
+    let root = std::env::temp_dir().join(format!("allday-cli-device-{}", std::process::id()));
+    let run_dir = root.join("run");
+    let cases: [Vec<&dyn AsRef<std::ffi::OsStr>>; 5] = [
+        vec![&"train", &"--preset", &"quickstart", &"--device", &"cuda", &"--dir", &run_dir],
+        vec![&"train", &"--preset", &"quickstart", &"--set", &"run.device=cuda:1", &"--dir", &run_dir],
+        vec![&"eval", &"--device", &"cuda:0", &"--checkpoint", &root],
+        vec![&"predict", &"--device", &"cuda", &"--checkpoint", &root, &"--out", &run_dir, &root],
+        vec![&"quickstart", &"--device", &"cuda", &"--dir", &run_dir],
+    ];
+    for args in cases {
+        let output = allday().args(&args).output().unwrap();
+        let err = stderr(&output);
+        assert!(!output.status.success());
+        assert!(err.contains("this build has no CUDA support") && err.contains("--features cuda"), "{err}");
+        assert!(!run_dir.exists(), "{} was created", run_dir.display());
+    }
+    let output = allday().args(["eval", "--device", "gpu", "--checkpoint", "x"]).output().unwrap();
+    assert!(!output.status.success());
+    assert!(stderr(&output).contains("`gpu` is not a device"), "{}", stderr(&output));
+}

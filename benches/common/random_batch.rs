@@ -16,7 +16,18 @@ pub struct RandomBatch {
 impl RandomBatch {
     /// Uniform [0, 1) frames `[b,3,h,w]` from seed 1.
     pub fn new(b: usize, h: usize, w: usize, dev: &Device) -> Result<Self, Box<dyn std::error::Error>> {
-        let mut rng = SeededRng::new(1);
+        Self::with_seed(b, h, w, 1, dev)
+    }
+
+    /// Uniform [0, 1) frames `[b,3,h,w]` from `seed`.
+    pub fn with_seed(
+        b: usize,
+        h: usize,
+        w: usize,
+        seed: u64,
+        dev: &Device,
+    ) -> Result<Self, Box<dyn std::error::Error>> {
+        let mut rng = SeededRng::new(seed);
         let mut frame = || rng.uniform((b, 3, h, w), 0.0, 1.0, DType::F32, dev);
         let (earlier, target, later) = (frame()?, frame()?, frame()?);
         let camera = allday::synth::camera::robotcar_intrinsics(w, h)?;
@@ -25,6 +36,18 @@ impl RandomBatch {
             sources: [earlier, later],
             k: camera.to_tensor(b, dev)?,
             inv_k: camera.inverse_to_tensor(b, dev)?,
+        })
+    }
+
+    /// The same frames and intrinsics on `dev`.
+    #[allow(dead_code)] // used by some of the harnesses that include this file
+    pub fn to_device(&self, dev: &Device) -> Result<Self, Box<dyn std::error::Error>> {
+        let [earlier, later] = &self.sources;
+        Ok(RandomBatch {
+            target: self.target.to_device(dev)?,
+            sources: [earlier.to_device(dev)?, later.to_device(dev)?],
+            k: self.k.to_device(dev)?,
+            inv_k: self.inv_k.to_device(dev)?,
         })
     }
 

@@ -18,10 +18,12 @@ pub struct AblateArgs {
     /// Frames rendered per condition and street.
     #[arg(long, default_value_t = 400)]
     frames: usize,
+    #[command(flatten)]
+    pub device: crate::DeviceArg,
 }
 
 pub fn run(args: AblateArgs, stop: &AtomicBool, device: &Device) -> anyhow::Result<()> {
-    let AblateArgs { steps, dir, frames } = args;
+    let AblateArgs { steps, dir, frames, .. } = args;
     let options = AblateOptions { dir, steps, frames, ..Default::default() };
     let mut train_bar = TrainBar::new();
     let table = ablate(&options, stop, device, |event| match event {

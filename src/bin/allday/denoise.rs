@@ -2,7 +2,6 @@
 
 use crate::progress::bar;
 use allday::denoise::{Denoiser, DenoiserTrainer, Noise, TrainConfig, Unet, denoise_folder, image::load_folder};
-use candle_core::Device;
 use std::path::PathBuf;
 
 #[derive(clap::Subcommand)]
@@ -33,6 +32,8 @@ pub struct TrainArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    #[command(flatten)]
+    pub device: crate::DeviceArg,
 }
 
 #[derive(clap::Args)]
@@ -49,11 +50,14 @@ pub struct ApplyArgs {
     /// Images per batch.
     #[arg(long, default_value_t = 4)]
     batch: usize,
+    #[command(flatten)]
+    pub device: crate::DeviceArg,
 }
 
-pub fn run(command: DenoiseCommand, device: &Device) -> anyhow::Result<()> {
+pub fn run(command: DenoiseCommand) -> anyhow::Result<()> {
     match command {
-        DenoiseCommand::Train(TrainArgs { images, out, steps, crop, batch, seed }) => {
+        DenoiseCommand::Train(TrainArgs { images, out, steps, crop, batch, seed, device }) => {
+            let device = &device.open_or(allday::device::DeviceSpec::Cpu)?;
             let images = load_folder(&images)?;
             let net = Unet::initialised_scaled(seed, 1.0, device)?;
             let config = TrainConfig { steps, batch, crop, seed, ..Default::default() };
@@ -66,7 +70,8 @@ pub fn run(command: DenoiseCommand, device: &Device) -> anyhow::Result<()> {
             net.save(&out)?;
             eprintln!("wrote {}", out.display());
         }
-        DenoiseCommand::Apply(ApplyArgs { model, input, output, batch }) => {
+        DenoiseCommand::Apply(ApplyArgs { model, input, output, batch, device }) => {
+            let device = &device.open_or(allday::device::DeviceSpec::Cpu)?;
             let net = match model {
                 Some(path) => Unet::load(&path, device)?,
                 None => Unet::shipped(device)?,

@@ -38,6 +38,8 @@ pub struct EvalArgs {
     /// Output Markdown file (JSON beside it).
     #[arg(long, default_value = "eval.md")]
     out: PathBuf,
+    #[command(flatten)]
+    pub device: crate::DeviceArg,
 }
 
 /// `eval --split`: the held-out splits.
@@ -109,7 +111,7 @@ impl EvalData {
 }
 
 pub fn run(args: EvalArgs, device: &Device) -> anyhow::Result<()> {
-    let EvalArgs { checkpoint, predictions, kind, set, data, split, out } = args;
+    let EvalArgs { checkpoint, predictions, kind, set, data, split, out, .. } = args;
     let mut c = match &checkpoint {
         Some(dir) => checkpoint_config(dir)?,
         None if data.is_none() => {

@@ -15,6 +15,7 @@ mod robotcar;
 mod synth;
 mod train;
 
+use allday::device::DeviceSpec;
 use clap::{Parser, Subcommand};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -69,17 +70,44 @@ enum Command {
     },
 }
 
+/// `--device`, for the commands that run a network.
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct DeviceArg {
+    /// Where the networks run: cpu, cuda or cuda:N (a CUDA build only: docs/gpu.md).
+    /// Default: cpu (for `train`: the configuration's `run.device`).
+    #[arg(long, value_name = "cpu|cuda|cuda:N")]
+    pub device: Option<DeviceSpec>,
+}
+
+impl DeviceArg {
+    /// The device named, else `fallback`, opened.
+    pub fn open_or(self, fallback: DeviceSpec) -> anyhow::Result<candle_core::Device> {
+        Ok(self.device.unwrap_or(fallback).open()?)
+    }
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
-    let device = candle_core::Device::Cpu;
     match cli.command {
-        Command::Quickstart(args) => quickstart::run(args, &STOP, &device),
-        Command::Train(args) => train::run(args, &STOP, &device),
-        Command::Eval(args) => eval::run(args, &device),
-        Command::Predict(args) => predict::run(args, &device),
-        Command::Ablate(args) => ablate::run(args, &STOP, &device),
+        Command::Quickstart(args) => {
+            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            quickstart::run(args, &STOP, &device)
+        }
+        Command::Train(args) => train::run(args, &STOP),
+        Command::Eval(args) => {
+            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            eval::run(args, &device)
+        }
+        Command::Predict(args) => {
+            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            predict::run(args, &device)
+        }
+        Command::Ablate(args) => {
+            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            ablate::run(args, &STOP, &device)
+        }
         Command::Synth(args) => synth::run(args),
         Command::Average(args) => average::run(args),
-        Command::Denoise { command } => denoise::run(command, &device),
+        Command::Denoise { command } => denoise::run(command),
         Command::Robotcar { command } => robotcar::run(command),
         Command::Kitti { command } => kitti::run(command),
     }

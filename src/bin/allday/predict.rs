@@ -38,10 +38,12 @@ pub struct PredictArgs {
     /// images' paths under them) or .txt lists.
     #[arg(required = true)]
     inputs: Vec<PathBuf>,
+    #[command(flatten)]
+    pub device: crate::DeviceArg,
 }
 
 pub fn run(args: PredictArgs, device: &Device) -> anyhow::Result<()> {
-    let PredictArgs { checkpoint, out, fit, colormap, camera_height, intrinsics, pairs, inputs } = args;
+    let PredictArgs { checkpoint, out, fit, colormap, camera_height, intrinsics, pairs, inputs, .. } = args;
     let c = checkpoint_config(&checkpoint)?;
     let trainer = allday::train::Trainer::new(&c, device)?;
     allday::checkpoint::load_networks(&checkpoint, &trainer.depth, &trainer.motion)?;

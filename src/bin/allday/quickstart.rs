@@ -18,10 +18,12 @@ pub struct QuickstartArgs {
     /// Frames rendered per condition.
     #[arg(long, default_value_t = 300)]
     frames: usize,
+    #[command(flatten)]
+    pub device: crate::DeviceArg,
 }
 
 pub fn run(args: QuickstartArgs, stop: &AtomicBool, device: &Device) -> anyhow::Result<()> {
-    let QuickstartArgs { minutes, dir, frames } = args;
+    let QuickstartArgs { minutes, dir, frames, .. } = args;
     let options = QuickstartOptions { dir, minutes, frames, ..Default::default() };
     let mut train_bar = TrainBar::new();
     let mut render_bar = ProgressBar::hidden();

@@ -3,7 +3,6 @@
 
 use crate::progress::TrainBar;
 use allday::config::{Config, PRESETS};
-use candle_core::Device;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -35,6 +34,8 @@ pub struct TrainArgs {
     /// `--set optim.learning_rate=3e-4 --set model.init=runs/a/checkpoints/best`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    #[command(flatten)]
+    pub device: crate::DeviceArg,
 }
 
 impl TrainArgs {
@@ -57,8 +58,10 @@ impl TrainArgs {
     }
 }
 
-pub fn run(args: TrainArgs, stop: &AtomicBool, device: &Device) -> anyhow::Result<()> {
-    let c = args.config()?;
+pub fn run(args: TrainArgs, stop: &AtomicBool) -> anyhow::Result<()> {
+    let mut c = args.config()?;
+    c.run.device = args.device.device.unwrap_or(c.run.device);
+    let device = &c.run.device.open()?;
     let bar = RefCell::new(TrainBar::new());
     let summary = allday::session::train_session(
         &c,
