@@ -21,26 +21,7 @@ fn fixture_text(name: &str) -> String {
 
 /// The fixtures' deterministic fill rule (fixtures/nets/README.md), applied by name.
 fn fill(params: &Params) {
-    let named = params.named();
-    let names: Vec<&str> = named.iter().map(|(k, _)| k.as_str()).collect();
-    for (name, var) in &named {
-        let phase = (name.bytes().map(|b| b as u64).sum::<u64>() % 997) as f64 / 97.0;
-        let dims = var.dims().to_vec();
-        let n: usize = dims.iter().product();
-        let prefix = name.rsplit_once('.').map(|(p, _)| p).unwrap_or("");
-        let is_bn = names.contains(&format!("{prefix}.running_mean").as_str());
-        let leaf = name.rsplit('.').next().unwrap();
-        let value = |s: f64| match (leaf, is_bn) {
-            ("running_mean", _) => 0.1 * s,
-            ("running_var", _) => 0.75 + 0.25 * s,
-            ("weight", true) => 1.0 + 0.1 * s,
-            ("bias", _) => 0.1 * s,
-            ("weight", false) => 2.0 * s / ((n / dims[0]) as f64).sqrt(),
-            _ => panic!("unexpected tensor {name}"),
-        };
-        let v: Vec<f32> = (0..n).map(|i| value((0.37 * i as f64 + phase).sin()) as f32).collect();
-        var.set(&Tensor::from_vec(v, dims.as_slice(), &DEV).unwrap().to_dtype(var.dtype()).unwrap()).unwrap();
-    }
+    allday_testkit::fill_by_fixture_rule(&params.named(), str::to_string).unwrap();
 }
 
 /// `name -> shape` from a `keys_*.txt` list, without the keys the networks do not build.

@@ -99,3 +99,35 @@ pub fn msg<E: std::fmt::Display>(e: E) -> String {
 pub fn fixture_dir(manifest_dir: &str) -> PathBuf {
     Path::new(manifest_dir).join("tests").join("fixtures")
 }
+
+/// Fills `vars` (name, variable) by the shared network fixtures' deterministic rule
+/// (fixtures/nets/manifest.json, `fill_rule`), so that a network matches PyTorch's filled
+/// the same way without a weight file. `key` maps a variable's name to the Monodepth2
+/// state_dict key the rule hashes (the identity for networks named like Monodepth2's).
+/// A variable is a batch-norm parameter when its prefix also has a `running_mean`.
+pub fn fill_by_fixture_rule(vars: &[(String, Var)], key: impl Fn(&str) -> String) -> Result<()> {
+    let names: Vec<&str> = vars.iter().map(|(k, _)| k.as_str()).collect();
+    for (name, var) in vars {
+        let key = key(name);
+        let phase = (key.bytes().map(|b| b as u64).sum::<u64>() % 997) as f64 / 97.0;
+        let dims = var.dims().to_vec();
+        let n: usize = dims.iter().product();
+        let prefix = name.rsplit_once('.').map(|(p, _)| p).unwrap_or("");
+        let is_bn = names.contains(&format!("{prefix}.running_mean").as_str());
+        let leaf = name.rsplit('.').next().unwrap_or("");
+        let value = |s: f64| match (leaf, is_bn) {
+            ("running_mean", _) => Ok(0.1 * s),
+            ("running_var", _) => Ok(0.75 + 0.25 * s),
+            ("weight", true) => Ok(1.0 + 0.1 * s),
+            ("bias", _) => Ok(0.1 * s),
+            ("weight", false) => Ok(2.0 * s / ((n / dims[0]) as f64).sqrt()),
+            _ => Err(format!("fill rule: unexpected tensor {name}")),
+        };
+        let v =
+            (0..n).map(|i| value((0.37 * i as f64 + phase).sin()).map(|v| v as f32)).collect::<Result<Vec<f32>>>()?;
+        let t =
+            Tensor::from_vec(v, dims.as_slice(), var.device()).and_then(|t| t.to_dtype(var.dtype())).map_err(err)?;
+        var.set(&t).map_err(err)?;
+    }
+    Ok(())
+}
