@@ -118,8 +118,7 @@ pub fn cache_denoised(
     device: &Device,
     mut on_image: impl FnMut(usize, usize),
 ) -> Result<LossImages> {
-    let err =
-        |p: &Path, e: &dyn std::fmt::Display| AlldayError::Checkpoint { path: p.to_path_buf(), reason: e.to_string() };
+    let err = |p: &Path, source: std::io::Error| AlldayError::Write { path: p.to_path_buf(), source };
     if let Some(g) = guard {
         g.validate()?;
     }
@@ -129,10 +128,10 @@ pub fn cache_denoised(
         index.push_str(&format!("{}\n", f.display()));
     }
     if std::fs::read_to_string(&index_path).ok().as_deref() != Some(index.as_str()) && cache.exists() {
-        std::fs::remove_dir_all(cache).map_err(|e| err(cache, &e))?;
+        std::fs::remove_dir_all(cache).map_err(|e| err(cache, e))?;
     }
-    std::fs::create_dir_all(cache).map_err(|e| err(cache, &e))?;
-    std::fs::write(&index_path, &index).map_err(|e| err(&index_path, &e))?;
+    std::fs::create_dir_all(cache).map_err(|e| err(cache, e))?;
+    std::fs::write(&index_path, &index).map_err(|e| err(&index_path, e))?;
     let denoiser = Denoiser::new(net);
     let mut map = HashMap::new();
     let mut frames = Vec::with_capacity(files.len());
@@ -155,7 +154,7 @@ pub fn cache_denoised(
             // Written under a temporary name first: a killed run leaves no truncated PNG.
             let tmp = cache.join(format!("{i:06}.tmp.png"));
             loss.save_png(&tmp)?;
-            std::fs::rename(&tmp, &out).map_err(|e| err(&out, &e))?;
+            std::fs::rename(&tmp, &out).map_err(|e| err(&out, e))?;
         }
         map.insert(file.clone(), out);
         frames.push((file.clone(), decided));
@@ -166,7 +165,7 @@ pub fn cache_denoised(
         csv.push_str(&format!("{},{:.5},{:.3}\n", file.display(), g.sigma, g.weight));
     }
     let csv_path = cache.join("guard.csv");
-    std::fs::write(&csv_path, csv).map_err(|e| err(&csv_path, &e))?;
+    std::fs::write(&csv_path, csv).map_err(|e| err(&csv_path, e))?;
     Ok(LossImages { map, frames })
 }
 

@@ -36,6 +36,44 @@ pub enum AlldayError {
         #[source]
         source: std::io::Error,
     },
+    /// A file that cannot be read.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image that cannot be written (or whose pixels do not fit its size).
+    #[error("{}: {reason}", path.display())]
+    ImageWrite {
+        /// The image file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        reason: String,
+        /// The encoder's error, when it was the encoder.
+        #[source]
+        source: Option<image::ImageError>,
+    },
+    /// A line of a run's `log.jsonl` that is not a JSON record.
+    #[error("{}: line {line}: {reason}", path.display())]
+    Log {
+        /// The log file.
+        path: std::path::PathBuf,
+        /// Its line (1-based).
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A plot that cannot be drawn or written.
+    #[error("{}: {reason}", path.display())]
+    Plot {
+        /// The plot file.
+        path: std::path::PathBuf,
+        /// plotters' error.
+        reason: String,
+    },
     /// From the RobotCar reader.
     #[error(transparent)]
     Robotcar(#[from] allday_robotcar::RobotcarError),
@@ -79,6 +117,13 @@ pub enum AlldayError {
 impl From<allday_nets::LayersError> for AlldayError {
     fn from(e: allday_nets::LayersError) -> Self {
         AlldayError::Nets(e.into())
+    }
+}
+
+impl AlldayError {
+    /// An image encoder's failure to write `path`.
+    pub fn image_write(path: &std::path::Path, source: image::ImageError) -> Self {
+        AlldayError::ImageWrite { path: path.to_path_buf(), reason: source.to_string(), source: Some(source) }
     }
 }
 

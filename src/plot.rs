@@ -18,12 +18,14 @@ pub struct Curves {
 
 /// Reads the series of a run's `log.jsonl` (non-finite values are left out).
 pub fn read_curves(log: &Path) -> Result<Curves> {
-    let text = std::fs::read_to_string(log)
-        .map_err(|e| AlldayError::Checkpoint { path: log.to_path_buf(), reason: e.to_string() })?;
+    let text = std::fs::read_to_string(log).map_err(|source| AlldayError::Read { path: log.to_path_buf(), source })?;
     let mut c = Curves::default();
     for (i, line) in text.lines().enumerate() {
-        let v: serde_json::Value = serde_json::from_str(line)
-            .map_err(|e| AlldayError::Checkpoint { path: log.to_path_buf(), reason: format!("line {}: {e}", i + 1) })?;
+        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| AlldayError::Log {
+            path: log.to_path_buf(),
+            line: i + 1,
+            reason: e.to_string(),
+        })?;
         let Some(step) = v.get("step").and_then(|s| s.as_f64()) else { continue };
         let push = |key: &str, into: &mut Vec<(f64, f64)>| {
             if let Some(x) = v.get(key).and_then(|x| x.as_f64()).filter(|x| x.is_finite()) {
@@ -40,7 +42,7 @@ pub fn read_curves(log: &Path) -> Result<Curves> {
 /// Draws `log`'s curves into the SVG file `out`.
 pub fn loss_curve(log: &Path, out: &Path) -> Result<()> {
     let curves = read_curves(log)?;
-    let err = |e: &dyn std::fmt::Display| AlldayError::Checkpoint { path: out.to_path_buf(), reason: e.to_string() };
+    let err = |e: &dyn std::fmt::Display| AlldayError::Plot { path: out.to_path_buf(), reason: e.to_string() };
     let all = curves.loss.iter().chain(&curves.photometric).chain(&curves.val_photometric);
     let (mut x1, mut y0, mut y1) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
     for &(x, y) in all {
@@ -80,4 +82,31 @@ pub fn loss_curve(log: &Path, out: &Path) -> Result<()> {
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_log_line_is_named_by_file_and_line_and_a_missing_log_is_a_read_error() {
+        let dir = std::env::temp_dir().join(format!("allday-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("log.jsonl");
+        std::fs::write(&log, "{\"step\": 1, \"loss\": 0.5}\n{\"step\": 2, \"loss\"\n").unwrap();
+        match read_curves(&log) {
+            Err(AlldayError::Log { path, line: 2, .. }) => assert_eq!(path, log),
+            other => panic!("{other:?}"),
+        }
+        match read_curves(&dir.join("none.jsonl")) {
+            Err(AlldayError::Read { source, .. }) => assert_eq!(source.kind(), std::io::ErrorKind::NotFound),
+            other => panic!("{other:?}"),
+        }
+        std::fs::write(&log, "{\"step\": 1, \"loss\": 0.5}\n").unwrap();
+        match loss_curve(&log, &dir.join("no-such-folder").join("loss.svg")) {
+            Err(AlldayError::Plot { .. }) => {}
+            other => panic!("{other:?}"),
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

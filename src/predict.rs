@@ -277,8 +277,8 @@ fn kitti_camera_of(image: &Path) -> Result<Option<Intrinsics>> {
     Ok(Some(Intrinsics::new(fx, fy, cx, cy, cam.size.0, cam.size.1)?))
 }
 
-fn save_err(path: &Path, e: impl std::fmt::Display) -> AlldayError {
-    AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() }
+fn size_mismatch(path: &Path) -> AlldayError {
+    AlldayError::ImageWrite { path: path.to_path_buf(), reason: "the pixels do not fit the size".into(), source: None }
 }
 
 /// Writes `depth` (`width x height`, metres or up to scale) as `<stem>.npy`,
@@ -294,20 +294,20 @@ pub fn write_depth(
     colormap: Colormap,
 ) -> Result<()> {
     let folder = out.join(stem).parent().map(Path::to_path_buf).unwrap_or_else(|| out.to_path_buf());
-    std::fs::create_dir_all(&folder).map_err(|e| save_err(&folder, e))?;
+    std::fs::create_dir_all(&folder).map_err(|source| AlldayError::Write { path: folder.clone(), source })?;
     let npy = out.join(format!("{stem}.npy"));
     allday_geometry::npy::write_npy(&npy, &[height, width], depth)?;
     let png16 = out.join(format!("{stem}_depth16.png"));
     let pixels: Vec<u16> = depth.iter().map(|&d| (d as f64 * 256.0).round().clamp(0.0, 65535.0) as u16).collect();
     ImageBuffer::<Luma<u16>, Vec<u16>>::from_raw(width as u32, height as u32, pixels)
-        .ok_or_else(|| save_err(&png16, "size mismatch"))?
+        .ok_or_else(|| size_mismatch(&png16))?
         .save(&png16)
-        .map_err(|e| save_err(&png16, e))?;
+        .map_err(|e| AlldayError::image_write(&png16, e))?;
     let colour = out.join(format!("{stem}_depth.png"));
     colorize_inverse_depth(depth, width, height, colormap)
-        .ok_or_else(|| save_err(&colour, "size mismatch"))?
+        .ok_or_else(|| size_mismatch(&colour))?
         .save(&colour)
-        .map_err(|e| save_err(&colour, e))
+        .map_err(|e| AlldayError::image_write(&colour, e))
 }
 
 /// The inverse depth through `colormap`, normalised at its 95th percentile.
@@ -397,6 +397,20 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    #[test]
+    fn a_depth_image_that_cannot_be_written_is_an_image_write_error_naming_the_file() {
+        let dir = scratch("write");
+        std::fs::create_dir_all(dir.join("frame_depth16.png")).unwrap(); // a folder in the way
+        match write_depth(&dir, "frame", &[1.0; 6], 3, 2, Colormap::Magma) {
+            Err(AlldayError::ImageWrite { path, source: Some(_), .. }) => {
+                assert_eq!(path, dir.join("frame_depth16.png"))
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(dir.join("frame.npy").is_file(), "the .npy before it is written");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

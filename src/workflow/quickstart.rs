@@ -325,7 +325,7 @@ fn report(
         let Some(index) = first_of(test, condition) else { continue };
         let png = out.join(format!("{condition}.png"));
         let strip = depth_strip(&trained.depth, config, test, index, 3, device)?;
-        strip.save(&png).map_err(|e| AlldayError::Checkpoint { path: png.clone(), reason: e.to_string() })?;
+        strip.save(&png).map_err(|e| AlldayError::image_write(&png, e))?;
         images.push_str(&format!(
             "**{condition}** — input, predicted depth, true depth:\n\n![{condition}]({condition}.png)\n\n"
         ));
