@@ -130,8 +130,9 @@ fn check_step(variant: &str, auto_masking: bool, gradient_tolerance: f64) {
 
 #[test]
 fn a_baseline_step_without_auto_masking_matches_monodepth2_to_float32_rounding() {
-    // Measured: 3e-5-2e-4 of each tensor's largest gradient, 5e-4 for the motion encoder's
-    // (the pose is a small difference of large activations: PyTorch's own float32 pose is
+    // Measured: 3e-5-2e-4 of each tensor's largest gradient, up to 9e-4 for the sums with
+    // much cancellation (the depth encoder's bn1 weight, the pose decoder's squeeze bias: the
+    // pose is a small difference of large activations, and PyTorch's own float32 pose is
     // 5e-4 of its largest component off its float64 one here).
     check_step("unmasked", false, 1e-3);
 }
