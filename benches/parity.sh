@@ -53,14 +53,17 @@ done
 "$python" - "$out" "$steps" "$seeds" <<'PY'
 import json, sys
 out, steps, seeds = sys.argv[1], [int(s) for s in sys.argv[2].split(",")], sys.argv[3].split()
-print("| step | seed | ours day | PyTorch day | ours night | PyTorch night | constant day | constant night |")
-print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+print("| step | seed | ours day | PyTorch day | ours night | PyTorch night | constant day | constant night | ATE ours day / night (m) | ATE PyTorch day / night (m) |")
+print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 for seed in seeds:
     torch = {r["step"]: r for r in json.load(open(f"{out}/torch-seed{seed}.json"))["results"]}
     for s in steps:
         ours = json.load(open(f"{out}/ours-seed{seed}-step{s}.json"))
         o = {c: ours["model"][c]["depth"]["tau=50 m, tau'=100 m"]["abs_rel"] for c in ("day", "night")}
         k = {c: ours["constant_depth"][c]["depth"]["tau=50 m, tau'=100 m"]["abs_rel"] for c in ("day", "night")}
+        a = {c: ((ours["model"][c].get("heads") or {}).get("ate") or {}).get("t_mean", float("nan")) for c in ("day", "night")}
         t = torch[s]
-        print(f"| {s} | {seed} | {o['day']:.3f} | {t['day']['abs_rel']:.3f} | {o['night']:.3f} | {t['night']['abs_rel']:.3f} | {k['day']:.3f} | {k['night']:.3f} |")
+        ta = {c: t[c].get("ate_t") or float("nan") for c in ("day", "night")}
+        print(f"| {s} | {seed} | {o['day']:.3f} | {t['day']['abs_rel']:.3f} | {o['night']:.3f} | {t['night']['abs_rel']:.3f} "
+              f"| {k['day']:.3f} | {k['night']:.3f} | {a['day']:.3f} / {a['night']:.3f} | {ta['day']:.3f} / {ta['night']:.3f} |")
 PY

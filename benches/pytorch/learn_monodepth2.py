@@ -10,7 +10,8 @@ samples in a seeded random order per epoch, colour jitter (brightness/contrast/
 saturation 0.2, hue 0.1, p = 0.5) on the networks' inputs only, horizontal flip p = 0.5.
 Evaluation: the test split's centre frames, depth from scale 0, Abs Rel with ground truth
 in (1e-3, 50] m, per-image median scaling, prediction clamped to [1e-3, 100] m; constant
-depth beside it. A yardstick only, never in the project's run path.
+depth beside it; and the pose's ATE (Zhou et al.'s 5-frame snippets, as allday eval) over
+the test triplets' (centre, next) pairs, which follow one another. A yardstick only, never in the project's run path.
 
 Usage: python learn_monodepth2.py --data runs/parity/data --steps 150,300,450 --seed 0 --out r.json
 """
@@ -58,7 +59,35 @@ def abs_rel(gt, pred):
     return float(np.mean(np.abs(g - p) / g))
 
 
-def evaluate(model, test):
+def world_from_camera(seq):
+    """poses.txt: timestamp, then the 3x4 world-from-camera matrix row-major."""
+    poses = {}
+    with open(os.path.join(seq, "poses.txt")) as f:
+        for line in f:
+            if line.strip() and not line.startswith("#"):
+                v = line.split()
+                m = np.eye(4)
+                m[:3, :] = np.array([float(x) for x in v[1:13]]).reshape(3, 4)
+                poses[v[0]] = m
+    return poses
+
+
+def snippet_ate(gt, pred):
+    """Zhou et al.'s t_ate of one snippet of motions T_{k<-k+1} (as allday-eval's trajectory.rs)."""
+    def accumulate(ms):
+        p, out = np.eye(4), [np.eye(4)]
+        for m in ms:
+            p = p @ m
+            out.append(p)
+        return np.array([q[:3, 3] for q in out])
+    g, p = accumulate(gt), accumulate(pred)
+    p = p + (g[0] - p[0])
+    pp = float((p * p).sum())
+    s = float((g * p).sum()) / pp if pp > 0 else 1.0
+    return float(np.sqrt(((s * p - g) ** 2).sum())) / len(g)
+
+
+def evaluate(model, test, motion_tests=None):
     model.eval()
     out = {}
     with torch.no_grad():
@@ -70,6 +99,17 @@ def evaluate(model, test):
                 errs.append(abs_rel(gt, depth[0, 0].numpy()))
                 const.append(abs_rel(gt, np.ones_like(gt)))
             out[cond] = {"abs_rel": float(np.mean(errs)), "constant": float(np.mean(const)), "frames": len(frames)}
+        # ATE over runs of consecutive test pairs (target, next), snippets of 5 frames.
+        for cond, pairs in (motion_tests or {}).items():
+            pred, gt, ates = [], [], []
+            for target, nxt, truth in pairs:
+                aa, tr = model.pose_dec(model.pose_enc(torch.cat([target[None], nxt[None]], 1)))
+                t_next_from_target = tb.transformation_from_parameters(aa[:, 0], tr[:, 0])[0].double().numpy()
+                pred.append(np.linalg.inv(t_next_from_target))
+                gt.append(truth)
+            for s in range(len(pairs) - 3):
+                ates.append(snippet_ate(gt[s:s + 4], pred[s:s + 4]))
+            out[cond]["ate_t"] = float(np.mean(ates)) if ates else None
     model.train()
     return out
 
@@ -89,13 +129,18 @@ def main():
         sys.exit(f"{a.data}: no sequence (sequence.toml) below it")
     k = intrinsics(seqs[0])
     h, w = k["height"], k["width"]
-    train, test = [], {}
+    train, test, motion_tests = [], {}, {}
     for seq in seqs:
         with open(os.path.join(seq, "sequence.toml"), "rb") as f:
             cond = tomllib.load(f)["condition"]
         train += [[image(seq, ts) for ts in tri] for tri in read_split(seq, "train_stride_1.txt")]
         test[cond] = [(image(seq, tri[1]), np.load(os.path.join(seq, "depth", f"{tri[1]}.npy")).astype(np.float32))
                       for tri in read_split(seq, "test.txt")]
+        poses = world_from_camera(seq)
+        triplets = read_split(seq, "test.txt")
+        # Consecutive test triplets: (target, next, T_{target<-next} from the truth).
+        motion_tests[cond] = [(image(seq, tri[1]), image(seq, tri[2]), np.linalg.inv(poses[tri[1]]) @ poses[tri[2]])
+                              for tri in triplets]
     model = tb.Monodepth2(a.batch, h, w)
     kk = torch.tensor([[k["fx"], 0, k["cx"], 0], [0, k["fy"], k["cy"], 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=torch.float32)
     model.K.copy_(kk.unsqueeze(0).repeat(a.batch, 1, 1))
@@ -133,7 +178,7 @@ def main():
         opt.step()
         step += 1
         if step in checkpoints:
-            r = {"step": step, "train_s": time.time() - t0, "loss": float(loss), **evaluate(model, test)}
+            r = {"step": step, "train_s": time.time() - t0, "loss": float(loss), **evaluate(model, test, motion_tests)}
             print(json.dumps(r), flush=True)
             results.append(r)
     with open(a.out, "w") as f:
