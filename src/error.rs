@@ -52,9 +52,9 @@ pub enum AlldayError {
         path: std::path::PathBuf,
         /// What went wrong.
         reason: String,
-        /// The encoder's error, when it was the encoder.
+        /// The encoder's error, when it was the encoder (boxed: it is large).
         #[source]
-        source: Option<image::ImageError>,
+        source: Option<Box<image::ImageError>>,
     },
     /// A line of a run's `log.jsonl` that is not a JSON record.
     #[error("{}: line {line}: {reason}", path.display())]
@@ -123,7 +123,7 @@ impl From<allday_nets::LayersError> for AlldayError {
 impl AlldayError {
     /// An image encoder's failure to write `path`.
     pub fn image_write(path: &std::path::Path, source: image::ImageError) -> Self {
-        AlldayError::ImageWrite { path: path.to_path_buf(), reason: source.to_string(), source: Some(source) }
+        AlldayError::ImageWrite { path: path.to_path_buf(), reason: source.to_string(), source: Some(Box::new(source)) }
     }
 }
 
