@@ -278,9 +278,7 @@ mod tests {
                     assert_eq!(a.is_some(), b.is_some(), "{name}: a gradient on one path only");
                     continue;
                 };
-                let scale = a.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-                let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-                let relative = if scale > 0.0 { diff / scale } else { diff };
+                let relative = allday_testkit::max_relative_difference(b, a).unwrap() as f32;
                 let entry = best.entry(name.clone()).or_insert(f32::INFINITY);
                 *entry = entry.min(relative);
             }

@@ -11,21 +11,13 @@
 use allday::geometry::{self, Padding};
 use allday::ops::{self, ConvPadding, ConvSpec, MaxPool2d, SeededRng};
 use allday::photometric;
+use allday_testkit::max_relative_difference;
 use candle_core::{DType, Device, Tensor, Var};
 
 type Op<'a> = dyn Fn(&[Tensor]) -> candle_core::Result<Tensor> + 'a;
 
 fn cuda() -> Device {
     allday::device::DeviceSpec::Cuda(0).open().expect("a CUDA device (these tests need a GPU)")
-}
-
-/// `max |a - b| / max |a|` (0 when both are zero).
-fn relative_difference(a: &Tensor, b: &Tensor) -> f32 {
-    let a = a.to_device(&Device::Cpu).unwrap().to_dtype(DType::F32).unwrap();
-    let b = b.to_device(&Device::Cpu).unwrap().to_dtype(DType::F32).unwrap();
-    let scale = a.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-    let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-    if scale == 0.0 { diff } else { diff / scale }
 }
 
 /// Runs `op` on `inputs` (CPU tensors) on both devices; compares outputs and gradients.
@@ -42,14 +34,14 @@ fn holds_on_cuda(name: &str, inputs: &[Tensor], differentiable: &[bool], op: &Op
     };
     let (cpu_out, cpu_grads) = run(&Device::Cpu);
     let (gpu_out, gpu_grads) = run(&gpu);
-    let d = relative_difference(&cpu_out, &gpu_out);
+    let d = max_relative_difference(&gpu_out, &cpu_out).unwrap();
     assert!(d < 1e-4, "{name}: output differs by {d:e}");
     for (i, (c, g)) in cpu_grads.iter().zip(&gpu_grads).enumerate() {
         if !differentiable[i] {
             continue;
         }
         let (c, g) = (c.as_ref().expect("a CPU gradient"), g.as_ref().expect("a CUDA gradient"));
-        let d = relative_difference(c, g);
+        let d = max_relative_difference(g, c).unwrap();
         assert!(d < 1e-4, "{name}: gradient of input {i} differs by {d:e}");
     }
 }

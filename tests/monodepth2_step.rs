@@ -11,7 +11,7 @@ use allday::geometry::Intrinsics;
 use allday::method::{Batch, training_loss};
 use allday::ops::{KernelPolicy, SeededRng};
 use allday::train::Trainer;
-use allday_testkit::{assert_close, fill_by_fixture_rule, fixture};
+use allday_testkit::{assert_close, fill_by_fixture_rule, fixture, max_relative_difference};
 use candle_core::{Device, Tensor};
 use std::path::PathBuf;
 
@@ -66,12 +66,6 @@ fn filled_trainer(auto_masking: bool) -> (Config, Trainer) {
     (config, trainer)
 }
 
-/// `max |a - b| / max |b|`.
-fn relative(a: &Tensor, b: &Tensor) -> f64 {
-    let scale = b.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-    (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() as f64 / scale
-}
-
 /// Batch norm runs on its running statistics (the fixture's; step_fixture.py says why), on
 /// the fused kernels and on the composed path a GPU runs.
 fn check_step(variant: &str, auto_masking: bool, gradient_tolerance: f64) {
@@ -92,12 +86,12 @@ fn check_step(variant: &str, auto_masking: bool, gradient_tolerance: f64) {
             let (axisangle, translation) = trainer.motion.pose(&target, &next, false).unwrap();
             let pose = Tensor::cat(&[axisangle.squeeze(1).unwrap(), translation.squeeze(1).unwrap()], 1).unwrap();
             let want = fx("pose_next");
-            assert!(relative(&pose, &want) < 1e-4, "{path}: pose (t, t+1) {pose} vs {want}");
+            assert!(max_relative_difference(&pose, &want).unwrap() < 1e-4, "{path}: pose (t, t+1) {pose} vs {want}");
 
             let mut rng = SeededRng::new(0);
             let losses = training_loss(&trainer.depth, &trainer.motion, &batch, &config, &mut rng, false).unwrap();
             let loss = losses.total.reshape(1).unwrap();
-            let d = relative(&loss, &fx(&format!("{variant}.loss")));
+            let d = max_relative_difference(&loss, &fx(&format!("{variant}.loss"))).unwrap();
             assert!(d < 1e-5, "{path}, {variant}: loss {loss} differs by {d:e}");
             let grads = allday::ops::backward(&losses.total).unwrap();
             let mut vars = trainer.depth.params().named();
@@ -116,7 +110,7 @@ fn check_step(variant: &str, auto_masking: bool, gradient_tolerance: f64) {
                 if want.dim(0).unwrap() == 2 * rows {
                     want = want.narrow(0, 0, rows).unwrap();
                 }
-                let d = relative(g, &want);
+                let d = max_relative_difference(g, &want).unwrap();
                 assert!(
                     d < gradient_tolerance,
                     "{path}, {variant}: gradient of {name} differs by {d:e} of its largest"

@@ -47,13 +47,6 @@ fn loss_and_grads(config: &Config, seed: u64, dev: &Device) -> Result<(f64, Vec<
     Ok((loss, out))
 }
 
-/// `max |a - b| / max |a|`.
-fn relative(a: &Tensor, b: &Tensor) -> Result<f64, Error> {
-    let scale = a.abs()?.max_all()?.to_scalar::<f32>()? as f64;
-    let diff = (a - b)?.abs()?.max_all()?.to_scalar::<f32>()? as f64;
-    Ok(if scale == 0.0 { diff } else { diff / scale })
-}
-
 /// The loss has kinks (ReLU, the minimum over sources, max-pooling) where two correct
 /// devices that round differently pick different sides, on rare inputs (seen on the CPU
 /// between the fused and the composed path: src/train.rs's test). So each batch size runs
@@ -86,7 +79,7 @@ fn gradient_check(gpu: &Device, md: &mut String) -> Result<bool, Error> {
                 if name != other {
                     return Err(format!("gradients out of order: {name} vs {other}").into());
                 }
-                let d = relative(a, b)?;
+                let d = allday_testkit::max_relative_difference(b, a)?;
                 worst = worst.max(d);
                 match best.get_mut(i) {
                     Some(entry) => entry.1 = entry.1.min(d),

@@ -9,12 +9,12 @@
 //! usage: cargo run --release --example same_batch -- WEIGHTS SEQUENCE_DIR OUT [STEPS]
 
 use allday::config::Config;
-use allday::geometry::Intrinsics;
+use allday::data::{Split, load_batch};
 use allday::method::{Batch, training_loss};
 use allday::ops::SeededRng;
 use allday::train::Trainer;
-use candle_core::{Device, Tensor};
-use std::path::{Path, PathBuf};
+use candle_core::Device;
+use std::path::PathBuf;
 
 type Error = Box<dyn std::error::Error>;
 
@@ -27,42 +27,6 @@ const GRADIENTS: [&str; 5] = [
     "motion.pose.net.3.bias",
 ];
 
-/// Frames `[n,3,H,W]` of the given timestamps of `seq`'s rgb folder.
-fn frames(seq: &Path, stamps: &[&str]) -> Result<Tensor, Error> {
-    let mut items = Vec::new();
-    for stamp in stamps {
-        let path = seq.join("rgb").join(format!("{stamp}.png"));
-        let img = image::open(&path).map_err(|e| format!("{}: {e}", path.display()))?.to_rgb8();
-        let (w, h) = (img.width() as usize, img.height() as usize);
-        let mut chw = vec![0f32; 3 * w * h];
-        for (i, p) in img.pixels().enumerate() {
-            for c in 0..3 {
-                chw[c * w * h + i] = p[c] as f32 / 255.0;
-            }
-        }
-        items.push(Tensor::from_vec(chw, (1, 3, h, w), &Device::Cpu)?);
-    }
-    Ok(Tensor::cat(&items, 0)?)
-}
-
-fn intrinsics(seq: &Path) -> Result<Intrinsics, Error> {
-    let path = seq.join("sequence.toml");
-    let table: toml::Table = std::fs::read_to_string(&path)?.parse()?;
-    let k = table.get("intrinsics").and_then(|v| v.as_table()).ok_or(format!("{}: no [intrinsics]", path.display()))?;
-    let num = |key: &str| -> Result<f64, Error> {
-        let v = k.get(key).ok_or(format!("{}: no intrinsics.{key}", path.display()))?;
-        Ok(v.as_float().or_else(|| v.as_integer().map(|i| i as f64)).ok_or(format!("intrinsics.{key}: a number"))?)
-    };
-    Ok(Intrinsics::new(
-        num("fx")?,
-        num("fy")?,
-        num("cx")?,
-        num("cy")?,
-        num("width")? as usize,
-        num("height")? as usize,
-    )?)
-}
-
 fn main() -> Result<(), Error> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [weights, seq, out] = [0, 1, 2].map(|i| args.get(i).map(PathBuf::from));
@@ -70,26 +34,32 @@ fn main() -> Result<(), Error> {
         return Err("usage: same_batch WEIGHTS SEQUENCE_DIR OUT [STEPS]".into());
     };
     let steps: usize = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(20);
-    let split = seq.join("splits").join("train_stride_1.txt");
-    let text = std::fs::read_to_string(&split).map_err(|e| format!("{}: {e}", split.display()))?;
-    let triplets: Vec<Vec<&str>> =
-        text.lines().filter(|l| !l.trim().is_empty()).take(4).map(|l| l.split_whitespace().collect()).collect();
-    if triplets.is_empty() || triplets.iter().any(|t| t.len() != 3) {
-        return Err(format!("{}: need lines of 3 timestamps (previous, target, next)", split.display()).into());
-    }
-    let pick = |i: usize| -> Vec<&str> { triplets.iter().map(|t| t[i]).collect() };
-    let (prev, target, next) = (frames(&seq, &pick(0))?, frames(&seq, &pick(1))?, frames(&seq, &pick(2))?);
-    let camera = intrinsics(&seq)?;
-    let b = triplets.len();
+    // The training data path itself: the sequence's train_stride_1.txt in file order, at
+    // the size it was rendered at, without augmentation.
     let mut config = Config::preset("baseline")?;
-    (config.data.width, config.data.height, config.data.batch_size) = (camera.width, camera.height, b);
+    config.data.path = seq.clone();
+    let first = std::fs::read_dir(seq.join("rgb"))?.filter_map(|e| e.ok().map(|e| e.path())).min();
+    let first = first.ok_or(format!("{}: no images", seq.join("rgb").display()))?;
+    let (w, h) = image::image_dimensions(&first).map_err(|e| format!("{}: {e}", first.display()))?;
+    (config.data.width, config.data.height) = (w as usize, h as usize);
+    let dataset = allday::session::open_dataset(&config, Split::Train)?;
+    let indices: Vec<usize> = (0..dataset.len().min(4)).collect();
+    config.data.batch_size = indices.len();
     config.loss.in_bounds_mask = false;
     config.optim.betas = [0.9, 0.999];
+    let loaded = load_batch(&*dataset, &indices, &SeededRng::new(0), false, false, &Device::Cpu)?;
+    let offsets = allday::session::offsets(&config);
+    let batch = Batch {
+        target_input: &loaded.inputs[0],
+        source_inputs: &loaded.inputs[1..],
+        source_offsets: &offsets[1..],
+        target_loss: &loaded.loss_images[0],
+        source_loss: &loaded.loss_images[1..],
+        k: &loaded.k,
+        inv_k: &loaded.inv_k,
+    };
     let mut trainer = Trainer::new(&config, &Device::Cpu)?;
     allday::checkpoint::load_networks(&weights, &trainer.depth, &trainer.motion)?;
-    let (k, inv_k) = (camera.to_tensor(b, &Device::Cpu)?, camera.inverse_to_tensor(b, &Device::Cpu)?);
-    let sources = [prev, next];
-    let batch = Batch::same_frames(&target, &sources, &[-1, 1], &k, &inv_k);
 
     let losses = training_loss(&trainer.depth, &trainer.motion, &batch, &config, &mut SeededRng::new(0), true)?;
     let grads = allday::ops::backward(&losses.total)?;

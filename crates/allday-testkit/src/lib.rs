@@ -131,3 +131,18 @@ pub fn fill_by_fixture_rule(vars: &[(String, Var)], key: impl Fn(&str) -> String
     }
     Ok(())
 }
+
+/// `max |value - reference| / max |reference|` (the absolute difference when the reference
+/// is all zeros), on any device: how far a tensor is from a reference, in units of the
+/// reference's largest element — the measure for gradients, whose small elements are sums
+/// with cancellation.
+pub fn max_relative_difference(value: &Tensor, reference: &Tensor) -> Result<f64> {
+    if value.dims() != reference.dims() {
+        return Err(format!("shape {:?} != {:?}", value.dims(), reference.dims()));
+    }
+    let host = |t: &Tensor| t.to_device(&Device::Cpu).and_then(|t| t.to_dtype(DType::F64)).map_err(err);
+    let (v, r) = (host(value)?, host(reference)?);
+    let max_abs = |t: &Tensor| t.abs().and_then(|t| t.max_all()).and_then(|t| t.to_scalar::<f64>()).map_err(err);
+    let (scale, diff) = (max_abs(&r)?, max_abs(&(&v - &r).map_err(err)?)?);
+    Ok(if scale > 0.0 { diff / scale } else { diff })
+}

@@ -57,7 +57,7 @@ pub struct ApplyArgs {
 pub fn run(command: DenoiseCommand) -> anyhow::Result<()> {
     match command {
         DenoiseCommand::Train(TrainArgs { images, out, steps, crop, batch, seed, device }) => {
-            let device = &device.open_or(allday::device::DeviceSpec::Cpu)?;
+            let device = &device.open()?;
             let images = load_folder(&images)?;
             let net = Unet::initialised_scaled(seed, 1.0, device)?;
             let config = TrainConfig { steps, batch, crop, seed, ..Default::default() };
@@ -71,7 +71,7 @@ pub fn run(command: DenoiseCommand) -> anyhow::Result<()> {
             eprintln!("wrote {}", out.display());
         }
         DenoiseCommand::Apply(ApplyArgs { model, input, output, batch, device }) => {
-            let device = &device.open_or(allday::device::DeviceSpec::Cpu)?;
+            let device = &device.open()?;
             let net = match model {
                 Some(path) => Unet::load(&path, device)?,
                 None => Unet::shipped(device)?,

@@ -80,29 +80,29 @@ pub struct DeviceArg {
 }
 
 impl DeviceArg {
-    /// The device named, else `fallback`, opened.
-    pub fn open_or(self, fallback: DeviceSpec) -> anyhow::Result<candle_core::Device> {
-        Ok(self.device.unwrap_or(fallback).open()?)
+    /// The device named (the CPU when none is), opened.
+    pub fn open(self) -> anyhow::Result<candle_core::Device> {
+        Ok(self.device.unwrap_or_default().open()?)
     }
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Quickstart(args) => {
-            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            let device = args.device.open()?;
             quickstart::run(args, &STOP, &device)
         }
         Command::Train(args) => train::run(args, &STOP),
         Command::Eval(args) => {
-            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            let device = args.device.open()?;
             eval::run(args, &device)
         }
         Command::Predict(args) => {
-            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            let device = args.device.open()?;
             predict::run(args, &device)
         }
         Command::Ablate(args) => {
-            let device = args.device.open_or(DeviceSpec::Cpu)?;
+            let device = args.device.open()?;
             ablate::run(args, &STOP, &device)
         }
         Command::Synth(args) => synth::run(args),
