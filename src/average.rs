@@ -254,8 +254,8 @@ mod tests {
 
     #[test]
     fn average_is_the_mean_of_float_tensors_and_the_last_of_the_rest() {
-        let root = std::env::temp_dir().join(format!("allday-average-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+        let scratch = tempfile::Builder::new().prefix("allday-average-").tempdir().unwrap();
+        let root = scratch.path().to_path_buf();
         let cpu = Device::Cpu;
         let (a, b, out) = (root.join("a"), root.join("b"), root.join("avg"));
         let counter = |n: u32| Tensor::new(&[n], &cpu).unwrap();
@@ -285,6 +285,5 @@ mod tests {
         assert!(e.contains("another run"), "{e}");
         assert!(average_checkpoints(&[a], &root.join("o4")).is_err(), "one checkpoint is no average");
         assert!(!root.join("o1").exists() && !root.join("o2").exists() && !root.join("o3").exists());
-        std::fs::remove_dir_all(&root).unwrap();
     }
 }

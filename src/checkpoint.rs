@@ -4,6 +4,7 @@
 //! configuration). A checkpoint is written into `step-<n>.tmp/` and renamed into place,
 //! so a crash or a full disk never leaves a half-written checkpoint where a complete one
 //! is expected, and older checkpoints are deleted only after the new one is complete.
+//! `checkpoints/best/` holds the weights and `state.json` only ([`save_weights`]).
 
 use crate::average::WeightAverage;
 use crate::error::{AlldayError, Result};
@@ -105,6 +106,16 @@ pub fn save(dir: &Path, trainer: &Trainer, state: &RunState, average: Option<&We
     if let Some(average) = average.filter(|a| a.count() > 0) {
         average.save_sums(&tmp)?;
     }
+    finish_folder(&tmp, dir, state)
+}
+
+/// Writes only the networks' weights and `state` to `dir`, atomically: a checkpoint to
+/// evaluate, predict with or start from (`model.init`), a third of a full one's size
+/// because it has no optimiser state, so it cannot be resumed. The best checkpoint is one.
+pub fn save_weights(dir: &Path, trainer: &Trainer, state: &RunState) -> Result<()> {
+    let tmp = begin_folder(dir)?;
+    trainer.depth.params().save(tmp.join("depth.safetensors"))?;
+    trainer.motion.params().save(tmp.join("motion.safetensors"))?;
     finish_folder(&tmp, dir, state)
 }
 

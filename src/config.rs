@@ -70,6 +70,9 @@ pub struct ModelConfig {
     /// Where the dense heads (residual flow, C, B) of the previous frame come from
     /// (docs/training.md, "The step").
     pub dense_heads: DenseHeads,
+    /// The lighting decoder reads every MotionNet encoder level through skips, not only
+    /// the deepest map (a deviation from the paper; off).
+    pub lighting_skips: bool,
 }
 
 /// Where the MotionNet's dense heads for the previous source frame come from. The pose
@@ -242,6 +245,7 @@ impl Default for ModelConfig {
             max_depth: 100.0,
             init: PathBuf::new(),
             dense_heads: DenseHeads::TargetFirst,
+            lighting_skips: false,
         }
     }
 }

@@ -696,7 +696,8 @@ mod tests {
 
     #[test]
     fn external_maps_read_stacks_and_invert_disparity() {
-        let dir = std::env::temp_dir().join(format!("allday-maps-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-maps-").tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("disp.npy");
         // Two 2x2 disparity maps; a non-positive disparity means no depth.
@@ -710,7 +711,6 @@ mod tests {
         assert!(ExternalMaps::read(&file, MapKind::Depth, 1).unwrap_err().to_string().contains("shape [4]"));
         allday_geometry::npy::write_npy(&file, &[1, 2, 2], &[1.0, f32::NAN, 1.0, 1.0]).unwrap();
         assert!(ExternalMaps::read(&file, MapKind::Depth, 1).unwrap_err().to_string().contains("NaN"));
-        std::fs::remove_dir_all(dir).ok();
     }
 
     #[test]

@@ -90,7 +90,8 @@ mod tests {
 
     #[test]
     fn a_bad_log_line_is_named_by_file_and_line_and_a_missing_log_is_a_read_error() {
-        let dir = std::env::temp_dir().join(format!("allday-plot-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-plot-").tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         std::fs::create_dir_all(&dir).unwrap();
         let log = dir.join("log.jsonl");
         std::fs::write(&log, "{\"step\": 1, \"loss\": 0.5}\n{\"step\": 2, \"loss\"\n").unwrap();
@@ -107,6 +108,5 @@ mod tests {
             Err(AlldayError::Plot { .. }) => {}
             other => panic!("{other:?}"),
         }
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

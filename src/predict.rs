@@ -392,16 +392,15 @@ pub fn pair_maps(
 mod tests {
     use super::*;
 
-    fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("allday-predict-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
+    /// A scratch folder removed when the returned guard drops.
+    fn scratch(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new().prefix(&format!("allday-predict-{name}-")).tempdir().unwrap()
     }
 
     #[test]
     fn a_depth_image_that_cannot_be_written_is_an_image_write_error_naming_the_file() {
-        let dir = scratch("write");
+        let scratch = scratch("write");
+        let dir = scratch.path();
         std::fs::create_dir_all(dir.join("frame_depth16.png")).unwrap(); // a folder in the way
         match write_depth(&dir, "frame", &[1.0; 6], 3, 2, Colormap::Magma) {
             Err(AlldayError::ImageWrite { path, source: Some(_), .. }) => {
@@ -410,12 +409,12 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert!(dir.join("frame.npy").is_file(), "the .npy before it is written");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn inputs_mirror_their_folders_and_collisions_are_errors() {
-        let dir = scratch("inputs");
+        let scratch = scratch("inputs");
+        let dir = scratch.path();
         for f in ["a/image_02/data/0069.png", "b/image_02/data/0069.JPG", "b/notes.txt", "c.png", "d/0069.jpeg"] {
             let path = dir.join(f);
             std::fs::create_dir_all(path.parent().unwrap()).unwrap();
@@ -447,12 +446,12 @@ mod tests {
         let unknown = input_images(&[dir.join("x.bmp")]).unwrap_err().to_string();
         assert!(unknown.contains("x.bmp") && unknown.contains("not a PNG or JPEG"), "{unknown}");
         assert!(input_images(&[]).unwrap_err().to_string().contains("no image"));
-        std::fs::remove_dir_all(dir).ok();
     }
 
     #[test]
     fn camera_height_needs_a_known_camera() {
-        let dir = scratch("camera");
+        let scratch = scratch("camera");
+        let dir = scratch.path();
         let mut config = Config::preset("baseline").unwrap();
         config.data.source = DataSource::Folder;
         let err = camera_of(&dir.join("x.png"), &config).unwrap_err().to_string();
@@ -468,7 +467,6 @@ mod tests {
         assert_eq!((k.fx, k.fy, k.width), (50.0, 60.0, 64));
         config.data.source = DataSource::Synth;
         assert_eq!(camera_of(&dir.join("x.png"), &config).unwrap().width, config.data.width);
-        std::fs::remove_dir_all(dir).ok();
     }
 
     #[test]
@@ -492,7 +490,8 @@ mod tests {
 
     #[test]
     fn depth_files_follow_the_kitti_convention() {
-        let dir = std::env::temp_dir().join(format!("allday-predict-{}", std::process::id()));
+        let scratch = scratch("depth");
+        let dir = scratch.path();
         let depth = [1.0f32, 2.5, 100.0, 300.0, 0.0, 10.0];
         write_depth(&dir, "x", &depth, 3, 2, Colormap::Magma).unwrap();
         let png = image::open(dir.join("x_depth16.png")).unwrap().into_luma16();
@@ -503,6 +502,5 @@ mod tests {
         // Near is bright in magma, far dark.
         let luma = |p: &Rgb<u8>| p.0.iter().map(|&c| c as u32).sum::<u32>();
         assert!(luma(colour.get_pixel(0, 0)) > luma(colour.get_pixel(2, 0)));
-        std::fs::remove_dir_all(dir).unwrap();
     }
 }

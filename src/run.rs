@@ -468,7 +468,8 @@ pub fn train(
                 on_event(Event::Validated(&v));
                 if counters.best.as_ref().is_none_or(|b: &Best| v.photometric < b.val_photometric) {
                     counters.best = Some(Best { step: done, val_photometric: v.photometric });
-                    save(checkpoint::best_dir(dir), &trainer, &counters, lr, elapsed(&started))?;
+                    let state = state_of(&trainer, &counters, elapsed(&started), lr);
+                    checkpoint::save_weights(&checkpoint::best_dir(dir), &trainer, &state)?;
                 }
                 last_validation = Some(v);
             }

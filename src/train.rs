@@ -89,6 +89,7 @@ pub fn motion_net(config: &Config, device: &Device) -> Result<MotionNet> {
         lighting,
         flow_both_directions: config.model.dense_heads == DenseHeads::BothDirections,
         lighting_both_directions: config.model.dense_heads != DenseHeads::TargetFirst,
+        lighting_skips: config.model.lighting_skips,
         ..Default::default()
     };
     Ok(MotionNet::new(motion_config, device, config.seed.wrapping_add(1))?)

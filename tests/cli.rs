@@ -15,10 +15,12 @@ fn stderr(output: &std::process::Output) -> String {
 }
 
 /// A scratch folder with a one-step checkpoint trained by the binary (made once per run).
+/// A static is never dropped, so it lives at a fixed place under cargo's scratch folder for
+/// integration tests and is emptied when made: runs do not pile up copies of it.
 fn fixture() -> &'static (PathBuf, PathBuf) {
     static FIXTURE: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     FIXTURE.get_or_init(|| {
-        let root = std::env::temp_dir().join(format!("allday-cli-{}", std::process::id()));
+        let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli-fixture");
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).unwrap();
         let street = root.join("data/street");
@@ -138,7 +140,8 @@ fn help_lists_the_choices() {
 fn train_takes_overrides_and_starts_from_a_checkpoint() {
     let (root, checkpoint) = fixture();
     let config = root.join("tiny.toml");
-    let run = root.join("run-from-init");
+    let scratch = tempfile::Builder::new().prefix("allday-cli-init-").tempdir().unwrap();
+    let run = scratch.path().join("run");
     let output = allday()
         .arg("train")
         .arg("--config")
@@ -180,7 +183,8 @@ fn eval_scores_a_folder_dataset_with_its_own_depth() {
         format!("fx = {}\nfy = {}\ncx = {}\ncy = {}\nwidth = 96\nheight = 64\n", k.fx, k.fy, k.cx, k.cy),
     )
     .unwrap();
-    let run = root.join("run-folder");
+    let scratch = tempfile::Builder::new().prefix("allday-cli-folder-").tempdir().unwrap();
+    let run = scratch.path().join("run");
     let output = allday()
         .arg("train")
         .arg("--config")
@@ -257,7 +261,8 @@ fn eval_scores_a_folder_dataset_with_its_own_depth() {
 #[cfg(not(feature = "cuda"))]
 #[test]
 fn a_cpu_build_refuses_cuda_devices_clearly() {
-    let root = std::env::temp_dir().join(format!("allday-cli-device-{}", std::process::id()));
+    let scratch = tempfile::Builder::new().prefix("allday-cli-device-").tempdir().unwrap();
+    let root = scratch.path();
     let run_dir = root.join("run");
     let cases: [Vec<&dyn AsRef<std::ffi::OsStr>>; 5] = [
         vec![&"train", &"--preset", &"quickstart", &"--device", &"cuda", &"--dir", &run_dir],

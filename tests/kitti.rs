@@ -51,7 +51,9 @@ fn write_list(path: &Path, frames: &[u32]) {
 fn fixture() -> &'static Fixture {
     static FIXTURE: OnceLock<Fixture> = OnceLock::new();
     FIXTURE.get_or_init(|| {
-        let root = std::env::temp_dir().join(format!("allday-kitti-cli-{}", std::process::id()));
+        // A static is never dropped: a fixed place under cargo's scratch folder for
+        // integration tests, emptied here, so that runs do not pile up copies.
+        let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join("kitti-fixture");
         let _ = std::fs::remove_dir_all(&root);
         let street = root.join("street");
         let frames = FRAMES.to_string();
@@ -154,7 +156,8 @@ fn ground_truth_is_the_velodyne_forward_distance_one_pixel_up_and_left() {
 #[test]
 fn kitti_trains_from_split_lists_and_evaluates_with_the_eigen_protocol() {
     let f = fixture();
-    let run = f.root.join("run");
+    let scratch = tempfile::Builder::new().prefix("allday-kitti-run-").tempdir().unwrap();
+    let run = scratch.path().join("run");
     let set = |k: &str, v: &dyn std::fmt::Display| format!("{k}={v}");
     let output = allday()
         .args(["train", "--preset", "baseline-cpu", "--max-steps", "2"])

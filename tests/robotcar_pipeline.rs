@@ -13,8 +13,8 @@ use allday::workflow::robotcar::{synthetic_layout, write_ground_truth};
 
 #[test]
 fn prepared_robotcar_data_trains_and_evaluates() {
-    let root = std::env::temp_dir().join(format!("allday-robotcar-pipeline-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
+    let scratch = tempfile::Builder::new().prefix("allday-robotcar-pipeline-").tempdir().unwrap();
+    let root = scratch.path().to_path_buf();
     let mut synth = SynthConfig { width: 320, height: 240, frames: 40, seed: 4, ..Default::default() };
     synth.motion_blur.enabled = false;
     let seq = Sequence::new(&synth).unwrap();
@@ -129,7 +129,6 @@ fn prepared_robotcar_data_trains_and_evaluates() {
     std::fs::write(splits.join("val.txt"), "1 2 3\n").unwrap();
     let e = RobotcarDataset::open(&prepared, Split::Val, 1, &offsets, 128, 64).unwrap_err().to_string();
     assert!(e.contains("no Val sample has all its frames prepared"), "{e}");
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 fn copy_dir(from: &std::path::Path, to: &std::path::Path) {

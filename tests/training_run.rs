@@ -10,10 +10,10 @@ use candle_core::Device;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("allday-run-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+/// A scratch folder, removed when the guard drops (at the end of the test, passed or
+/// failed): the runs' checkpoints are 0.4 GB each.
+fn temp(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("allday-run-{name}-")).tempdir().unwrap()
 }
 
 fn street(root: &Path) -> SynthDataset {
@@ -29,7 +29,7 @@ fn tiny(dir: &Path, max_steps: usize) -> Config {
     (c.data.width, c.data.height, c.data.batch_size) = (64, 64, 2);
     c.repairs.denoising = false;
     c.run.dir = dir.to_path_buf();
-    (c.run.max_steps, c.run.log_every, c.run.checkpoint_every) = (max_steps, 1, 2);
+    (c.run.max_steps, c.run.log_every, c.run.checkpoint_every, c.run.keep_last) = (max_steps, 1, 2, 1);
     c
 }
 
@@ -46,17 +46,20 @@ fn losses(dir: &Path) -> Vec<(u64, f64)> {
 
 #[test]
 fn resuming_continues_bit_for_bit_and_bad_checkpoints_are_named() {
-    let data_root = temp("data");
+    let data_root_tmp = temp("data");
+    let data_root = data_root_tmp.path();
     let data = street(&data_root);
     assert!(data.len() >= 6, "{} training samples", data.len());
     let (dev, stop) = (Device::Cpu, AtomicBool::new(false));
     let run = |dir: &Path, steps: usize, resume: bool| {
         train(&tiny(dir, steps), RunData { train: &data, val: None }, resume, &stop, &dev, |_| {})
     };
-    let whole = temp("whole");
+    let whole_tmp = temp("whole");
+    let whole = whole_tmp.path();
     let summary = run(&whole, 4, false).unwrap();
     assert_eq!((summary.steps, summary.stop), (4, StopReason::Finished));
-    let parted = temp("parted");
+    let parted_tmp = temp("parted");
+    let parted = parted_tmp.path();
     run(&parted, 2, false).unwrap();
     // A fresh start into a folder with checkpoints is refused.
     assert!(run(&parted, 4, false).unwrap_err().to_string().contains("already holds checkpoints"));
@@ -75,9 +78,6 @@ fn resuming_continues_bit_for_bit_and_bad_checkpoints_are_named() {
     assert!(err.contains("depth.safetensors"), "{err}");
     assert_eq!(std::fs::read(&weights).unwrap(), b"not a safetensors file");
     assert_eq!(allday::checkpoint::latest(&parted).unwrap(), newest);
-    for d in [data_root, whole, parted] {
-        std::fs::remove_dir_all(d).unwrap();
-    }
 }
 
 /// Frames full of NaN: every step's loss is non-finite.
@@ -116,27 +116,30 @@ fn mean_of(files: &[PathBuf]) -> std::collections::HashMap<String, Vec<f32>> {
 
 #[test]
 fn the_weight_average_is_the_mean_of_the_steps_it_covers_and_survives_a_resume() {
-    let data_root = temp("avg-data");
+    let data_root_tmp = temp("avg-data");
+    let data_root = data_root_tmp.path();
     let data = street(&data_root);
     let (dev, stop) = (Device::Cpu, AtomicBool::new(false));
     let config = |dir: &Path, steps: usize| {
         let mut c = tiny(dir, steps);
-        (c.run.checkpoint_every, c.run.keep_last, c.run.average_from, c.run.average_every) = (1, 10, 2, 2);
+        (c.run.checkpoint_every, c.run.keep_last, c.run.average_from, c.run.average_every) = (2, 3, 2, 2);
         c
     };
     let run = |dir: &Path, steps: usize, resume: bool| {
         train(&config(dir, steps), RunData { train: &data, val: None }, resume, &stop, &dev, |_| {})
     };
     // Steps 2 and 4 go into the mean (average_from 2, every 2); step 3 does not.
-    let whole = temp("avg-whole");
-    let summary = run(&whole, 5, false).unwrap();
+    // Checkpoints at steps 2, 4 and the last, 5: the three kept.
+    let whole_tmp = temp("avg-whole");
+    let whole = whole_tmp.path();
+    let summary = run(whole, 5, false).unwrap();
     let average = summary.average.expect("the run reached average_from");
-    assert_eq!(average, allday::checkpoint::average_dir(&whole));
+    assert_eq!(average, allday::checkpoint::average_dir(whole));
     let step =
         |dir: &Path, n: usize, net: &str| allday::checkpoint::step_dir(dir, n).join(format!("{net}.safetensors"));
-    for net in ["depth", "motion"] {
-        let expected = mean_of(&[step(&whole, 2, net), step(&whole, 4, net)]);
-        let got = mean_of(&[average.join(format!("{net}.safetensors"))]);
+    let whole_means = ["depth", "motion"].map(|net| mean_of(&[average.join(format!("{net}.safetensors"))]));
+    for (net, got) in ["depth", "motion"].iter().zip(&whole_means) {
+        let expected = mean_of(&[step(whole, 2, net), step(whole, 4, net)]);
         assert_eq!(got.len(), expected.len());
         for (name, e) in &expected {
             let g = &got[name];
@@ -144,30 +147,28 @@ fn the_weight_average_is_the_mean_of_the_steps_it_covers_and_survives_a_resume()
             assert!(worst < 1e-5, "{net} {name}: relative error {worst}");
         }
     }
-    // Interrupted after step 3 and resumed: the same mean.
-    let parted = temp("avg-parted");
-    run(&parted, 3, false).unwrap();
-    let state = allday::checkpoint::read_state(&allday::checkpoint::latest(&parted).unwrap()).unwrap();
-    assert_eq!((state.average_count, state.average_from), (1, 2));
-    let resumed = run(&parted, 5, true).unwrap().average.unwrap();
-    for net in ["depth", "motion"] {
-        let (a, b) = (
-            mean_of(&[average.join(format!("{net}.safetensors"))]),
-            mean_of(&[resumed.join(format!("{net}.safetensors"))]),
-        );
-        assert_eq!(a, b, "{net}: the resumed run's average differs");
-    }
     // The average evaluates like any checkpoint but cannot be resumed.
     assert!(!average.join("optimiser.safetensors").exists());
-    assert_eq!(allday::checkpoint::latest(&whole).unwrap(), allday::checkpoint::step_dir(&whole, 5));
-    for d in [data_root, whole, parted] {
-        std::fs::remove_dir_all(d).unwrap();
+    assert_eq!(allday::checkpoint::latest(whole).unwrap(), allday::checkpoint::step_dir(whole, 5));
+    drop(whole_tmp);
+
+    // Interrupted after step 3 and resumed: the same mean.
+    let parted_tmp = temp("avg-parted");
+    let parted = parted_tmp.path();
+    run(parted, 3, false).unwrap();
+    let state = allday::checkpoint::read_state(&allday::checkpoint::latest(parted).unwrap()).unwrap();
+    assert_eq!((state.average_count, state.average_from), (1, 2));
+    let resumed = run(parted, 5, true).unwrap().average.unwrap();
+    for (net, whole_mean) in ["depth", "motion"].iter().zip(&whole_means) {
+        let resumed_mean = mean_of(&[resumed.join(format!("{net}.safetensors"))]);
+        assert_eq!(whole_mean, &resumed_mean, "{net}: the resumed run's average differs");
     }
 }
 
 #[test]
 fn non_finite_steps_stop_the_run_without_a_checkpoint() {
-    let dir = temp("nan");
+    let dir_tmp = temp("nan");
+    let dir = dir_tmp.path();
     let mut config = tiny(&dir, 10);
     config.run.nan_patience = 3;
     let summary =
@@ -175,13 +176,13 @@ fn non_finite_steps_stop_the_run_without_a_checkpoint() {
             .unwrap();
     assert_eq!((summary.stop, summary.steps, summary.skipped_steps), (StopReason::NonFinite, 3, 3));
     assert!(allday::checkpoint::latest(&dir).is_none(), "a checkpoint was written after non-finite steps");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn denoised_loss_images_feed_the_loss_and_the_cache_follows_the_model() {
     use allday::denoised::{DenoisedLossImages, cache_denoised};
-    let data_root = temp("denoise-data");
+    let data_root_tmp = temp("denoise-data");
+    let data_root = data_root_tmp.path();
     let data = street(&data_root);
     let dev = Device::Cpu;
     let files: Vec<PathBuf> = data.image_files().into_iter().take(6).collect();
@@ -216,15 +217,16 @@ fn denoised_loss_images_feed_the_loss_and_the_cache_follows_the_model() {
     assert_eq!(guarded.loss_frames.unwrap()[0].pixels, raw.frames[0].pixels, "a raw-kept loss image differs");
     let csv = std::fs::read_to_string(cache.join("guard.csv")).unwrap();
     assert_eq!(csv.lines().count(), 7, "guard.csv: a header and one line per frame");
-    std::fs::remove_dir_all(data_root).unwrap();
 }
 
 #[test]
 fn a_checkpoint_evaluates_and_predicts() {
     use allday::evaluate::{Predictor, evaluate_synth, protocols};
-    let data_root = temp("eval-data");
+    let data_root_tmp = temp("eval-data");
+    let data_root = data_root_tmp.path();
     let data = street(&data_root);
-    let dir = temp("eval-run");
+    let dir_tmp = temp("eval-run");
+    let dir = dir_tmp.path();
     let config = tiny(&dir, 2);
     let dev = Device::Cpu;
     let summary =
@@ -256,16 +258,14 @@ fn a_checkpoint_evaluates_and_predicts() {
         allday::predict::pair_maps(&trainer.motion, &config, &frame, &frame, allday::predict::Fit::Pad, &dev).unwrap();
     assert_eq!(c.map(|i| i.dimensions()), Some((100, 70)));
     assert!(b.is_some() && f.is_some());
-    for d in [data_root, dir] {
-        std::fs::remove_dir_all(d).unwrap();
-    }
 }
 
 #[test]
 fn model_init_starts_from_a_checkpoint_or_torchvision_weights() {
     use allday::checkpoint::{InitSource, initialise_from};
     let dev = Device::Cpu;
-    let dir = temp("init");
+    let dir_tmp = temp("init");
+    let dir = dir_tmp.path();
     let config = tiny(&dir, 1);
     let first = allday::train::Trainer::new(&config, &dev).unwrap();
     // An allday checkpoint folder: both networks, every tensor.
@@ -310,5 +310,4 @@ fn model_init_starts_from_a_checkpoint_or_torchvision_weights() {
     // Anything else is an error naming the path.
     let err = initialise_from(&dir.join("missing"), &third.depth, &third.motion).unwrap_err().to_string();
     assert!(err.contains("missing") && err.contains("model.init"), "{err}");
-    std::fs::remove_dir_all(dir).unwrap();
 }

@@ -227,8 +227,8 @@ mod tests {
 
     #[test]
     fn reads_a_folder_and_rejects_wrong_sizes() {
-        let root = std::env::temp_dir().join(format!("allday-folder-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+        let scratch = tempfile::Builder::new().prefix("allday-folder-").tempdir().unwrap();
+        let root = scratch.path().to_path_buf();
         let seq = root.join("drive");
         std::fs::create_dir_all(seq.join("images")).unwrap();
         std::fs::write(
@@ -284,6 +284,5 @@ mod tests {
         .unwrap();
         let err = FolderDataset::open(&root, Split::Train, 1, &[0, -1, 1], 32, 32).unwrap_err().to_string();
         assert!(err.contains("intrinsics.toml") && err.contains("k1"), "{err}");
-        std::fs::remove_dir_all(&root).unwrap();
     }
 }

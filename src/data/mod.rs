@@ -254,7 +254,8 @@ mod tests {
             }
             other => panic!("expected DataError::Io, got {other:?}"),
         }
-        let dir = std::env::temp_dir().join(format!("allday-data-errors-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-data-errors-").tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         std::fs::create_dir_all(&dir).unwrap();
         let fake = dir.join("frame.png");
         std::fs::write(&fake, b"not a PNG").unwrap();
@@ -263,6 +264,5 @@ mod tests {
         assert!(std::error::Error::source(&err).is_some(), "the decoder's error is kept");
         // An empty folder is malformed, not unreadable.
         assert!(matches!(sequence_dirs(&dir, "sequence.toml", "synthetic sequence"), Err(DataError::File { .. })));
-        std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -315,8 +315,8 @@ mod tests {
 
     #[test]
     fn reads_written_sequences_and_names_bad_lines() {
-        let root = std::env::temp_dir().join(format!("allday-data-synth-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+        let scratch = tempfile::Builder::new().prefix("allday-data-synth-").tempdir().unwrap();
+        let root = scratch.path().to_path_buf();
         let config = SynthConfig { width: 64, height: 32, frames: 40, ..Default::default() };
         let seq = Sequence::new(&config).unwrap();
         allday_synth::write::write_sequence(&seq, &root.join("street-1"), |_, _| {}).unwrap();
@@ -331,6 +331,5 @@ mod tests {
         std::fs::write(&split, "1 2 3\n4 five 6\n").unwrap();
         let err = SynthDataset::open(&root, Split::Val, 1, &[0, 1], 32, 32).unwrap_err().to_string();
         assert!(err.contains("val.txt:2") && err.contains("timestamp"), "{err}");
-        std::fs::remove_dir_all(&root).unwrap();
     }
 }

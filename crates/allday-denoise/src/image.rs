@@ -118,13 +118,13 @@ mod tests {
             }
             other => panic!("expected DenoiseError::Io, got {other:?}"),
         }
-        let dir = std::env::temp_dir().join(format!("allday-denoise-image-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-denoise-image-").tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         std::fs::create_dir_all(&dir).unwrap();
         let fake = dir.join("not-an-image.png");
         std::fs::write(&fake, b"text, not a PNG").unwrap();
         let err = Image::open(&fake).unwrap_err();
         assert!(matches!(&err, DenoiseError::Image { path, .. } if *path == fake), "{err:?}");
         assert!(std::error::Error::source(&err).is_some(), "the decoder's error is kept");
-        std::fs::remove_dir_all(dir).ok();
     }
 }

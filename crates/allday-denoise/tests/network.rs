@@ -111,7 +111,8 @@ fn a_short_training_run_lowers_the_loss_and_checkpoints_round_trip() {
     assert!((logs[23].learning_rate - 3e-4 / 16.0).abs() < 1e-12);
     assert!((logs[23].gamma - 2.0).abs() < 1e-12 && logs[0].gamma < 0.1);
 
-    let dir = std::env::temp_dir().join(format!("allday-denoise-{}", std::process::id()));
+    let scratch = tempfile::Builder::new().prefix("allday-denoise-").tempdir().unwrap();
+    let dir = scratch.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("n2n.safetensors");
     net.save(&path).unwrap();
@@ -130,7 +131,6 @@ fn a_short_training_run_lowers_the_loss_and_checkpoints_round_trip() {
     candle_core::safetensors::save(&partial, &prefixed).unwrap();
     let err = Unet::load(&prefixed, &dev).unwrap_err().to_string();
     assert!(err.contains("nin_c.weight"), "{err}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -159,7 +159,8 @@ fn the_frozen_denoiser_takes_any_size_and_tracks_no_gradient() {
 #[test]
 fn denoise_folder_writes_each_image_once() {
     let dev = Device::Cpu;
-    let dir = std::env::temp_dir().join(format!("allday-denoise-folder-{}", std::process::id()));
+    let scratch = tempfile::Builder::new().prefix("allday-denoise-folder-").tempdir().unwrap();
+    let dir = scratch.path().to_path_buf();
     let (input, output) = (dir.join("in"), dir.join("out"));
     std::fs::create_dir_all(&input).unwrap();
     for (i, size) in [(40usize, 24usize), (40, 24), (33, 17)].iter().enumerate() {
@@ -176,5 +177,4 @@ fn denoise_folder_writes_each_image_once() {
     // Already denoised frames are kept: a second run writes nothing.
     assert_eq!(allday_denoise::denoise_folder(&denoiser, &input, &output, 2, &dev).unwrap(), 0);
     assert!(allday_denoise::denoise_folder(&denoiser, &dir.join("missing"), &output, 2, &dev).is_err());
-    std::fs::remove_dir_all(&dir).unwrap();
 }

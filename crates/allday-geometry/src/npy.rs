@@ -114,7 +114,8 @@ mod tests {
 
     #[test]
     fn round_trip_and_header_alignment() {
-        let dir = std::env::temp_dir().join(format!("allday-npy-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-npy-").tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("a.npy");
         let data: Vec<f32> = (0..24).map(|i| i as f32 * 0.5 - 3.0).collect();
@@ -135,6 +136,5 @@ mod tests {
             Err(GeometryError::Io { source, .. }) => assert_eq!(source.kind(), std::io::ErrorKind::NotFound),
             other => panic!("expected GeometryError::Io, got {other:?}"),
         }
-        std::fs::remove_dir_all(&dir).ok();
     }
 }

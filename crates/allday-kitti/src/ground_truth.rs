@@ -141,7 +141,8 @@ mod tests {
 
     #[test]
     fn a_depth_png_is_metres_times_256() {
-        let dir = std::env::temp_dir().join(format!("allday-kitti-png-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-kitti-png-").tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("0000000005.png");
         let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 1, vec![0u16, 2560]).unwrap();
@@ -151,6 +152,5 @@ mod tests {
         image::RgbImage::new(2, 1).save(&path).unwrap();
         let e = read_depth_png(&path).unwrap_err().to_string();
         assert!(e.contains("0000000005.png") && e.contains("16-bit"), "{e}");
-        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -125,7 +125,8 @@ mod tests {
 
     #[test]
     fn written_calibration_reads_back_and_images_resolve_png_then_jpeg() {
-        let root = std::env::temp_dir().join(format!("allday-kitti-layout-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-kitti-layout-").tempdir().unwrap();
+        let root = scratch.path().to_path_buf();
         let entry =
             SplitEntry { folder: "2011_01_01/2011_01_01_drive_0001_sync".into(), frame: 7, camera: Camera::Left };
         let cam = RectifiedCamera {
@@ -154,6 +155,5 @@ mod tests {
         assert!(raw.image(&SplitEntry { frame: 0, ..entry.clone() }, -1).is_err());
         assert!(raw.velodyne(&entry).ends_with("velodyne_points/data/0000000007.bin"));
         assert!(raw.improved_depth(&entry).ends_with("proj_depth/groundtruth/image_02/0000000007.png"));
-        std::fs::remove_dir_all(&root).ok();
     }
 }

@@ -25,7 +25,8 @@ fn a_torch_saved_state_dict_loads_by_name() {
 
 #[test]
 fn a_truncated_pth_is_an_error_naming_it() {
-    let dir = std::env::temp_dir().join(format!("allday-pth-{}", std::process::id()));
+    let scratch = tempfile::Builder::new().prefix("allday-pth-").tempdir().unwrap();
+    let dir = scratch.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let bytes = std::fs::read(fixture("tiny.pth")).unwrap();
     let cut = dir.join("cut.pth");
@@ -34,5 +35,4 @@ fn a_truncated_pth_is_an_error_naming_it() {
     b.pp("a").get(&[2], "bias", InitKind::Const(0.0)).unwrap();
     let err = params.load(&cut).unwrap_err().to_string();
     assert!(err.contains("cut.pth"), "{err}");
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -171,7 +171,8 @@ fn pose_net_matches_pytorch() {
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("allday-nets-test-{}", std::process::id()));
+    let scratch = tempfile::Builder::new().prefix("allday-nets-test-").tempdir().unwrap();
+    let dir = scratch.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
 }

@@ -260,12 +260,12 @@ mod tests {
     fn wrong_length_and_hash_are_named() {
         let e = Lut::from_bytes(&[0u8; 16], 2, 2, Path::new("x_lut.bin")).unwrap_err().to_string();
         assert_eq!(e, "x_lut.bin: 16 bytes, a 2x2 table has 2*2*2 f64 = 64 bytes");
-        let dir = std::env::temp_dir().join(format!("allday-lut-{}", std::process::id()));
+        let scratch = tempfile::Builder::new().prefix("allday-lut-").tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("stereo_wide_left_distortion_lut.bin");
         std::fs::write(&path, vec![0u8; 2 * 1280 * 960 * 8]).unwrap();
         let e = Lut::read(&path, "stereo_wide_left", 1280, 960).unwrap_err().to_string();
         assert!(e.contains("differs from the SDK's ab932f2c"), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

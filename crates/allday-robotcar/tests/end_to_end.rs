@@ -10,24 +10,6 @@ use allday_robotcar::write::{RecordedFrame, RecordingLayout};
 use allday_robotcar::{Demosaic, Lut, PoseMode, Traversal};
 use allday_synth::{Sequence, SynthConfig};
 use nalgebra::Matrix4;
-use std::path::PathBuf;
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> TempDir {
-        let p = std::env::temp_dir().join(format!("allday-robotcar-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn synth_config() -> SynthConfig {
     let mut c = SynthConfig { width: 320, height: 240, frames: 40, seed: 3, ..Default::default() };
@@ -83,8 +65,8 @@ fn model(seq: &Sequence) -> CameraModel {
 fn a_synthetic_drive_round_trips_through_the_robotcar_layout() {
     let config = synth_config();
     let seq = Sequence::new(&config).unwrap();
-    let dir = TempDir::new("e2e");
-    let root = dir.0.join("2014-01-01-00-00-00");
+    let dir = tempfile::Builder::new().prefix("allday-robotcar-e2e-").tempdir().unwrap();
+    let root = dir.path().join("2014-01-01-00-00-00");
     layout(&seq).write(&root).unwrap();
 
     let traversal = Traversal::open(&root).unwrap();
@@ -103,7 +85,7 @@ fn a_synthetic_drive_round_trips_through_the_robotcar_layout() {
         crop_bottom: 0.2,
         demosaic: Demosaic::EdgeAware,
     };
-    let out = dir.0.join("prepared");
+    let out = dir.path().join("prepared");
     let calls = std::sync::atomic::AtomicUsize::new(0);
     let progress = |_: Progress| {
         calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);

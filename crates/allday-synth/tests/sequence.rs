@@ -124,8 +124,8 @@ fn bad_configuration_is_refused_with_the_key_named() {
 
 #[test]
 fn written_sequences_read_back() {
-    let dir = std::env::temp_dir().join(format!("allday-synth-write-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let scratch = tempfile::Builder::new().prefix("allday-synth-write-").tempdir().unwrap();
+    let dir = scratch.path().to_path_buf();
     let config = SynthConfig { width: 48, height: 32, frames: 12, condition: Condition::Dusk, ..Default::default() };
     let seq = Sequence::new(&config).unwrap();
     let mut calls = 0;
@@ -172,7 +172,6 @@ fn written_sequences_read_back() {
             );
         }
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
