@@ -402,7 +402,7 @@ mod tests {
         let scratch = scratch("write");
         let dir = scratch.path();
         std::fs::create_dir_all(dir.join("frame_depth16.png")).unwrap(); // a folder in the way
-        match write_depth(&dir, "frame", &[1.0; 6], 3, 2, Colormap::Magma) {
+        match write_depth(dir, "frame", &[1.0; 6], 3, 2, Colormap::Magma) {
             Err(AlldayError::ImageWrite { path, source: Some(_), .. }) => {
                 assert_eq!(path, dir.join("frame_depth16.png"))
             }
@@ -493,7 +493,7 @@ mod tests {
         let scratch = scratch("depth");
         let dir = scratch.path();
         let depth = [1.0f32, 2.5, 100.0, 300.0, 0.0, 10.0];
-        write_depth(&dir, "x", &depth, 3, 2, Colormap::Magma).unwrap();
+        write_depth(dir, "x", &depth, 3, 2, Colormap::Magma).unwrap();
         let png = image::open(dir.join("x_depth16.png")).unwrap().into_luma16();
         assert_eq!(png.as_raw(), &vec![256u16, 640, 25600, 65535, 0, 2560]);
         let (shape, back) = allday_geometry::npy::read_npy(&dir.join("x.npy")).unwrap();
