@@ -48,7 +48,7 @@ fn losses(dir: &Path) -> Vec<(u64, f64)> {
 fn resuming_continues_bit_for_bit_and_bad_checkpoints_are_named() {
     let data_root_tmp = temp("data");
     let data_root = data_root_tmp.path();
-    let data = street(&data_root);
+    let data = street(data_root);
     assert!(data.len() >= 6, "{} training samples", data.len());
     let (dev, stop) = (Device::Cpu, AtomicBool::new(false));
     let run = |dir: &Path, steps: usize, resume: bool| {
@@ -56,28 +56,28 @@ fn resuming_continues_bit_for_bit_and_bad_checkpoints_are_named() {
     };
     let whole_tmp = temp("whole");
     let whole = whole_tmp.path();
-    let summary = run(&whole, 4, false).unwrap();
+    let summary = run(whole, 4, false).unwrap();
     assert_eq!((summary.steps, summary.stop), (4, StopReason::Finished));
     let parted_tmp = temp("parted");
     let parted = parted_tmp.path();
-    run(&parted, 2, false).unwrap();
+    run(parted, 2, false).unwrap();
     // A fresh start into a folder with checkpoints is refused.
-    assert!(run(&parted, 4, false).unwrap_err().to_string().contains("already holds checkpoints"));
-    run(&parted, 4, true).unwrap();
-    let (a, b) = (losses(&whole), losses(&parted));
+    assert!(run(parted, 4, false).unwrap_err().to_string().contains("already holds checkpoints"));
+    run(parted, 4, true).unwrap();
+    let (a, b) = (losses(whole), losses(parted));
     assert_eq!(a.len(), 4);
     assert_eq!(a, b, "resumed run differs from the uninterrupted one");
     assert!(a.iter().all(|(_, l)| l.is_finite()));
     assert!(whole.join("loss.svg").is_file());
 
     // Corrupt the newest checkpoint: resuming names the file and leaves it as it was.
-    let newest = allday::checkpoint::latest(&parted).unwrap();
+    let newest = allday::checkpoint::latest(parted).unwrap();
     let weights = newest.join("depth.safetensors");
     std::fs::write(&weights, b"not a safetensors file").unwrap();
-    let err = run(&parted, 6, true).unwrap_err().to_string();
+    let err = run(parted, 6, true).unwrap_err().to_string();
     assert!(err.contains("depth.safetensors"), "{err}");
     assert_eq!(std::fs::read(&weights).unwrap(), b"not a safetensors file");
-    assert_eq!(allday::checkpoint::latest(&parted).unwrap(), newest);
+    assert_eq!(allday::checkpoint::latest(parted).unwrap(), newest);
 }
 
 /// Frames full of NaN: every step's loss is non-finite.
@@ -118,7 +118,7 @@ fn mean_of(files: &[PathBuf]) -> std::collections::HashMap<String, Vec<f32>> {
 fn the_weight_average_is_the_mean_of_the_steps_it_covers_and_survives_a_resume() {
     let data_root_tmp = temp("avg-data");
     let data_root = data_root_tmp.path();
-    let data = street(&data_root);
+    let data = street(data_root);
     let (dev, stop) = (Device::Cpu, AtomicBool::new(false));
     let config = |dir: &Path, steps: usize| {
         let mut c = tiny(dir, steps);
@@ -169,13 +169,13 @@ fn the_weight_average_is_the_mean_of_the_steps_it_covers_and_survives_a_resume()
 fn non_finite_steps_stop_the_run_without_a_checkpoint() {
     let dir_tmp = temp("nan");
     let dir = dir_tmp.path();
-    let mut config = tiny(&dir, 10);
+    let mut config = tiny(dir, 10);
     config.run.nan_patience = 3;
     let summary =
         train(&config, RunData { train: &Poisoned, val: None }, false, &AtomicBool::new(false), &Device::Cpu, |_| {})
             .unwrap();
     assert_eq!((summary.stop, summary.steps, summary.skipped_steps), (StopReason::NonFinite, 3, 3));
-    assert!(allday::checkpoint::latest(&dir).is_none(), "a checkpoint was written after non-finite steps");
+    assert!(allday::checkpoint::latest(dir).is_none(), "a checkpoint was written after non-finite steps");
 }
 
 #[test]
@@ -183,7 +183,7 @@ fn denoised_loss_images_feed_the_loss_and_the_cache_follows_the_model() {
     use allday::denoised::{DenoisedLossImages, cache_denoised};
     let data_root_tmp = temp("denoise-data");
     let data_root = data_root_tmp.path();
-    let data = street(&data_root);
+    let data = street(data_root);
     let dev = Device::Cpu;
     let files: Vec<PathBuf> = data.image_files().into_iter().take(6).collect();
     let net = allday::denoise::Unet::initialised_scaled(3, 1.0, &dev).unwrap();
@@ -224,17 +224,17 @@ fn a_checkpoint_evaluates_and_predicts() {
     use allday::evaluate::{Predictor, evaluate_synth, protocols};
     let data_root_tmp = temp("eval-data");
     let data_root = data_root_tmp.path();
-    let data = street(&data_root);
+    let data = street(data_root);
     let dir_tmp = temp("eval-run");
     let dir = dir_tmp.path();
-    let config = tiny(&dir, 2);
+    let config = tiny(dir, 2);
     let dev = Device::Cpu;
     let summary =
         train(&config, RunData { train: &data, val: None }, false, &AtomicBool::new(false), &dev, |_| {}).unwrap();
     let trainer = allday::train::Trainer::new(&config, &dev).unwrap();
     allday::checkpoint::load_networks(summary.last_checkpoint.as_deref().unwrap(), &trainer.depth, &trainer.motion)
         .unwrap();
-    let test = SynthDataset::open(&data_root, Split::Test, 1, &[0, -1, 1], 64, 64).unwrap();
+    let test = SynthDataset::open(data_root, Split::Test, 1, &[0, -1, 1], 64, 64).unwrap();
     let networks = Predictor::Networks { depth: &trainer.depth, motion: &trainer.motion };
     let e = evaluate_synth(networks, &config, &test, &dev).unwrap();
     let night = &e["night"];
@@ -266,7 +266,7 @@ fn model_init_starts_from_a_checkpoint_or_torchvision_weights() {
     let dev = Device::Cpu;
     let dir_tmp = temp("init");
     let dir = dir_tmp.path();
-    let config = tiny(&dir, 1);
+    let config = tiny(dir, 1);
     let first = allday::train::Trainer::new(&config, &dev).unwrap();
     // An allday checkpoint folder: both networks, every tensor.
     let ckpt = dir.join("ckpt");
