@@ -170,11 +170,11 @@ fn pose_net_matches_pytorch() {
     });
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
+/// The path `name` in a scratch folder that lives as long as the returned guard.
+fn scratch_file(name: &str) -> (tempfile::TempDir, std::path::PathBuf) {
     let scratch = tempfile::Builder::new().prefix("allday-nets-test-").tempdir().unwrap();
-    let dir = scratch.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    let path = scratch.path().join(name);
+    (scratch, path)
 }
 
 /// Writes `tensors` as a safetensors file (what a converted `.pth` looks like).
@@ -195,7 +195,7 @@ fn monodepth2_checkpoints_load_and_bad_ones_are_named() {
     file.insert("height".into(), Tensor::new(&[192i64], &DEV).unwrap());
     file.insert("encoder.fc.weight".into(), Tensor::zeros((1000, 512), DType::F32, &DEV).unwrap());
     file.insert("encoder.bn1.num_batches_tracked".into(), Tensor::new(&[0i64], &DEV).unwrap());
-    let path = tmp("depth.safetensors");
+    let (_scratch, path) = scratch_file("depth.safetensors");
     write(&path, &file);
     let loaded = DepthNet::load_monodepth2(&path, &DEV).unwrap();
     let x = fx("depth_input");
@@ -222,7 +222,7 @@ fn monodepth2_checkpoints_load_and_bad_ones_are_named() {
     assert!(DepthNet::load_monodepth2(&path, &DEV).unwrap_err().to_string().contains("depth.safetensors"));
 
     // Our own checkpoints round-trip.
-    let own = tmp("own.safetensors");
+    let (_scratch, own) = scratch_file("own.safetensors");
     net.params().save(&own).unwrap();
     let again = DepthNet::new(ResnetDepth::R18, &DEV, 5).unwrap();
     again.params().load(&own).unwrap();
@@ -238,7 +238,7 @@ fn torchvision_weights_initialise_encoders_with_conv1_repeated() {
         .filter_map(|(k, v)| k.strip_prefix("encoder.").map(|k| (k.to_string(), v)))
         .collect();
     file.insert("fc.weight".into(), Tensor::zeros((1000, 512), DType::F32, &DEV).unwrap());
-    let path = tmp("resnet18.safetensors");
+    let (_scratch, path) = scratch_file("resnet18.safetensors");
     write(&path, &file);
     let fresh = DepthNet::new(ResnetDepth::R18, &DEV, 9).unwrap();
     fresh.load_torchvision_encoder(&path).unwrap();
