@@ -172,7 +172,11 @@ fn kitti_trains_from_split_lists_and_evaluates_with_the_eigen_protocol() {
         .output()
         .unwrap();
     assert!(output.status.success(), "{}", stderr(&output));
-    let checkpoint = run.join("checkpoints/step-00000002");
+    // The validation frames made a best checkpoint: weights and state, no optimiser (it is
+    // never resumed), and it evaluates like a step checkpoint.
+    let checkpoint = run.join("checkpoints/best");
+    assert!(run.join("checkpoints/step-00000002/optimiser.safetensors").is_file());
+    assert!(checkpoint.join("state.json").is_file() && !checkpoint.join("optimiser.safetensors").exists());
     let out = f.root.join("eval.md");
     let output = allday().arg("eval").arg("--checkpoint").arg(&checkpoint).arg("--out").arg(&out).output().unwrap();
     assert!(output.status.success(), "{}", stderr(&output));
