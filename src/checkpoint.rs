@@ -98,8 +98,7 @@ pub fn latest(run_dir: &Path) -> Option<PathBuf> {
 /// replaced only once the new one is complete).
 pub fn save(dir: &Path, trainer: &Trainer, state: &RunState, average: Option<&WeightAverage>) -> Result<()> {
     let tmp = begin_folder(dir)?;
-    trainer.depth.params().save(tmp.join("depth.safetensors"))?;
-    trainer.motion.params().save(tmp.join("motion.safetensors"))?;
+    write_networks(&tmp, trainer)?;
     let moments = trainer.optimiser().moments()?;
     let optimiser = tmp.join("optimiser.safetensors");
     candle_core::safetensors::save(&moments, &optimiser).map_err(|e| io(&optimiser, e))?;
@@ -114,9 +113,15 @@ pub fn save(dir: &Path, trainer: &Trainer, state: &RunState, average: Option<&We
 /// because it has no optimiser state, so it cannot be resumed. The best checkpoint is one.
 pub fn save_weights(dir: &Path, trainer: &Trainer, state: &RunState) -> Result<()> {
     let tmp = begin_folder(dir)?;
+    write_networks(&tmp, trainer)?;
+    finish_folder(&tmp, dir, state)
+}
+
+/// The two weight files every checkpoint folder has.
+fn write_networks(tmp: &Path, trainer: &Trainer) -> Result<()> {
     trainer.depth.params().save(tmp.join("depth.safetensors"))?;
     trainer.motion.params().save(tmp.join("motion.safetensors"))?;
-    finish_folder(&tmp, dir, state)
+    Ok(())
 }
 
 /// A fresh `<dir>.tmp/` to write a checkpoint into (any leftover of a crash removed).
