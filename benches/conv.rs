@@ -7,6 +7,7 @@
 
 use allday::nets::{Params, ResnetDepth, ResnetEncoder};
 use allday::ops::{ConvSpec, KernelPolicy, SeededRng, backward, conv2d};
+use allday_ops::RandomTensors;
 use candle_core::{DType, Device, Tensor, Var};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;

@@ -5,6 +5,7 @@
 
 use allday::nets::{DepthNet, MotionNet, MotionNetConfig, ResnetDepth};
 use allday::ops::SeededRng;
+use allday_ops::RandomTensors;
 use candle_core::{DType, Device, Tensor};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;

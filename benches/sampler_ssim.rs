@@ -9,6 +9,7 @@
 use allday::geometry::{Padding, bilinear_sample, bilinear_sample_composed};
 use allday::ops::SeededRng;
 use allday::photometric::{ssim_loss, ssim_loss_composed};
+use allday_ops::RandomTensors;
 use candle_core::{DType, Device, Tensor, Var};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;

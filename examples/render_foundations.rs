@@ -7,6 +7,7 @@ use allday::flow::{color_wheel_legend, flow_to_image};
 use allday::geometry::{
     Intrinsics, Padding, backproject, pixel_grid, project, reconstruct, transformation_from_parameters,
 };
+use allday_geometry::IntrinsicsTensors;
 use candle_core::{DType, Device, Tensor};
 use image::{Rgb, RgbImage};
 use std::path::PathBuf;

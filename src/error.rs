@@ -83,6 +83,9 @@ pub enum AlldayError {
     /// From an op.
     #[error(transparent)]
     Ops(#[from] allday_ops::OpsError),
+    /// From the host foundation (intrinsics, `.npy` files, keyframes).
+    #[error(transparent)]
+    Base(#[from] allday_base::BaseError),
     /// From candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),

@@ -18,8 +18,9 @@
 //!
 //! | module | crate | what |
 //! |---|---|---|
-//! | [`ops`] | `allday-ops` | fused differentiable ops candle lacks (padding, pooling, resizing, sampler and SSIM kernels), seeded RNG |
-//! | [`geometry`] | `allday-geometry` | cameras, SE(3), back-projection / projection, bilinear sampler, reconstruction |
+//! | [`base`] | `allday-base` | the candle-free foundation: seeded RNG, `.npy`, pinhole intrinsics, keyframes and triplets, host plane kernels |
+//! | [`ops`] | `allday-ops` | fused differentiable ops candle lacks (padding, pooling, resizing, sampler and SSIM kernels), random tensors |
+//! | [`geometry`] | `allday-geometry` | camera tensors, SE(3), back-projection / projection, bilinear sampler, reconstruction |
 //! | [`photometric`] | `allday-photometric` | SSIM, photometric error, min reprojection + auto-mask, smoothness |
 //! | [`lighting`] | `allday-lighting` | the lighting-change model (affine / scale-only) |
 //! | [`flow`] | `allday-flow` | residual-flow sparsity loss, upsampling, colour rendering |
@@ -31,6 +32,7 @@
 //! | [`kitti`] | `allday-kitti` | KITTI raw read in place: calibration, Velodyne, split lists, ground truth as Monodepth2 exports it |
 //!
 //! ```
+//! use allday::geometry::IntrinsicsTensors;
 //! use allday::{geometry, photometric};
 //! use candle_core::{DType, Device, Tensor};
 //!
@@ -67,6 +69,7 @@ pub mod workflow;
 
 pub use error::{AlldayError, Result};
 
+pub use allday_base as base;
 pub use allday_denoise as denoise;
 pub use allday_eval as metrics;
 pub use allday_flow as flow;

@@ -257,7 +257,9 @@ pub fn training_loss(
 mod tests {
     use super::*;
     use allday_geometry::Intrinsics;
+    use allday_geometry::IntrinsicsTensors;
     use allday_nets::{MotionNetConfig, ResnetDepth};
+    use allday_ops::RandomTensors;
     use candle_core::{DType, Device};
 
     fn grads_of(prefix: &str, motion: &MotionNet, grads: &candle_core::backprop::GradStore) -> f64 {

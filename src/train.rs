@@ -199,6 +199,8 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use allday_geometry::IntrinsicsTensors;
+    use allday_ops::RandomTensors;
     use allday_synth::{Condition, Sequence, SynthConfig};
     use candle_core::Tensor;
 

@@ -11,6 +11,7 @@
 use allday::geometry::{self, Padding};
 use allday::ops::{self, ConvPadding, ConvSpec, MaxPool2d, SeededRng};
 use allday::photometric;
+use allday_ops::RandomTensors;
 use allday_testkit::max_relative_difference;
 use candle_core::{DType, Device, Tensor, Var};
 

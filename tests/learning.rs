@@ -9,6 +9,7 @@ use allday::method::{Batch, motion_to_source};
 use allday::metrics::{DepthMap, EvalConfig, evaluate_image};
 use allday::synth::{Condition, Frame, Sequence, SynthConfig};
 use allday::train::Trainer;
+use allday_geometry::IntrinsicsTensors;
 use candle_core::{Device, Tensor};
 use nalgebra::Vector3;
 

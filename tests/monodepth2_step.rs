@@ -11,6 +11,7 @@ use allday::geometry::Intrinsics;
 use allday::method::{Batch, training_loss};
 use allday::ops::{KernelPolicy, SeededRng};
 use allday::train::Trainer;
+use allday_geometry::IntrinsicsTensors;
 use allday_testkit::{assert_close, fill_by_fixture_rule, fixture, max_relative_difference};
 use candle_core::{Device, Tensor};
 use std::path::PathBuf;

@@ -3,6 +3,8 @@
 
 use allday::method::Batch;
 use allday::ops::SeededRng;
+use allday_geometry::IntrinsicsTensors;
+use allday_ops::RandomTensors;
 use candle_core::{DType, Device, Tensor};
 
 /// The tensors a [`Batch`] borrows: frames t-1, t, t+1 and the intrinsics.

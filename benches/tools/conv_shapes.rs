@@ -8,6 +8,7 @@
 //! The optional kernel policy is `allday::ops::KernelPolicy`'s text form, e.g.
 //! `direct=off` or `tiling=65536/64` (what `benches/ab_conv_shapes.py` passes).
 use allday::ops::{ConvSpec, SeededRng, conv2d};
+use allday_ops::RandomTensors;
 use candle_core::{DType, Device, Var};
 use std::time::Instant;
 

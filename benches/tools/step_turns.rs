@@ -23,6 +23,7 @@ use allday::config::Config;
 use allday::nets::{Params, ResnetDepth, ResnetEncoder};
 use allday::ops::{KernelPolicy, SeededRng};
 use allday::train::Trainer;
+use allday_ops::RandomTensors;
 use candle_core::{DType, Device};
 use random_batch::RandomBatch;
 

@@ -3,6 +3,7 @@
 use allday::geometry::{Padding, bilinear_sample};
 use allday::ops::SeededRng;
 use allday::photometric::{mean_of_finite, min_reprojection, photometric_error, photometric_error_composed, ssim_loss};
+use allday_ops::RandomTensors;
 use candle_core::{DType, Device, Tensor, Var};
 use std::time::Instant;
 

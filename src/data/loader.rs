@@ -4,6 +4,7 @@
 
 use super::{Augmentation, DataError, Dataset, Frame};
 use allday_geometry::Intrinsics;
+use allday_geometry::IntrinsicsTensors;
 use allday_ops::SeededRng;
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;

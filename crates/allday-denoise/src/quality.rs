@@ -43,7 +43,7 @@ pub fn ssim(test: &Image, truth: &Image) -> Result<f64> {
     for c in 0..3 {
         let x: Vec<f64> = channel(test, c).into_iter().map(|v| v.clamp(0.0, 1.0)).collect();
         let y = channel(truth, c);
-        let blur = |v: &[f64]| allday_ops::gaussian_blur_plane(v, w, h, 1.5);
+        let blur = |v: &[f64]| allday_ops::gaussian_blur_plane(v, w, h, 1.5).map_err(allday_ops::OpsError::from);
         let (mx, my) = (blur(&x)?, blur(&y)?);
         let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
         let yy: Vec<f64> = y.iter().map(|v| v * v).collect();

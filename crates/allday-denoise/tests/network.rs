@@ -4,6 +4,7 @@
 
 use allday_denoise::unet::UpConv;
 use allday_denoise::{Denoiser, DenoiserTrainer, Image, Noise, TrainConfig, Unet};
+use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use candle_core::{DType, Device, Tensor, Var};
 

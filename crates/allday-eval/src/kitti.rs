@@ -47,7 +47,7 @@ pub fn evaluate_kitti_image(
     let disp = if (pred_disparity.width, pred_disparity.height) == (gt.width, gt.height) {
         pred_disparity.data.to_vec()
     } else {
-        allday_ops::resize_bilinear_plane(
+        allday_base::resize_bilinear_plane(
             pred_disparity.data,
             pred_disparity.height,
             pred_disparity.width,

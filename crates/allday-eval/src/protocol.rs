@@ -115,7 +115,7 @@ pub fn evaluate_image(gt: DepthMap<'_>, pred: DepthMap<'_>, config: &EvalConfig)
     let pred_data = if (pred.width, pred.height) == (gt.width, gt.height) {
         pred.data
     } else {
-        resized = allday_ops::resize_bilinear_plane(pred.data, pred.height, pred.width, gt.height, gt.width)
+        resized = allday_base::resize_bilinear_plane(pred.data, pred.height, pred.width, gt.height, gt.width)
             .map_err(|e| EvalError::invalid("pred", e.to_string()))?;
         &resized
     };

@@ -3,6 +3,7 @@
 use allday_flow::{
     add_flow_to_coords, color_wheel_legend, endpoint_error, flow_to_image, sparsity_loss, upsample_flow,
 };
+use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use allday_testkit::{assert_close, check_gradient, fixture, fixture_dir, values};
 use candle_core::{DType, Device, Tensor, Var};

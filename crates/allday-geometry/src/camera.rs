@@ -1,130 +1,44 @@
-//! Pinhole camera intrinsics with the project's resize / crop / flip conventions.
-//!
-//! Pixel centres sit at integer coordinates. Resizing by `sx` maps `x' = (x + 0.5) sx - 0.5`,
-//! so `fx' = sx fx` and `cx' = (cx + 0.5) sx - 0.5`; cropping shifts the principal point;
-//! a horizontal flip maps `cx' = W - 1 - cx`.
+//! The tensor forms of pinhole intrinsics (`allday_base::Intrinsics`): the `[B,3,3]` K and
+//! K^-1 of the training step, and K read back from such a tensor.
 
 use crate::error::{GeometryError, Result};
+use allday_base::Intrinsics;
 use allday_ops::{OpsError, check};
 use candle_core::{DType, Device, Tensor};
-use nalgebra::{Matrix3, Point2, Point3};
+use nalgebra::Matrix3;
 
-/// Pinhole intrinsics of an image of `width x height` pixels (no skew, no distortion).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Intrinsics {
-    /// Focal length in pixels along x.
-    pub fx: f64,
-    /// Focal length in pixels along y.
-    pub fy: f64,
-    /// Principal point x (column), pixels.
-    pub cx: f64,
-    /// Principal point y (row), pixels.
-    pub cy: f64,
-    /// Image width in pixels.
-    pub width: usize,
-    /// Image height in pixels.
-    pub height: usize,
+/// `[B,3,3]` f32 tensors of intrinsics, and intrinsics read back from them.
+pub trait IntrinsicsTensors: Sized {
+    /// `[B,3,3]` f32 tensor of `K` for each camera.
+    fn stack(cameras: &[Self], device: &Device) -> Result<Tensor>;
+    /// `[B,3,3]` f32 tensor of `K^-1` for each camera.
+    fn stack_inverse(cameras: &[Self], device: &Device) -> Result<Tensor>;
+    /// `K` repeated `batch` times as a `[B,3,3]` f32 tensor.
+    fn to_tensor(&self, batch: usize, device: &Device) -> Result<Tensor>;
+    /// `K^-1` repeated `batch` times as a `[B,3,3]` f32 tensor.
+    fn inverse_to_tensor(&self, batch: usize, device: &Device) -> Result<Tensor>;
+    /// Reads `k` `[B,3,3]` (pinhole, no skew) back into intrinsics of `width x height` images.
+    fn from_tensor(k: &Tensor, width: usize, height: usize) -> Result<Vec<Self>>;
 }
 
-impl Intrinsics {
-    /// Intrinsics with validated values: finite, positive focal lengths and image size.
-    pub fn new(fx: f64, fy: f64, cx: f64, cy: f64, width: usize, height: usize) -> Result<Self> {
-        if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0) {
-            return Err(GeometryError::invalid(
-                "fx/fy",
-                format!("focal lengths must be finite and positive, got {fx}, {fy}"),
-            ));
-        }
-        if !(cx.is_finite() && cy.is_finite()) {
-            return Err(GeometryError::invalid("cx/cy", format!("principal point must be finite, got {cx}, {cy}")));
-        }
-        if width == 0 || height == 0 {
-            return Err(GeometryError::invalid(
-                "width/height",
-                format!("image size must be positive, got {width}x{height}"),
-            ));
-        }
-        Ok(Intrinsics { fx, fy, cx, cy, width, height })
-    }
-
-    /// The intrinsics after resizing the image to `width x height` (factors may differ).
-    pub fn resized(&self, width: usize, height: usize) -> Result<Self> {
-        if width == 0 || height == 0 {
-            return Err(GeometryError::invalid(
-                "width/height",
-                format!("resize target must be positive, got {width}x{height}"),
-            ));
-        }
-        let sx = width as f64 / self.width as f64;
-        let sy = height as f64 / self.height as f64;
-        Ok(Intrinsics {
-            fx: self.fx * sx,
-            fy: self.fy * sy,
-            cx: (self.cx + 0.5) * sx - 0.5,
-            cy: (self.cy + 0.5) * sy - 0.5,
-            width,
-            height,
-        })
-    }
-
-    /// The intrinsics of the `width x height` crop whose top-left pixel is `(x0, y0)`.
-    pub fn cropped(&self, x0: usize, y0: usize, width: usize, height: usize) -> Result<Self> {
-        if width == 0 || height == 0 || x0 + width > self.width || y0 + height > self.height {
-            return Err(GeometryError::invalid(
-                "crop",
-                format!("crop {width}x{height} at ({x0}, {y0}) does not fit in {}x{}", self.width, self.height),
-            ));
-        }
-        Ok(Intrinsics { cx: self.cx - x0 as f64, cy: self.cy - y0 as f64, width, height, ..*self })
-    }
-
-    /// The intrinsics of the horizontally flipped image.
-    pub fn flipped_horizontally(&self) -> Self {
-        Intrinsics { cx: self.width as f64 - 1.0 - self.cx, ..*self }
-    }
-
-    /// `K` as a 3x3 matrix.
-    pub fn matrix(&self) -> Matrix3<f64> {
-        Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
-    }
-
-    /// `K^-1` in closed form.
-    pub fn inverse_matrix(&self) -> Matrix3<f64> {
-        Matrix3::new(1.0 / self.fx, 0.0, -self.cx / self.fx, 0.0, 1.0 / self.fy, -self.cy / self.fy, 0.0, 0.0, 1.0)
-    }
-
-    /// The pixel at which camera point `p` (z forward) images, or `None` behind the camera.
-    pub fn project(&self, p: &Point3<f64>) -> Option<Point2<f64>> {
-        (p.z > 0.0).then(|| Point2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
-    }
-
-    /// The camera point of pixel `(x, y)` at z-depth `depth`.
-    pub fn backproject(&self, x: f64, y: f64, depth: f64) -> Point3<f64> {
-        Point3::new((x - self.cx) / self.fx * depth, (y - self.cy) / self.fy * depth, depth)
-    }
-
-    /// `[B,3,3]` f32 tensor of `K` for each camera.
-    pub fn stack(cameras: &[Intrinsics], device: &Device) -> Result<Tensor> {
+impl IntrinsicsTensors for Intrinsics {
+    fn stack(cameras: &[Intrinsics], device: &Device) -> Result<Tensor> {
         stack_matrices(cameras.iter().map(Intrinsics::matrix), device)
     }
 
-    /// `[B,3,3]` f32 tensor of `K^-1` for each camera.
-    pub fn stack_inverse(cameras: &[Intrinsics], device: &Device) -> Result<Tensor> {
+    fn stack_inverse(cameras: &[Intrinsics], device: &Device) -> Result<Tensor> {
         stack_matrices(cameras.iter().map(Intrinsics::inverse_matrix), device)
     }
 
-    /// `K` repeated `batch` times as a `[B,3,3]` f32 tensor.
-    pub fn to_tensor(&self, batch: usize, device: &Device) -> Result<Tensor> {
+    fn to_tensor(&self, batch: usize, device: &Device) -> Result<Tensor> {
         Intrinsics::stack(&vec![*self; batch], device)
     }
 
-    /// `K^-1` repeated `batch` times as a `[B,3,3]` f32 tensor.
-    pub fn inverse_to_tensor(&self, batch: usize, device: &Device) -> Result<Tensor> {
+    fn inverse_to_tensor(&self, batch: usize, device: &Device) -> Result<Tensor> {
         Intrinsics::stack_inverse(&vec![*self; batch], device)
     }
 
-    /// Reads `k` `[B,3,3]` (pinhole, no skew) back into intrinsics of `width x height` images.
-    pub fn from_tensor(k: &Tensor, width: usize, height: usize) -> Result<Vec<Intrinsics>> {
+    fn from_tensor(k: &Tensor, width: usize, height: usize) -> Result<Vec<Intrinsics>> {
         let d = check::tensor(k, "k", 3, "[B,3,3]")?;
         if d[1] != 3 || d[2] != 3 {
             return Err(OpsError::Shape { arg: "k", expected: "[B,3,3]".into(), got: d.to_vec() }.into());
@@ -137,7 +51,7 @@ impl Intrinsics {
                 if !pinhole {
                     return Err(GeometryError::invalid("k", format!("item {b} is not a pinhole matrix: {m:?}")));
                 }
-                Intrinsics::new(m[0], m[4], m[2], m[5], width, height)
+                Ok(Intrinsics::new(m[0], m[4], m[2], m[5], width, height)?)
             })
             .collect()
     }

@@ -28,6 +28,18 @@ pub enum GeometryError {
     },
 }
 
+impl From<allday_base::BaseError> for GeometryError {
+    /// Keeps the kind: an argument error stays one (as [`GeometryError::Ops`]), a file
+    /// error keeps its path and source.
+    fn from(e: allday_base::BaseError) -> Self {
+        match e {
+            allday_base::BaseError::Invalid { arg, reason } => GeometryError::invalid(arg, reason),
+            allday_base::BaseError::Io { path, source } => GeometryError::Io { path, source },
+            allday_base::BaseError::File { path, reason } => GeometryError::File { path, reason },
+        }
+    }
+}
+
 impl GeometryError {
     /// A bad argument value.
     pub fn invalid(arg: &'static str, reason: impl Into<String>) -> Self {

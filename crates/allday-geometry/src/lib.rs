@@ -2,17 +2,15 @@
 
 mod camera;
 mod error;
-mod keyframes;
-pub mod npy;
 mod projection;
 mod reconstruct;
 mod sampler;
 pub mod se3;
 
+pub use allday_base::{Intrinsics, Triplet, keyframes_by_distance, npy, travelled_distance, triplets};
 pub use allday_ops::Padding;
-pub use camera::Intrinsics;
+pub use camera::IntrinsicsTensors;
 pub use error::{GeometryError, Result};
-pub use keyframes::{Triplet, keyframes_by_distance, travelled_distance, triplets};
 pub use projection::{
     PROJECTION_EPS, backproject, pixel_grid, project, transformation_from_parameters, warp_coords, warp_coords_composed,
 };

@@ -75,7 +75,7 @@ pub fn project(points: &Tensor, k: &Tensor, t: &Tensor) -> Result<Tensor> {
 /// [`allday_ops::KernelPolicy`] asks for the composed references), [`warp_coords_composed`] elsewhere.
 ///
 /// ```
-/// use allday_geometry::{Intrinsics, warp_coords};
+/// use allday_geometry::{Intrinsics, IntrinsicsTensors, warp_coords};
 /// use candle_core::{DType, Device, Tensor};
 /// let dev = Device::Cpu;
 /// let cam = Intrinsics::new(50.0, 50.0, 16.0, 8.0, 32, 16)?;

@@ -1,9 +1,11 @@
 //! Geometric invariants (proptest) and gradient checks of the geometry crate.
 
+use allday_geometry::IntrinsicsTensors;
 use allday_geometry::{
     Intrinsics, Padding, backproject, bilinear_sample, bilinear_sample_composed, in_bounds_mask, pixel_grid, project,
     se3, transformation_from_parameters, warp_coords, warp_coords_composed,
 };
+use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use allday_testkit::{assert_close, check_gradient, values};
 use candle_core::{DType, Device, Tensor, Var};

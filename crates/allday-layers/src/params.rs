@@ -7,6 +7,7 @@
 //! seed ([`Params::initialise`]), because candle's CPU random source cannot be seeded.
 
 use crate::error::{LayersError, Result};
+use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{Init, VarBuilder, VarMap};
@@ -176,10 +177,12 @@ impl Params {
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let tmp = path.with_extension("safetensors.tmp");
-        let err =
-            |e: &dyn std::fmt::Display| LayersError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() };
-        self.varmap.save(&tmp).map_err(|e| err(&e))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(&e))
+        let err = |source: Box<dyn std::error::Error + Send + Sync>| LayersError::CheckpointWrite {
+            path: path.to_path_buf(),
+            source,
+        };
+        self.varmap.save(&tmp).map_err(|e| err(Box::new(e)))?;
+        std::fs::rename(&tmp, path).map_err(|e| err(Box::new(e)))
     }
 
     /// Loads the tensors of a checkpoint file ([`read_tensors`]: safetensors or `.pth`) by
@@ -208,7 +211,6 @@ impl Params {
         file_key: impl Fn(&str) -> Option<String>,
         adapt: impl Fn(&str, Tensor, &[usize]) -> Result<Tensor>,
     ) -> Result<()> {
-        let err = |reason: String| LayersError::Checkpoint { path: origin.to_path_buf(), reason };
         let (mut missing, mut misshaped) = (Vec::new(), Vec::new());
         let mut updates = Vec::new();
         for (name, var) in self.named() {
@@ -226,17 +228,7 @@ impl Params {
             }
         }
         if !missing.is_empty() || !misshaped.is_empty() {
-            let mut reason = String::new();
-            if !missing.is_empty() {
-                reason += &format!("missing tensors: {}", missing.join(", "));
-            }
-            if !misshaped.is_empty() {
-                if !reason.is_empty() {
-                    reason += "; ";
-                }
-                reason += &format!("mis-shaped tensors: {}", misshaped.join(", "));
-            }
-            return Err(err(reason));
+            return Err(LayersError::CheckpointMismatch { path: origin.to_path_buf(), missing, misshaped });
         }
         for (var, t) in updates {
             var.set(&t.to_dtype(var.dtype())?.to_device(&self.device)?)?;
@@ -255,7 +247,8 @@ impl Params {
 /// state dict read directly (candle's pickle reader), so torchvision and Monodepth2 files
 /// need no conversion step.
 pub fn read_tensors(path: &Path) -> Result<HashMap<String, Tensor>> {
-    let err = |e: candle_core::Error| LayersError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() };
+    let err =
+        |source: candle_core::Error| LayersError::CheckpointRead { path: path.to_path_buf(), source: Box::new(source) };
     let pytorch = path.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e, "pth" | "pt"));
     if pytorch {
         Ok(candle_core::pickle::read_all(path).map_err(err)?.into_iter().collect())

@@ -1,6 +1,7 @@
 //! The lighting model: identity at zero, bounds, gradients, errors.
 
 use allday_lighting::{LightingModel, LightingParams, apply, apply_scale, lighting_from_raw};
+use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use allday_testkit::{assert_close, check_gradient, values};
 use candle_core::{DType, Device, Tensor};

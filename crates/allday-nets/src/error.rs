@@ -1,21 +1,16 @@
 //! The crate's error type.
 
-use std::path::PathBuf;
-
 /// Errors of `allday-nets`.
 #[derive(Debug, thiserror::Error)]
 pub enum NetsError {
     /// A bad argument (named in the message) or an error from an `allday-ops` kernel.
     #[error(transparent)]
     Ops(#[from] allday_ops::OpsError),
-    /// A checkpoint that cannot be read or does not fit the network.
-    #[error("checkpoint {}: {reason}", path.display())]
-    Checkpoint {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong (missing or mis-shaped tensors are listed by name).
-        reason: String,
-    },
+    /// A checkpoint that cannot be read or written, or does not fit the network
+    /// ([`allday_layers::LayersError`]'s checkpoint variants, kept whole; boxed so that
+    /// every `Result` above stays small).
+    #[error(transparent)]
+    Checkpoint(Box<allday_layers::LayersError>),
     /// An error from the lighting parametrisation.
     #[error(transparent)]
     Lighting(#[from] allday_lighting::LightingError),
@@ -34,8 +29,8 @@ impl From<allday_layers::LayersError> for NetsError {
     fn from(e: allday_layers::LayersError) -> Self {
         match e {
             allday_layers::LayersError::Ops(e) => NetsError::Ops(e),
-            allday_layers::LayersError::Checkpoint { path, reason } => NetsError::Checkpoint { path, reason },
             allday_layers::LayersError::Candle(e) => NetsError::Candle(e),
+            checkpoint => NetsError::Checkpoint(Box::new(checkpoint)),
         }
     }
 }

@@ -4,6 +4,7 @@
 
 use allday_lighting::LightingModel;
 use allday_nets::{DepthNet, MotionNet, MotionNetConfig, PoseNet, ResnetDepth};
+use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use allday_testkit::{assert_close, values};
 use candle_core::{DType, Device, Tensor, Var};

@@ -3,6 +3,7 @@
 //! pose outputs within 1e-4, each on the fused CPU kernels and on the composed references;
 //! parameter names, shapes and counts; checkpoint round trips.
 
+use allday_layers::LayersError;
 use allday_nets::{DepthNet, NetsError, Params, PoseNet, ResnetDepth};
 use allday_testkit::{assert_close, crate_fixture};
 use candle_core::{DType, Device, Tensor};
@@ -58,6 +59,14 @@ fn filled_depth_net() -> DepthNet {
     let net = DepthNet::new(ResnetDepth::R18, &DEV, 0).unwrap();
     fill(net.params());
     net
+}
+
+/// The checkpoint error inside `e` (a test failure for any other error).
+fn checkpoint_error(e: NetsError) -> LayersError {
+    match e {
+        NetsError::Checkpoint(e) => *e,
+        other => panic!("expected a checkpoint error, got {other:?}"),
+    }
 }
 
 #[test]
@@ -204,22 +213,35 @@ fn monodepth2_checkpoints_load_and_bad_ones_are_named() {
     let mut missing = file.clone();
     missing.remove("decoder.7.conv.conv.weight");
     write(&path, &missing);
-    let e = DepthNet::load_monodepth2(&path, &DEV).unwrap_err();
-    assert!(matches!(e, NetsError::Checkpoint { .. }));
-    let e = e.to_string();
-    assert!(
-        e.contains("missing") && e.contains("decoder.7.conv.conv.weight") && e.contains("depth.safetensors"),
-        "{e}"
-    );
+    match checkpoint_error(DepthNet::load_monodepth2(&path, &DEV).unwrap_err()) {
+        LayersError::CheckpointMismatch { path: named, missing, misshaped } => {
+            assert_eq!(
+                (named, missing, misshaped),
+                (path.clone(), vec!["decoder.7.conv.conv.weight".to_string()], vec![])
+            );
+        }
+        other => panic!("expected a checkpoint mismatch, got {other:?}"),
+    }
 
     let mut bad = file.clone();
     bad.insert("encoder.layer2.0.bn1.running_var".into(), Tensor::zeros(64, DType::F32, &DEV).unwrap());
     write(&path, &bad);
-    let e = DepthNet::load_monodepth2(&path, &DEV).unwrap_err().to_string();
-    assert!(e.contains("mis-shaped") && e.contains("encoder.layer2.0.bn1.running_var"), "{e}");
+    match checkpoint_error(DepthNet::load_monodepth2(&path, &DEV).unwrap_err()) {
+        LayersError::CheckpointMismatch { missing, misshaped, .. } => {
+            assert!(missing.is_empty(), "{missing:?}");
+            assert_eq!(misshaped, ["encoder.layer2.0.bn1.running_var (file [64], network [128])"]);
+        }
+        other => panic!("expected a checkpoint mismatch, got {other:?}"),
+    }
 
     std::fs::write(&path, b"not a safetensors file").unwrap();
-    assert!(DepthNet::load_monodepth2(&path, &DEV).unwrap_err().to_string().contains("depth.safetensors"));
+    match checkpoint_error(DepthNet::load_monodepth2(&path, &DEV).unwrap_err()) {
+        e @ LayersError::CheckpointRead { .. } => {
+            assert!(std::error::Error::source(&e).is_some(), "the reader's error is kept as the source");
+            assert!(e.to_string().contains("depth.safetensors"), "{e}");
+        }
+        other => panic!("expected an unreadable checkpoint, got {other:?}"),
+    }
 
     // Our own checkpoints round-trip.
     let (_scratch, own) = scratch_file("own.safetensors");

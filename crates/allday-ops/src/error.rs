@@ -34,10 +34,24 @@ pub enum OpsError {
     /// An error raised by candle itself.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
+    /// A file error of allday-base's host code (its argument errors become [`OpsError::Invalid`]).
+    #[error(transparent)]
+    Base(allday_base::BaseError),
 }
 
 /// `Result` with [`OpsError`].
 pub type Result<T> = std::result::Result<T, OpsError>;
+
+impl From<allday_base::BaseError> for OpsError {
+    /// An argument error stays one, so callers match [`OpsError::Invalid`] whichever crate
+    /// checked the argument.
+    fn from(e: allday_base::BaseError) -> Self {
+        match e {
+            allday_base::BaseError::Invalid { arg, reason } => OpsError::Invalid { arg, reason },
+            other => OpsError::Base(other),
+        }
+    }
+}
 
 impl OpsError {
     /// Shorthand for [`OpsError::Invalid`].

@@ -5,7 +5,6 @@ mod error;
 mod layers;
 mod losses;
 mod normalisation;
-mod planes;
 mod runtime;
 mod sampling;
 
@@ -15,13 +14,15 @@ use convolution::{conv, conv_batch_norm, conv_direct, conv_kernels, matmul};
 use layers::{activation, channel_min, finite_mean, pool};
 pub use losses::{photometric, ssim};
 use normalisation::batch_norm;
-use planes::{filter, plane};
 pub use runtime::check;
-use runtime::{backward, cpu, policy, real, rng};
+use runtime::{backward, cpu, plane, policy, real, rng};
 use sampling::{pad, resize};
 pub use sampling::{sample, warp};
 
 pub use activation::{elu, elu_composed};
+pub use allday_base::{
+    RngState, SeededRng, Tap, bilinear_taps, gaussian_blur_plane, gaussian_kernel, resize_bilinear_plane,
+};
 pub use backward::backward;
 pub use batch_norm::{
     BatchNormOutput, NormStats, batch_norm2d, batch_norm2d_add_relu, batch_norm2d_add_relu_composed,
@@ -31,7 +32,6 @@ pub use channel_min::{min_over_channels, min_over_channels_composed};
 pub use conv::{ConvPadding, ConvSpec, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
 pub use conv_batch_norm::{conv2d_batch_norm, conv2d_batch_norm_composed};
 pub use error::{OpsError, Result};
-pub use filter::{gaussian_blur_plane, gaussian_kernel};
 pub use finite_mean::{mean_of_finite, mean_of_finite_composed};
 pub use pad::{reflection_pad2d, reflection_pad2d_composed};
 pub use policy::{
@@ -39,9 +39,6 @@ pub use policy::{
 };
 pub use pool::{MaxPool2d, max_pool2d, max_pool2d_composed};
 pub use real::Real;
-pub use resize::{
-    Tap, bilinear_taps, resize_bilinear, resize_bilinear_composed, resize_bilinear_plane, upsample_nearest,
-    upsample_nearest_composed,
-};
-pub use rng::{RngState, SeededRng};
+pub use resize::{resize_bilinear, resize_bilinear_composed, upsample_nearest, upsample_nearest_composed};
+pub use rng::RandomTensors;
 pub use sample::Padding;

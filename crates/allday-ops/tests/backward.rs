@@ -3,6 +3,7 @@
 //! cannot (a weight that is not a variable), with a weight used twice and a weight that
 //! candle's own ops also differentiate.
 
+use allday_ops::RandomTensors;
 use allday_ops::{ConvPadding, ConvSpec, KernelPolicy, SeededRng, backward, conv2d, conv2d_elu};
 use allday_testkit::assert_close;
 use candle_core::backprop::GradStore;

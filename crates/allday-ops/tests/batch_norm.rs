@@ -2,6 +2,7 @@
 //! the gradients of input, weight and bias — in train and eval mode over random shapes
 //! (batch 1 and 3, odd sizes), and its gradients match finite differences in f64.
 
+use allday_ops::RandomTensors;
 use allday_ops::{
     NormStats, SeededRng, batch_norm2d, batch_norm2d_add_relu, batch_norm2d_add_relu_composed, batch_norm2d_composed,
 };

@@ -2,6 +2,7 @@
 //! bias) over random shapes — 1x1, 3x3, 7x7 kernels, stride 1 and 2, zero and reflection
 //! padding, odd sizes, batch 1 and 3 — and finite differences in f64.
 
+use allday_ops::RandomTensors;
 use allday_ops::{ConvPadding, ConvSpec, SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed};
 use allday_testkit::{assert_close, check_gradient};
 use candle_core::{DType, Device, Tensor, Var};

@@ -7,6 +7,7 @@
 
 mod common;
 
+use allday_ops::RandomTensors;
 use allday_ops::{
     ConvSpec, KernelPolicy, NormStats, OpsError, Preference, SeededRng, backward, conv2d_batch_norm,
     conv2d_batch_norm_composed,

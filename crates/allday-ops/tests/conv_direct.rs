@@ -6,6 +6,7 @@
 //! same). The choice is this test's own [`KernelPolicy`] scope: other tests running at
 //! the same time keep theirs.
 
+use allday_ops::RandomTensors;
 use allday_ops::{
     DirectIsa, KernelPolicy, Preference, SeededRng, conv2d, conv2d_composed, conv2d_elu, conv2d_elu_composed,
 };

@@ -4,6 +4,7 @@
 //! tiles with each tile's channels split across threads. The choices are this test's own
 //! [`KernelPolicy`] scope.
 
+use allday_ops::RandomTensors;
 use allday_ops::{ConvTiling, KernelPolicy, PatchGradLayout, Preference, SeededRng, conv2d, conv2d_composed};
 use candle_core::{DType, Device, Var};
 use proptest::prelude::*;

@@ -2,6 +2,7 @@
 //! two phases of disjoint bands, or in turn when there are few) equals candle's own
 //! convolution: outputs and gradients, under a [`KernelPolicy`] scope of one-pixel tiles.
 
+use allday_ops::RandomTensors;
 use allday_ops::{ConvPadding, ConvSpec, ConvTiling, KernelPolicy, SeededRng, conv2d, conv2d_composed};
 use allday_testkit::assert_close;
 use candle_core::{DType, Device, Var};

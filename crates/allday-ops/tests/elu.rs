@@ -1,6 +1,7 @@
 //! The fused ELU equals candle's (output and gradient) and its gradient matches finite
 //! differences in f64.
 
+use allday_ops::RandomTensors;
 use allday_ops::{SeededRng, elu, elu_composed};
 use allday_testkit::{assert_close, check_gradient};
 use candle_core::{DType, Device, Var};

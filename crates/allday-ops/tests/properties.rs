@@ -1,6 +1,7 @@
 //! Invariants of the ops: fused == composed on random shapes (odd sizes, B = 1), fused
 //! gradients == central finite differences in f64, and the algebra of padding.
 
+use allday_ops::RandomTensors;
 use allday_ops::{MaxPool2d, Result, SeededRng};
 use allday_testkit::{assert_close, check_gradient};
 use candle_core::{DType, Device, Tensor, Var};

@@ -2,6 +2,7 @@
 //! of the paper's Eq. 1.
 
 use crate::error::{PhotometricError, Result};
+use allday_ops::RandomTensors;
 use allday_ops::{OpsError, SeededRng, check, min_over_channels};
 use candle_core::{DType, Tensor};
 

@@ -1,5 +1,6 @@
 //! Invariants of SSIM and the minimum reprojection, and fused == composed.
 
+use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use allday_photometric::{
     edge_aware_second_order_smoothness, edge_aware_smoothness, invalid_to_infinity, mean_of_finite, min_reprojection,

@@ -213,8 +213,8 @@ impl CameraModel {
     }
 
     /// The intrinsics for an undistorted image of `width x height`.
-    pub fn intrinsics(&self, width: usize, height: usize) -> Result<allday_geometry::Intrinsics> {
-        Ok(allday_geometry::Intrinsics::new(self.fx, self.fy, self.cx, self.cy, width, height)?)
+    pub fn intrinsics(&self, width: usize, height: usize) -> Result<allday_base::Intrinsics> {
+        Ok(allday_base::Intrinsics::new(self.fx, self.fy, self.cx, self.cy, width, height)?)
     }
 }
 

@@ -41,9 +41,9 @@ pub enum RobotcarError {
         /// Why.
         reason: String,
     },
-    /// An error from `allday-geometry`.
+    /// An error from `allday-base` (intrinsics, keyframes, `.npy`).
     #[error(transparent)]
-    Geometry(#[from] allday_geometry::GeometryError),
+    Base(#[from] allday_base::BaseError),
 }
 
 impl RobotcarError {

@@ -5,7 +5,7 @@
 use crate::error::{Result, RobotcarError};
 use crate::lidar::{AccumulationStats, LidarAccumulator, LmsScan, SparseDepth};
 use crate::traversal::Traversal;
-use allday_geometry::Intrinsics;
+use allday_base::Intrinsics;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -11,7 +11,7 @@ use crate::error::{Result, RobotcarError, read_file};
 use crate::poses::{InsLog, PoseMode, VisualOdometry};
 use crate::text::TimestampEntry;
 use crate::transform::rigid_inverse;
-use allday_geometry::Intrinsics;
+use allday_base::Intrinsics;
 use nalgebra::{Matrix4, Vector4};
 use std::path::Path;
 
@@ -312,7 +312,7 @@ impl SparseDepth {
 
     /// Writes the depths as `.npy` (f32 metres, shape [H, W], 0 = none).
     pub fn write_npy(&self, path: &Path) -> Result<()> {
-        Ok(allday_geometry::npy::write_npy(path, &[self.height, self.width], &self.data)?)
+        Ok(allday_base::npy::write_npy(path, &[self.height, self.width], &self.data)?)
     }
 
     /// Writes a 16-bit PNG in KITTI's convention: depth x 256 rounded, 0 = none, depths above

@@ -9,7 +9,7 @@ use crate::image::{area_taps, resize_area, write_png};
 use crate::text::TimestampEntry;
 use crate::traversal::Traversal;
 use crate::undistort::Lut;
-use allday_geometry::Intrinsics;
+use allday_base::Intrinsics;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -1,12 +1,12 @@
 //! The paper's splits: the authors' geographic rule, keyframes and triplets (shared with
-//! `allday-synth` through `allday_geometry::keyframes`), the 2 m test sub-sampling, and the
+//! `allday-synth` through `allday_base::keyframes`), the 2 m test sub-sampling, and the
 //! authors' own split files, shipped with this crate (MIT, AllDay-DeMoN; see
 //! `data/splits/LICENSE-AllDay-DeMoN`).
 
 use crate::error::{Result, RobotcarError};
 use crate::poses::{GpsFix, InsLog, VisualOdometry, gps_position_at};
 use crate::text::{TimestampEntry, parse_timestamp, parse_timestamps};
-use allday_geometry::{keyframes_by_distance, travelled_distance, triplets};
+use allday_base::{keyframes_by_distance, travelled_distance, triplets};
 use nalgebra::Point3;
 use std::path::Path;
 

@@ -1,6 +1,6 @@
 //! Property tests of the geometric conventions.
 
-use allday_geometry::Intrinsics;
+use allday_base::Intrinsics;
 use allday_robotcar::lidar::{PixelRule, SparseDepth};
 use allday_robotcar::poses::PoseSamples;
 use allday_robotcar::transform::{

@@ -222,7 +222,7 @@ fn median_split(bounds: &[Aabb], slice: &mut [u32]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use allday_ops::SeededRng;
+    use allday_base::SeededRng;
     use nalgebra::Point3;
 
     #[test]

@@ -6,7 +6,7 @@
 //! 20 % of the image (the car's bonnet) and resizes what is left.
 
 use crate::error::Result;
-use allday_geometry::Intrinsics;
+use allday_base::Intrinsics;
 
 /// `fx, fy, cx, cy` of `stereo_wide_left` in pixels of the undistorted 1280x960 image.
 pub const STEREO_WIDE_LEFT: [f64; 4] = [983.044006, 983.044006, 643.646973, 493.378998];

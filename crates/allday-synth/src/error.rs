@@ -47,9 +47,9 @@ pub enum SynthError {
         /// What went wrong.
         reason: String,
     },
-    /// An error from `allday-geometry` (intrinsics, keyframes, `.npy`).
+    /// An error from `allday-base` (intrinsics, keyframes, `.npy`, the Gaussian filter).
     #[error(transparent)]
-    Geometry(#[from] allday_geometry::GeometryError),
+    Base(#[from] allday_base::BaseError),
 }
 
 impl SynthError {

@@ -11,8 +11,8 @@
 use crate::error::Result;
 use crate::render::Scene;
 use crate::sequence::{Plane, Sequence};
-use allday_geometry::Intrinsics;
-use allday_ops::SeededRng;
+use allday_base::Intrinsics;
+use allday_base::SeededRng;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// RobotCar SDK `extrinsics/lms_front.txt`: x, y, z (m), roll, pitch, yaw (rad), scanner to vehicle.

@@ -12,7 +12,7 @@ use crate::materials::{Surface, SurfacePoint, surface};
 use crate::shapes::{Aabb, Ray, Shape};
 use crate::street::{CarPart, GROUND_ID, MOVING_ID_BASE, Material, Street, place_car};
 use crate::world::World;
-use allday_geometry::Intrinsics;
+use allday_base::Intrinsics;
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// A moving car placed at one instant.

@@ -1,7 +1,7 @@
 //! The road's centreline: straight runs and gentle circular curves, exact in closed form,
 //! with route coordinates (s along, l to the left) for any ground point.
 
-use allday_ops::SeededRng;
+use allday_base::SeededRng;
 use nalgebra::{Point2, Vector2};
 
 /// One piece of centreline: a straight (`curvature == 0`) or a circular arc.

@@ -4,7 +4,7 @@
 
 use crate::color::Rgb;
 use crate::config::{ExposureConfig, NoiseConfig};
-use allday_ops::SeededRng;
+use allday_base::SeededRng;
 
 /// Exposure units per second of exposure time at unit gain.
 const EXPOSURE_PER_SECOND: f64 = 250.0;
@@ -73,7 +73,7 @@ pub fn gaussian_blur(src: &[Rgb], width: usize, height: usize, sigma: f32) -> Ve
         .map(|c| {
             let plane: Vec<f32> = src.iter().map(|p| p.0[c]).collect();
             // The sizes always match here, so the blur cannot fail; keep the input if it did.
-            allday_ops::gaussian_blur_plane(&plane, width, height, sigma as f64).unwrap_or(plane)
+            allday_base::gaussian_blur_plane(&plane, width, height, sigma as f64).unwrap_or(plane)
         })
         .collect();
     (0..src.len()).map(|i| Rgb([planes[0][i], planes[1][i], planes[2][i]])).collect()

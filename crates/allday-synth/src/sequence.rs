@@ -8,8 +8,8 @@ use crate::error::Result;
 use crate::render::{PixelSample, Scene, sample_pixel};
 use crate::sensor::{Exposure, NoiseModel, add_bloom, converged_exposure, gaussian_blur, next_exposure, vignetting};
 use crate::world::World;
-use allday_geometry::Intrinsics;
-use allday_ops::SeededRng;
+use allday_base::Intrinsics;
+use allday_base::SeededRng;
 use nalgebra::{Isometry3, Point3};
 use rayon::prelude::*;
 

@@ -3,7 +3,7 @@
 
 use crate::config::SplitConfig;
 use crate::error::Result;
-use allday_geometry::{Triplet, keyframes_by_distance, travelled_distance, triplets};
+use allday_base::{Triplet, keyframes_by_distance, travelled_distance, triplets};
 use nalgebra::Point3;
 
 /// The triplets of each split, as frame indices.

@@ -10,7 +10,7 @@ use crate::bvh::Bvh;
 use crate::color::Rgb;
 use crate::route::Route;
 use crate::shapes::Shape;
-use allday_ops::SeededRng;
+use allday_base::SeededRng;
 use nalgebra::{Point3, Vector3};
 
 /// Half the carriageway width, metres (the road is 7 m wide).

@@ -5,7 +5,7 @@ use crate::color::Rgb;
 use crate::config::TrafficConfig;
 use crate::route::Route;
 use crate::street::{CAR_COLOURS, LANE_OFFSET};
-use allday_ops::SeededRng;
+use allday_base::SeededRng;
 use nalgebra::Point3;
 
 /// A car driving along the route at constant speed.

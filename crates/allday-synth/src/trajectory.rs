@@ -6,7 +6,7 @@
 use crate::config::SpeedConfig;
 use crate::route::Route;
 use crate::street::LANE_OFFSET;
-use allday_ops::SeededRng;
+use allday_base::SeededRng;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use std::f64::consts::TAU;
 

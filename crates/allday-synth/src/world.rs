@@ -7,8 +7,8 @@ use crate::error::Result;
 use crate::street::Street;
 use crate::traffic::{self, MovingCar};
 use crate::trajectory::Trajectory;
-use allday_geometry::Intrinsics;
-use allday_ops::SeededRng;
+use allday_base::Intrinsics;
+use allday_base::SeededRng;
 
 /// Route distance where the drive starts (so there is street behind the first frame).
 const START_S: f64 = 40.0;

@@ -3,6 +3,7 @@
 //! lighting change C* explains what it does not at night, and the true flow is the rigid
 //! reprojection wherever nothing moves.
 
+use allday_geometry::IntrinsicsTensors;
 use allday_geometry::{Padding, backproject, project, reconstruct, se3};
 use allday_synth::color::{inverse_response, response};
 use allday_synth::config::{ExposureConfig, NoiseConfig, TrafficConfig};

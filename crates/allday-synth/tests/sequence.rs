@@ -141,12 +141,12 @@ fn written_sequences_read_back() {
         let ext = if ["rgb", "clean", "mask", "status"].contains(&folder) { "png" } else { "npy" };
         assert!(dir.join(folder).join(format!("{ts}.{ext}")).is_file(), "{folder}/{ts}.{ext} missing");
     }
-    let (shape, depth) = allday_geometry::npy::read_npy(&dir.join("depth").join(format!("{ts}.npy"))).unwrap();
+    let (shape, depth) = allday_base::npy::read_npy(&dir.join("depth").join(format!("{ts}.npy"))).unwrap();
     assert_eq!(shape, vec![32, 48]);
     assert_eq!(depth, first.depth.data);
-    let (fshape, _) = allday_geometry::npy::read_npy(&dir.join("flow").join(format!("{ts}.npy"))).unwrap();
+    let (fshape, _) = allday_base::npy::read_npy(&dir.join("flow").join(format!("{ts}.npy"))).unwrap();
     assert_eq!(fshape, vec![32, 48, 2]);
-    let (cshape, c) = allday_geometry::npy::read_npy(&dir.join("lighting_image").join(format!("{ts}.npy"))).unwrap();
+    let (cshape, c) = allday_base::npy::read_npy(&dir.join("lighting_image").join(format!("{ts}.npy"))).unwrap();
     assert_eq!(cshape, vec![32, 48]);
     assert_eq!(
         c.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),

@@ -5,13 +5,10 @@ use candle_core::WithDType;
 /// A float element type of the fused CPU kernels: f32 for training, f64 for verification.
 pub trait Real:
     WithDType
-    + num_traits::Float
+    + allday_base::Float
     + num_traits::AsPrimitive<usize>
     + num_traits::AsPrimitive<u32>
     + num_traits::AsPrimitive<f64>
-    + std::iter::Sum
-    + Send
-    + Sync
 {
 }
 impl Real for f32 {}

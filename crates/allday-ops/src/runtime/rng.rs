@@ -1,143 +1,30 @@
-//! A seeded, reproducible random source for initialisation and noise.
-//!
-//! candle 0.11's CPU `randn` / `rand` use an unseedable thread RNG, so nothing built on
-//! them repeats. [`SeededRng`] draws on the host from ChaCha8 (portable and stable
-//! across platforms and crate versions) and uploads the values as a tensor.
+//! Tensors drawn from a [`SeededRng`] (allday-base): candle 0.11's CPU `randn` / `rand`
+//! use an unseedable thread RNG, so nothing built on them repeats; these draw on the host
+//! and upload the values.
 
-use crate::error::{OpsError, Result};
+use crate::error::Result;
+use allday_base::SeededRng;
 use candle_core::{DType, Device, Shape, Tensor};
-use rand::{Rng, RngCore, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
-/// A seeded random source. Two sources built from the same seed draw the same values.
-#[derive(Clone, Debug)]
-pub struct SeededRng {
-    rng: ChaCha8Rng,
-}
-
-/// The complete state of a [`SeededRng`], for checkpoints: restoring it continues the
-/// stream exactly where it was saved.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct RngState {
-    /// The 32-byte ChaCha seed.
-    pub seed: [u8; 32],
-    /// The stream number.
-    pub stream: u64,
-    /// Position in the stream, in 32-bit words.
-    pub word_pos: u128,
-}
-
-impl SeededRng {
-    /// A source seeded from a `u64`.
-    pub fn new(seed: u64) -> Self {
-        SeededRng { rng: ChaCha8Rng::seed_from_u64(seed) }
-    }
-
-    /// An independent source for purpose `stream` (e.g. one per data-loader worker) that
-    /// does not depend on how much this one has drawn.
-    pub fn fork(&self, stream: u64) -> Self {
-        let mut rng = ChaCha8Rng::from_seed(self.rng.get_seed());
-        rng.set_stream(stream);
-        SeededRng { rng }
-    }
-
-    /// A source with a key of its own, derived from this source's key and stream and
-    /// `stream`. Unlike [`fork`](Self::fork), which only replaces the stream number (so
-    /// `a.fork(1).fork(2)` equals `a.fork(2)`), children nest: `a.child(1).child(2)` and
-    /// `a.child(2)` are unrelated, which lets a trainer give each purpose (shuffling,
-    /// augmentation, loss noise) a tree of streams that never collide.
-    pub fn child(&self, stream: u64) -> Self {
-        let mut parent = ChaCha8Rng::from_seed(self.rng.get_seed());
-        // Streams are 64-bit: fold the parent's stream into the key derivation.
-        parent.set_stream(self.rng.get_stream() ^ stream.rotate_left(32) ^ 0x9e37_79b9_7f4a_7c15);
-        parent.set_word_pos(u128::from(stream) << 4);
-        let mut key = [0u8; 32];
-        parent.fill_bytes(&mut key);
-        SeededRng { rng: ChaCha8Rng::from_seed(key) }
-    }
-
-    /// A uniformly random permutation of `0..n` (Fisher-Yates).
-    pub fn permutation(&mut self, n: usize) -> Vec<usize> {
-        let mut v: Vec<usize> = (0..n).collect();
-        for i in (1..n).rev() {
-            let j = self.rng.random_range(0..=i);
-            v.swap(i, j);
-        }
-        v
-    }
-
-    /// The state to save.
-    pub fn state(&self) -> RngState {
-        RngState { seed: self.rng.get_seed(), stream: self.rng.get_stream(), word_pos: self.rng.get_word_pos() }
-    }
-
-    /// A source restored from a saved state.
-    pub fn from_state(state: RngState) -> Self {
-        let mut rng = ChaCha8Rng::from_seed(state.seed);
-        rng.set_stream(state.stream);
-        rng.set_word_pos(state.word_pos);
-        SeededRng { rng }
-    }
-
-    /// One uniform draw in `[0, 1)`.
-    pub fn next_f64(&mut self) -> f64 {
-        self.rng.random::<f64>()
-    }
-
-    /// One uniform integer in `[0, n)`; `n` must be positive.
-    pub fn below(&mut self, n: u64) -> Result<u64> {
-        if n == 0 {
-            return Err(OpsError::invalid("n", "must be positive"));
-        }
-        Ok(self.rng.random_range(0..n))
-    }
-
-    /// One standard normal draw (Box-Muller on two uniforms).
-    pub fn next_normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.next_f64(); // (0, 1]
-        let u2 = self.next_f64();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-
-    /// One Poisson draw of mean `lambda` (0 for `lambda <= 0`): Knuth's product method for
-    /// means up to 40, above that a normal with the same mean and variance (they agree to
-    /// well under a percent there), floored at 0.
-    pub fn next_poisson(&mut self, lambda: f64) -> f64 {
-        if lambda.is_nan() || lambda <= 0.0 {
-            return 0.0;
-        }
-        if lambda > 40.0 {
-            return (lambda + lambda.sqrt() * self.next_normal()).max(0.0);
-        }
-        let limit = (-lambda).exp();
-        let (mut k, mut p) = (0.0, self.next_f64());
-        while p > limit {
-            k += 1.0;
-            p *= self.next_f64();
-        }
-        k
-    }
-
+/// Random tensors from a seeded source, drawn in the order of their elements.
+pub trait RandomTensors {
     /// A tensor of `shape` with values uniform in `[lo, hi)`.
-    pub fn uniform(
-        &mut self,
-        shape: impl Into<Shape>,
-        lo: f64,
-        hi: f64,
-        dtype: DType,
-        device: &Device,
-    ) -> Result<Tensor> {
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return Err(OpsError::invalid("lo/hi", format!("need finite lo <= hi, got [{lo}, {hi})")));
-        }
+    fn uniform(&mut self, shape: impl Into<Shape>, lo: f64, hi: f64, dtype: DType, device: &Device) -> Result<Tensor>;
+
+    /// A tensor of `shape` with values normal with `mean` and standard deviation `std`
+    /// (drawn in f64, then rounded to `dtype`).
+    fn normal(&mut self, shape: impl Into<Shape>, mean: f64, std: f64, dtype: DType, device: &Device)
+    -> Result<Tensor>;
+}
+
+impl RandomTensors for SeededRng {
+    fn uniform(&mut self, shape: impl Into<Shape>, lo: f64, hi: f64, dtype: DType, device: &Device) -> Result<Tensor> {
         let shape = shape.into();
-        let v: Vec<f64> = (0..shape.elem_count()).map(|_| lo + (hi - lo) * self.next_f64()).collect();
+        let v = self.uniform_values(shape.elem_count(), lo, hi)?;
         Ok(Tensor::from_vec(v, shape, device)?.to_dtype(dtype)?)
     }
 
-    /// A tensor of `shape` with values normal with `mean` and standard deviation `std`.
-    pub fn normal(
+    fn normal(
         &mut self,
         shape: impl Into<Shape>,
         mean: f64,
@@ -145,36 +32,27 @@ impl SeededRng {
         dtype: DType,
         device: &Device,
     ) -> Result<Tensor> {
-        if !(mean.is_finite() && std.is_finite() && std >= 0.0) {
-            return Err(OpsError::invalid("std", format!("need finite mean and std >= 0, got {mean}, {std}")));
-        }
         let shape = shape.into();
-        let n = shape.elem_count();
-        // Both values of each Box-Muller pair (sin and cos): half the uniforms, logs and
-        // square roots of one draw per value. The uniforms are drawn in order; the
-        // transform, which is most of the cost of the per-pixel tie-breaking noise of every
-        // training step, runs in parallel and writes the element type directly.
-        let uniforms: Vec<[f64; 2]> = (0..n.div_ceil(2)).map(|_| [1.0 - self.next_f64(), self.next_f64()]).collect();
-        let pair = move |[u1, u2]: [f64; 2]| {
-            let r = (-2.0 * u1.ln()).sqrt();
-            let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-            [mean + std * r * c, mean + std * r * s]
-        };
-        fn transform<T: Copy + Default + Send>(
-            u: &[[f64; 2]],
-            n: usize,
-            f: impl Fn([f64; 2]) -> [T; 2] + Sync,
-        ) -> Vec<T> {
-            let mut v = vec![T::default(); 2 * u.len()];
-            v.par_chunks_mut(2).zip(u.par_iter()).with_min_len(4096).for_each(|(o, &p)| o.copy_from_slice(&f(p)));
-            v.truncate(n);
-            v
-        }
         if dtype == DType::F32 {
-            let v = transform(&uniforms, n, |p| pair(p).map(|x| x as f32));
+            let v = self.normal_values::<f32>(shape.elem_count(), mean, std)?;
             return Ok(Tensor::from_vec(v, shape, device)?);
         }
-        let v = transform(&uniforms, n, pair);
+        let v = self.normal_values::<f64>(shape.elem_count(), mean, std)?;
         Ok(Tensor::from_vec(v, shape, device)?.to_dtype(dtype)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tensors_hold_the_host_draws_in_order() {
+        let t = SeededRng::new(4).normal((2, 3), 1.0, 2.0, DType::F32, &Device::Cpu).unwrap();
+        let host = SeededRng::new(4).normal_values::<f32>(6, 1.0, 2.0).unwrap();
+        assert_eq!(t.flatten_all().unwrap().to_vec1::<f32>().unwrap(), host);
+        let u = SeededRng::new(4).uniform(5, -1.0, 1.0, DType::F64, &Device::Cpu).unwrap();
+        assert_eq!(u.to_vec1::<f64>().unwrap(), SeededRng::new(4).uniform_values(5, -1.0, 1.0).unwrap());
+        assert!(SeededRng::new(4).normal(3, 0.0, f64::NAN, DType::F32, &Device::Cpu).is_err());
     }
 }

@@ -5,6 +5,7 @@ use crate::check;
 use crate::error::{OpsError, Result};
 use crate::plane::{self, PlaneKernel};
 use crate::real::Real;
+use allday_base::{Tap, bilinear_taps, resize_plane_with_taps};
 use candle_core::{DType, Device, Tensor};
 
 #[derive(Clone)]
@@ -68,35 +69,6 @@ pub fn upsample_nearest_composed(x: &Tensor, factor: usize) -> Result<Tensor> {
     Ok(x.reshape((b, c, h, 1, w, 1))?.broadcast_as((b, c, h, f, w, f))?.contiguous()?.reshape((b, c, h * f, w * f))?)
 }
 
-/// One output index of a bilinear resize along one axis: the two source indices and
-/// their weights (PyTorch's `align_corners = false` rule, source index clamped at 0).
-#[derive(Clone, Copy, Debug)]
-pub struct Tap {
-    /// Lower source index.
-    pub i0: usize,
-    /// Upper source index (`i0 + 1`, or `i0` at the last row / column).
-    pub i1: usize,
-    /// Weight of `i0`.
-    pub w0: f64,
-    /// Weight of `i1`.
-    pub w1: f64,
-}
-
-/// The interpolation taps resizing an axis of length `n_in` to `n_out`:
-/// `src = (dst + 0.5) n_in / n_out - 0.5`, clamped to `>= 0`.
-pub fn bilinear_taps(n_in: usize, n_out: usize) -> Vec<Tap> {
-    let scale = n_in as f64 / n_out as f64;
-    (0..n_out)
-        .map(|o| {
-            let src = ((o as f64 + 0.5) * scale - 0.5).max(0.0);
-            let i0 = (src.floor() as usize).min(n_in - 1);
-            let i1 = (i0 + 1).min(n_in - 1);
-            let w1 = src - i0 as f64;
-            Tap { i0, i1, w0: 1.0 - w1, w1 }
-        })
-        .collect()
-}
-
 #[derive(Clone)]
 struct ResizeBilinear {
     rows: Vec<Tap>,
@@ -118,7 +90,7 @@ impl PlaneKernel for ResizeBilinear {
     }
 
     fn forward<T: Real>(&self, src: &[T], _h: usize, w: usize, dst: &mut [T]) {
-        resize_plane(src, w, dst, &self.rows, &self.cols);
+        resize_plane_with_taps(src, w, dst, &self.rows, &self.cols);
     }
 
     fn backward<T: Real>(&self, _src: &[T], _h: usize, w: usize, grad_dst: &[T], grad_src: &mut [T]) {
@@ -135,34 +107,6 @@ impl PlaneKernel for ResizeBilinear {
             }
         }
     }
-}
-
-fn resize_plane<T: Real>(src: &[T], w: usize, dst: &mut [T], rows: &[Tap], cols: &[Tap]) {
-    let wo = cols.len();
-    let cols: Vec<(usize, usize, T, T)> =
-        cols.iter().map(|t| (t.i0, t.i1, T::from_f64(t.w0), T::from_f64(t.w1))).collect();
-    for (r, d) in rows.iter().zip(dst.chunks_exact_mut(wo)) {
-        let (wy0, wy1) = (T::from_f64(r.w0), T::from_f64(r.w1));
-        let (s0, s1) = (&src[r.i0 * w..][..w], &src[r.i1 * w..][..w]);
-        for (&(c0, c1, wx0, wx1), dv) in cols.iter().zip(d.iter_mut()) {
-            *dv = wy0 * (wx0 * s0[c0] + wx1 * s0[c1]) + wy1 * (wx0 * s1[c0] + wx1 * s1[c1]);
-        }
-    }
-}
-
-/// Bilinear resize of one row-major `h x w` plane on the host to `ho x wo`
-/// (same rule as [`resize_bilinear`]); used where data already lives in a `Vec`,
-/// e.g. upsampling a prediction to the ground truth's size for evaluation.
-pub fn resize_bilinear_plane<T: Real>(src: &[T], h: usize, w: usize, ho: usize, wo: usize) -> Result<Vec<T>> {
-    if h == 0 || w == 0 || ho == 0 || wo == 0 || src.len() != h * w {
-        return Err(OpsError::invalid(
-            "src",
-            format!("plane of {} values cannot be {h}x{w} resized to {ho}x{wo}", src.len()),
-        ));
-    }
-    let mut dst = vec![T::zero(); ho * wo];
-    resize_plane(src, w, &mut dst, &bilinear_taps(h, ho), &bilinear_taps(w, wo));
-    Ok(dst)
 }
 
 fn validate_resize(x: &Tensor, h_out: usize, w_out: usize) -> Result<(usize, usize)> {

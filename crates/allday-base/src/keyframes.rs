@@ -6,7 +6,7 @@
 //! sources are the raw frames `centre - stride` and `centre + stride`, as in the paper's
 //! split files (62.5 ms apart at stride 1 at 16 Hz).
 
-use crate::error::{GeometryError, Result};
+use crate::error::{BaseError, Result};
 use nalgebra::Point3;
 
 /// A training sample: the centre (target) frame and its two source frames, as frame indices.
@@ -26,7 +26,7 @@ pub fn travelled_distance(positions: &[Point3<f64>]) -> Result<Vec<f64>> {
     let mut total = 0.0;
     for (i, p) in positions.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            return Err(GeometryError::invalid("positions", format!("position {i} is not finite: {p}")));
+            return Err(BaseError::invalid("positions", format!("position {i} is not finite: {p}")));
         }
         if i > 0 {
             total += (p - positions[i - 1]).norm();
@@ -40,7 +40,7 @@ pub fn travelled_distance(positions: &[Point3<f64>]) -> Result<Vec<f64>> {
 /// the last keyframe is at least `min_distance` metres.
 pub fn keyframes_by_distance(positions: &[Point3<f64>], min_distance: f64) -> Result<Vec<usize>> {
     if !(min_distance.is_finite() && min_distance >= 0.0) {
-        return Err(GeometryError::invalid("min_distance", format!("must be finite and >= 0, got {min_distance}")));
+        return Err(BaseError::invalid("min_distance", format!("must be finite and >= 0, got {min_distance}")));
     }
     let distance = travelled_distance(positions)?;
     let mut keyframes = Vec::new();
@@ -58,7 +58,7 @@ pub fn keyframes_by_distance(positions: &[Point3<f64>], min_distance: f64) -> Re
 /// fall outside `0..num_frames` are dropped.
 pub fn triplets(keyframes: &[usize], num_frames: usize, stride: usize) -> Result<Vec<Triplet>> {
     if stride == 0 {
-        return Err(GeometryError::invalid("stride", "must be at least 1"));
+        return Err(BaseError::invalid("stride", "must be at least 1"));
     }
     Ok(keyframes
         .iter()

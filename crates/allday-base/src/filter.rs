@@ -1,12 +1,12 @@
 //! Host-side Gaussian filtering of one image plane (lens blur and bloom in the renderer,
 //! SSIM windows and a classical denoising baseline in the denoiser).
 
-use crate::error::{OpsError, Result};
-use crate::real::Real;
+use crate::error::{BaseError, Result};
+use crate::float::Float;
 use rayon::prelude::*;
 
 /// The normalised Gaussian taps of standard deviation `sigma`, radius `ceil(3 sigma)` (at least 1).
-pub fn gaussian_kernel<T: Real>(sigma: f64) -> Vec<T> {
+pub fn gaussian_kernel<T: Float>(sigma: f64) -> Vec<T> {
     let r = (3.0 * sigma).ceil().max(1.0) as i64;
     let taps: Vec<f64> = (-r..=r).map(|i| (-((i * i) as f64) / (2.0 * sigma * sigma)).exp()).collect();
     let sum: f64 = taps.iter().sum();
@@ -15,17 +15,12 @@ pub fn gaussian_kernel<T: Real>(sigma: f64) -> Vec<T> {
 
 /// Separable Gaussian blur of a row-major `width x height` plane, edges clamped; a
 /// non-positive `sigma` returns the plane unchanged.
-pub fn gaussian_blur_plane<T: Real + std::ops::AddAssign>(
-    src: &[T],
-    width: usize,
-    height: usize,
-    sigma: f64,
-) -> Result<Vec<T>> {
+pub fn gaussian_blur_plane<T: Float>(src: &[T], width: usize, height: usize, sigma: f64) -> Result<Vec<T>> {
     if src.len() != width * height || width == 0 || height == 0 {
-        return Err(OpsError::invalid("src", format!("{} values cannot be a {width}x{height} plane", src.len())));
+        return Err(BaseError::invalid("src", format!("{} values cannot be a {width}x{height} plane", src.len())));
     }
     if !sigma.is_finite() {
-        return Err(OpsError::invalid("sigma", format!("must be finite, got {sigma}")));
+        return Err(BaseError::invalid("sigma", format!("must be finite, got {sigma}")));
     }
     if sigma <= 0.0 {
         return Ok(src.to_vec());

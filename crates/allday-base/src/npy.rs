@@ -1,25 +1,25 @@
 //! `.npy` files of little-endian `f32` in C order: the on-disk format of depth maps, flow and
 //! lighting ground truth (`numpy.load` reads them); `f64` files (numpy's default) are read too.
 
-use crate::error::{GeometryError, Result};
+use crate::error::{BaseError, Result};
 use std::io::{Read, Write};
 use std::path::Path;
 
 const MAGIC: &[u8] = b"\x93NUMPY";
 
-fn format_error(path: &Path, reason: impl Into<String>) -> GeometryError {
-    GeometryError::File { path: path.to_path_buf(), reason: reason.into() }
+fn format_error(path: &Path, reason: impl Into<String>) -> BaseError {
+    BaseError::File { path: path.to_path_buf(), reason: reason.into() }
 }
 
-fn io_error(path: &Path, source: std::io::Error) -> GeometryError {
-    GeometryError::Io { path: path.to_path_buf(), source }
+fn io_error(path: &Path, source: std::io::Error) -> BaseError {
+    BaseError::Io { path: path.to_path_buf(), source }
 }
 
 /// Writes `data` with `shape` (C order) as a version 1.0 `.npy` file of `<f4`.
 pub fn write_npy(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     let count: usize = shape.iter().product();
     if count != data.len() {
-        return Err(GeometryError::invalid("data", format!("{} values for shape {shape:?}", data.len())));
+        return Err(BaseError::invalid("data", format!("{} values for shape {shape:?}", data.len())));
     }
     let dims = match shape {
         [d] => format!("({d},)"),
@@ -131,10 +131,10 @@ mod tests {
         std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
         let err = read_npy(&path).unwrap_err().to_string();
         assert!(err.contains("a.npy") && err.contains("bytes"), "{err}");
-        assert!(matches!(read_npy(&path), Err(GeometryError::File { .. })), "a truncated file is malformed");
+        assert!(matches!(read_npy(&path), Err(BaseError::File { .. })), "a truncated file is malformed");
         match read_npy(&dir.join("missing.npy")) {
-            Err(GeometryError::Io { source, .. }) => assert_eq!(source.kind(), std::io::ErrorKind::NotFound),
-            other => panic!("expected GeometryError::Io, got {other:?}"),
+            Err(BaseError::Io { source, .. }) => assert_eq!(source.kind(), std::io::ErrorKind::NotFound),
+            other => panic!("expected BaseError::Io, got {other:?}"),
         }
     }
 }

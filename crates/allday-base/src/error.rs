@@ -1,0 +1,42 @@
+//! The crate's error type.
+
+/// Errors of `allday-base`: a bad argument (named), or a file that cannot be read,
+/// written or parsed (named, with the system's error as the source).
+#[derive(Debug, thiserror::Error)]
+pub enum BaseError {
+    /// An invalid argument value (empty plane, NaN, out-of-range parameter, ...).
+    #[error("argument `{arg}`: {reason}")]
+    Invalid {
+        /// Name of the offending argument.
+        arg: &'static str,
+        /// Why it is invalid.
+        reason: String,
+    },
+    /// A file that cannot be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file whose contents are malformed.
+    #[error("{}: {reason}", path.display())]
+    File {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
+}
+
+impl BaseError {
+    /// Shorthand for [`BaseError::Invalid`].
+    pub fn invalid(arg: &'static str, reason: impl Into<String>) -> Self {
+        BaseError::Invalid { arg, reason: reason.into() }
+    }
+}
+
+/// `Result` with [`BaseError`].
+pub type Result<T> = std::result::Result<T, BaseError>;
