@@ -13,7 +13,8 @@
 //! `cargo run --release --example lighting_head_fit -- <sequence folder> [steps] [learning rate] [noisy|clean]`
 //! e.g. `runs/qs8/data/night 300 1e-4 clean` (clean: the loss compares the renderer's clean
 //! frames, an ideal denoiser; the network always reads the noisy ones; `skips` as a sixth
-//! argument: the decoder reads every encoder level, a deviation from the paper's head).
+//! argument: the decoder reads every encoder level, a deviation from the paper's head;
+//! `WxH` as a seventh: the sequence's resolution when it is not the quick-start's 128x64).
 
 use allday::data::{Dataset, Frame, Split, SynthDataset};
 use allday::nets::{MotionNet, MotionNetConfig};
@@ -45,6 +46,13 @@ fn pairs(data: &SynthDataset, clean: bool, dev: &Device) -> Result<Vec<Pair>> {
             let sample = data.sample(i)?;
             let truth = data.truth(i)?;
             let (w, h) = (truth.width, truth.height);
+            if (sample.frames[0].width, sample.frames[0].height) != (w, h) {
+                anyhow::bail!(
+                    "the frames are read at {}x{} but the truth is {w}x{h}: pass the sequence's size",
+                    sample.frames[0].width,
+                    sample.frames[0].height
+                );
+            }
             let (target, next) = (image(&sample.frames[0], dev)?, image(&sample.frames[1], dev)?);
             let (loss_target, loss_next) = if clean {
                 let load = |k: usize| -> Result<Tensor> {
@@ -90,7 +98,8 @@ fn pearson(a: &[f64], b: &[f64]) -> f64 {
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let usage = "usage: lighting_head_fit <sequence folder> [steps] [learning rate] [noisy|clean] [deepest|skips]";
+    let usage =
+        "usage: lighting_head_fit <sequence folder> [steps] [learning rate] [noisy|clean] [deepest|skips] [WxH]";
     let root = args.get(1).context(usage)?;
     let steps: usize = args.get(2).map_or(Ok(300), |s| s.parse()).context("steps")?;
     let lr: f64 = args.get(3).map_or(Ok(1e-4), |s| s.parse()).context("learning rate")?;
@@ -104,8 +113,15 @@ fn main() -> Result<()> {
         Some("skips") => true,
         Some(other) => anyhow::bail!("decoder input: expected deepest or skips, got {other:?}; {usage}"),
     };
+    let (width, height) = match args.get(6) {
+        None => (128, 64),
+        Some(size) => {
+            let parsed = size.split_once('x').and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)));
+            parsed.with_context(|| format!("size: expected WxH (the sequence's own), got {size:?}; {usage}"))?
+        }
+    };
     let dev = Device::Cpu;
-    let open = |split| SynthDataset::open(std::path::Path::new(root), split, 1, &[0, 1], 128, 64);
+    let open = |split| SynthDataset::open(std::path::Path::new(root), split, 1, &[0, 1], width, height);
     let (train, test) = (pairs(&open(Split::Train)?, clean, &dev)?, pairs(&open(Split::Test)?, clean, &dev)?);
     let config = MotionNetConfig { residual_flow: false, lighting_skips: skips, ..Default::default() };
     let motion = MotionNet::new(config, &dev, 1)?;
