@@ -117,7 +117,8 @@ impl WeightAverage {
         let mut tensors = Vec::new();
         for net in NETWORKS {
             let path = dir.join(format!("{net}.safetensors"));
-            let file = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| err(&path, e))?;
+            let file =
+                candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| AlldayError::tensors(&path, e))?;
             tensors.extend(file.into_iter().map(|(name, t)| (format!("{net}/{name}"), t)));
         }
         self.add_tensors(tensors, dir)
@@ -156,13 +157,13 @@ impl WeightAverage {
     /// Writes the sums into checkpoint folder `dir` (the count goes into its state).
     pub fn save_sums(&self, dir: &Path) -> Result<()> {
         let path = dir.join(SUMS_FILE);
-        candle_core::safetensors::save(&self.tensors(1.0)?, &path).map_err(|e| err(&path, e))
+        candle_core::safetensors::save(&self.tensors(1.0)?, &path).map_err(|e| AlldayError::tensors(&path, e))
     }
 
     /// Reads the sums of `count` sets of weights from checkpoint folder `dir`.
     pub fn load_sums(dir: &Path, count: usize) -> Result<Self> {
         let path = dir.join(SUMS_FILE);
-        let file = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| err(&path, e))?;
+        let file = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| AlldayError::tensors(&path, e))?;
         let sums = file.iter().map(|(k, t)| Ok((k.clone(), Sum::first(t)?))).collect::<Result<_>>()?;
         Ok(WeightAverage { sums, count })
     }
@@ -189,7 +190,7 @@ impl WeightAverage {
         let tmp = begin_folder(out)?;
         for (net, mean) in NETWORKS.into_iter().zip(means) {
             let path = tmp.join(format!("{net}.safetensors"));
-            candle_core::safetensors::save(&mean, &path).map_err(|e| err(&path, e))?;
+            candle_core::safetensors::save(&mean, &path).map_err(|e| AlldayError::tensors(&path, e))?;
         }
         finish_folder(&tmp, out, state)
     }

@@ -59,10 +59,6 @@ pub struct RunState {
     pub average_from: usize,
 }
 
-fn io(path: &Path, e: impl std::fmt::Display) -> AlldayError {
-    AlldayError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() }
-}
-
 /// The checkpoint folder of step `step` under `run_dir`.
 pub fn step_dir(run_dir: &Path, step: usize) -> PathBuf {
     run_dir.join("checkpoints").join(format!("step-{step:08}"))
@@ -101,7 +97,7 @@ pub fn save(dir: &Path, trainer: &Trainer, state: &RunState, average: Option<&We
     write_networks(&tmp, trainer)?;
     let moments = trainer.optimiser().moments()?;
     let optimiser = tmp.join("optimiser.safetensors");
-    candle_core::safetensors::save(&moments, &optimiser).map_err(|e| io(&optimiser, e))?;
+    candle_core::safetensors::save(&moments, &optimiser).map_err(|e| AlldayError::tensors(&optimiser, e))?;
     if let Some(average) = average.filter(|a| a.count() > 0) {
         average.save_sums(&tmp)?;
     }
@@ -128,24 +124,25 @@ fn write_networks(tmp: &Path, trainer: &Trainer) -> Result<()> {
 pub(crate) fn begin_folder(dir: &Path) -> Result<PathBuf> {
     let tmp = dir.with_extension("tmp");
     if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+        std::fs::remove_dir_all(&tmp).map_err(|e| AlldayError::write(&tmp, e))?;
     }
-    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    std::fs::create_dir_all(&tmp).map_err(|e| AlldayError::write(&tmp, e))?;
     Ok(tmp)
 }
 
 /// Writes `state.json` into `tmp` and renames `tmp` into place as `dir`; an existing
 /// `dir` is set aside first and deleted only once the new one is in place.
 pub(crate) fn finish_folder(tmp: &Path, dir: &Path, state: &RunState) -> Result<()> {
-    let json = serde_json::to_string_pretty(state).map_err(|e| io(dir, e))?;
-    std::fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp.join("state.json"), e))?;
+    let json = serde_json::to_string_pretty(state)
+        .map_err(|source| AlldayError::RunState { path: dir.join("state.json"), source })?;
+    std::fs::write(tmp.join("state.json"), json).map_err(|e| AlldayError::write(&tmp.join("state.json"), e))?;
     let old = dir.with_extension("old");
     if dir.exists() {
-        std::fs::rename(dir, &old).map_err(|e| io(dir, e))?;
+        std::fs::rename(dir, &old).map_err(|e| AlldayError::write(dir, e))?;
     }
-    std::fs::rename(tmp, dir).map_err(|e| io(dir, e))?;
+    std::fs::rename(tmp, dir).map_err(|e| AlldayError::write(dir, e))?;
     if old.exists() {
-        std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+        std::fs::remove_dir_all(&old).map_err(|e| AlldayError::write(&old, e))?;
     }
     Ok(())
 }
@@ -153,10 +150,14 @@ pub(crate) fn finish_folder(tmp: &Path, dir: &Path, state: &RunState) -> Result<
 /// Reads a checkpoint's `state.json`.
 pub fn read_state(dir: &Path) -> Result<RunState> {
     let path = dir.join("state.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
-    let state: RunState = serde_json::from_str(&text).map_err(|e| io(&path, e))?;
+    let text = std::fs::read_to_string(&path).map_err(|source| AlldayError::Read { path: path.clone(), source })?;
+    let state: RunState =
+        serde_json::from_str(&text).map_err(|source| AlldayError::RunState { path: path.clone(), source })?;
     if state.format_version != FORMAT_VERSION {
-        return Err(io(&path, format!("format_version {} (this build reads {FORMAT_VERSION})", state.format_version)));
+        return Err(AlldayError::Checkpoint {
+            path,
+            reason: format!("format_version {} (this build reads {FORMAT_VERSION})", state.format_version),
+        });
     }
     Ok(state)
 }
@@ -167,8 +168,11 @@ pub fn restore(dir: &Path, trainer: &mut Trainer) -> Result<RunState> {
     let state = read_state(dir)?;
     load_networks(dir, &trainer.depth, &trainer.motion)?;
     let path = dir.join("optimiser.safetensors");
-    let moments = candle_core::safetensors::load(&path, &candle_core::Device::Cpu).map_err(|e| io(&path, e))?;
-    trainer.restore(state.step, &moments, state.adam_steps).map_err(|e| io(&path, e))?;
+    let moments =
+        candle_core::safetensors::load(&path, &candle_core::Device::Cpu).map_err(|e| AlldayError::tensors(&path, e))?;
+    trainer
+        .restore(state.step, &moments, state.adam_steps)
+        .map_err(|e| AlldayError::InCheckpoint { path: path.clone(), source: Box::new(e) })?;
     Ok(state)
 }
 
@@ -231,7 +235,7 @@ pub fn prune(run_dir: &Path, keep: usize) -> Result<()> {
     let found = list(run_dir);
     let excess = found.len().saturating_sub(keep.max(1));
     for (_, path) in found.into_iter().take(excess) {
-        std::fs::remove_dir_all(&path).map_err(|e| io(&path, e))?;
+        std::fs::remove_dir_all(&path).map_err(|e| AlldayError::write(&path, e))?;
     }
     Ok(())
 }
@@ -244,4 +248,28 @@ pub fn average_dir(run_dir: &Path) -> PathBuf {
 /// Lower-case hex of `bytes`.
 pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unreadable_run_state_is_a_typed_error_with_its_cause() {
+        let dir = tempfile::tempdir().unwrap();
+        match read_state(dir.path()).unwrap_err() {
+            AlldayError::Read { path, source } => {
+                assert_eq!((path, source.kind()), (dir.path().join("state.json"), std::io::ErrorKind::NotFound));
+            }
+            other => panic!("expected a read error, got {other:?}"),
+        }
+        std::fs::write(dir.path().join("state.json"), "{\"step\": 3,").unwrap();
+        match read_state(dir.path()).unwrap_err() {
+            AlldayError::RunState { path, source } => {
+                assert_eq!(path, dir.path().join("state.json"));
+                assert!(source.is_eof(), "a truncated file: {source}");
+            }
+            other => panic!("expected a state.json error, got {other:?}"),
+        }
+    }
 }

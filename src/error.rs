@@ -45,6 +45,34 @@ pub enum AlldayError {
         #[source]
         source: std::io::Error,
     },
+    /// A safetensors file (weights, optimiser moments, average sums) that cannot be read or
+    /// written.
+    #[error("{}: {source}", path.display())]
+    Tensors {
+        /// The file.
+        path: std::path::PathBuf,
+        /// candle's error (boxed: it is large).
+        #[source]
+        source: Box<candle_core::Error>,
+    },
+    /// A checkpoint's `state.json` that cannot be parsed or written.
+    #[error("{}: {source}", path.display())]
+    RunState {
+        /// The file.
+        path: std::path::PathBuf,
+        /// serde_json's error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// An error met while restoring a run from a checkpoint file, with the file.
+    #[error("{}: {source}", path.display())]
+    InCheckpoint {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong (boxed: the enum holds itself).
+        #[source]
+        source: Box<AlldayError>,
+    },
     /// An image that cannot be written (or whose pixels do not fit its size).
     #[error("{}: {reason}", path.display())]
     ImageWrite {
@@ -89,7 +117,8 @@ pub enum AlldayError {
     /// From candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
-    /// A checkpoint or run file that cannot be written or read.
+    /// A checkpoint or run folder whose contents do not fit (another format version, other
+    /// tensors, another run).
     #[error("{}: {reason}", path.display())]
     Checkpoint {
         /// The file or folder.
@@ -124,6 +153,16 @@ impl From<allday_nets::LayersError> for AlldayError {
 }
 
 impl AlldayError {
+    /// A safetensors file error at `path`.
+    pub(crate) fn tensors(path: &std::path::Path, source: candle_core::Error) -> Self {
+        AlldayError::Tensors { path: path.to_path_buf(), source: Box::new(source) }
+    }
+
+    /// A file or folder that cannot be written, renamed or removed.
+    pub(crate) fn write(path: &std::path::Path, source: std::io::Error) -> Self {
+        AlldayError::Write { path: path.to_path_buf(), source }
+    }
+
     /// An image encoder's failure to write `path`.
     pub fn image_write(path: &std::path::Path, source: image::ImageError) -> Self {
         AlldayError::ImageWrite { path: path.to_path_buf(), reason: source.to_string(), source: Some(Box::new(source)) }
