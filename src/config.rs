@@ -36,6 +36,26 @@ pub enum LightingMode {
     Affine,
 }
 
+/// How the residual-flow sparsity term reduces each scale's pixels (`loss.sparsity_reduction`;
+/// [`allday_flow::SparsityReduction`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SparsityReduction {
+    /// The pixel mean (the default; a deviation: `lambda_r` independent of the resolution).
+    Mean,
+    /// The paper's sum over the pixels of each scale.
+    Sum,
+}
+
+impl From<SparsityReduction> for allday_flow::SparsityReduction {
+    fn from(r: SparsityReduction) -> Self {
+        match r {
+            SparsityReduction::Mean => allday_flow::SparsityReduction::Mean,
+            SparsityReduction::Sum => allday_flow::SparsityReduction::Sum,
+        }
+    }
+}
+
 /// Where training data comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -133,6 +153,8 @@ pub struct LossConfig {
     pub smoothness_order: usize,
     /// lambda_r: residual-flow sparsity weight.
     pub sparsity: f64,
+    /// Pixel mean (default) or the paper's sum of the sparsity term at each scale.
+    pub sparsity_reduction: SparsityReduction,
     /// The in-bounds mask M_t (the paper's Eq. 1, its baseline included), with zero
     /// padding; off: Monodepth2's border padding and no mask.
     pub in_bounds_mask: bool,
@@ -273,6 +295,7 @@ impl Default for LossConfig {
             smoothness: 1e-3,
             smoothness_order: 1,
             sparsity: 1e-3,
+            sparsity_reduction: SparsityReduction::Mean,
             in_bounds_mask: true,
             lighting_fit: 0.0,
         }

@@ -239,7 +239,8 @@ pub fn training_loss(
     if config.repairs.residual_flow {
         for m in &motions {
             if let Some(f) = &m.flow {
-                let l = (allday_flow::sparsity_loss(f)? * config.loss.sparsity)?;
+                let reduction = config.loss.sparsity_reduction.into();
+                let l = (allday_flow::sparsity_loss_reduced(f, reduction)? * config.loss.sparsity)?;
                 sparsity += l.to_scalar::<f32>()? as f64;
                 total = (total + l)?;
             }

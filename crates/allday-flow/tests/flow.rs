@@ -1,7 +1,8 @@
 //! The sparsity loss against PyTorch, its invariants, and the flow helpers.
 
 use allday_flow::{
-    add_flow_to_coords, color_wheel_legend, endpoint_error, flow_to_image, sparsity_loss, upsample_flow,
+    SparsityReduction, add_flow_to_coords, color_wheel_legend, endpoint_error, flow_to_image, sparsity_loss,
+    sparsity_loss_reduced, upsample_flow,
 };
 use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
@@ -26,6 +27,40 @@ fn sparsity_matches_pytorch() {
         assert_close(g.get(v.as_tensor()).unwrap(), &fx(&format!("sparsity_grad_{s}")), 1e-5, &format!("grad {s}"))
             .unwrap();
     }
+}
+
+/// The paper's L_r written out on the host: per scale, item and channel the mean m of |R|,
+/// then sum over pixels of m sqrt(1 + |R| / m); channels summed, items averaged, / 2^s.
+fn paper_sum(flows: &[Tensor]) -> f64 {
+    let mut total = 0.0;
+    for (s, r) in flows.iter().enumerate() {
+        let (b, c, h, w) = r.dims4().unwrap();
+        let v = values(r).unwrap();
+        let mut scale = 0.0;
+        for plane in v.chunks_exact(h * w).take(b * c) {
+            let m = plane.iter().map(|x| x.abs()).sum::<f64>() / (h * w) as f64;
+            scale += plane.iter().map(|x| m * (1.0 + x.abs() / m).sqrt()).sum::<f64>();
+        }
+        total += scale / b as f64 / 2f64.powi(s as i32);
+    }
+    total
+}
+
+#[test]
+fn the_sum_reduction_is_the_papers_sum_over_pixels() {
+    let mut rng = SeededRng::new(9);
+    let flows: Vec<Tensor> = [(8, 16), (4, 8), (2, 4)]
+        .iter()
+        .map(|&(h, w)| rng.normal((2, 2, h, w), 0.0, 1.5, DType::F64, &DEV).unwrap())
+        .collect();
+    let sum = sparsity_loss_reduced(&flows, SparsityReduction::Sum).unwrap().to_scalar::<f64>().unwrap();
+    let expected = paper_sum(&flows);
+    assert!((sum - expected).abs() < 1e-9 * expected, "{sum} vs {expected}");
+    // The mean divides each scale by its 2 x H x W values per item: at one scale exactly.
+    let one = &flows[..1];
+    let mean = sparsity_loss_reduced(one, SparsityReduction::Mean).unwrap().to_scalar::<f64>().unwrap();
+    assert!((mean * (2 * 8 * 16) as f64 - paper_sum(one)).abs() < 1e-9 * mean * 256.0, "{mean}");
+    assert_eq!(mean, sparsity_loss(one).unwrap().to_scalar::<f64>().unwrap());
 }
 
 #[test]
