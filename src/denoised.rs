@@ -7,7 +7,7 @@
 
 use crate::data::{DataError, Dataset, Sample, load_frame};
 use crate::error::{AlldayError, Result};
-use allday_denoise::image::Image;
+use allday_denoise::image::{Image, ImageTensors};
 use allday_denoise::{Denoiser, DenoiserTrainer, Guard, Guarded, Noise, TrainConfig, Unet};
 use candle_core::Device;
 use std::collections::HashMap;
@@ -65,7 +65,7 @@ pub fn denoiser_for(
         return Ok((Unet::load(finetuned, device)?, file_id(finetuned)));
     }
     let stride = files.len().div_ceil(256).max(1);
-    let images = files.iter().step_by(stride).map(|f| Image::open(f)).collect::<allday_denoise::Result<Vec<_>>>()?;
+    let images = files.iter().step_by(stride).map(|f| Image::open(f)).collect::<std::result::Result<Vec<_>, _>>()?;
     if images.is_empty() {
         return Err(AlldayError::Invalid {
             arg: "files",

@@ -30,15 +30,8 @@ struct Loaded {
 }
 
 /// `frames` (one size) as a `[N,3,H,W]` tensor.
-pub fn stack_frames(frames: &[&Frame], device: &Device) -> candle_core::Result<Tensor> {
-    let (w, h) = (frames[0].width, frames[0].height);
-    let mut data = Vec::with_capacity(frames.len() * 3 * w * h);
-    for f in frames {
-        for c in 0..3 {
-            data.extend(f.pixels.iter().map(|p| p[c]));
-        }
-    }
-    Tensor::from_vec(data, (frames.len(), 3, h, w), device)
+pub fn stack_frames(frames: &[&Frame], device: &Device) -> Result<Tensor, allday_denoise::DenoiseError> {
+    <Frame as allday_denoise::ImageTensors>::stack(frames, device)
 }
 
 /// Loads `indices` of `dataset`, augmenting sample i from `stream.fork(i)`.
@@ -81,10 +74,10 @@ pub fn load_batch(
             reason: "samples of one batch differ in frames or size".into(),
         });
     }
-    let candle = |e: candle_core::Error| DataError::Invalid { arg: "batch", reason: e.to_string() };
+    let tensor = |e: allday_denoise::DenoiseError| DataError::Invalid { arg: "batch", reason: e.to_string() };
     let per_offset = |pick: fn(&Loaded) -> &Vec<Frame>| -> Result<Vec<Tensor>, DataError> {
         (0..offsets)
-            .map(|o| stack_frames(&loaded.iter().map(|s| &pick(s)[o]).collect::<Vec<_>>(), device).map_err(candle))
+            .map(|o| stack_frames(&loaded.iter().map(|s| &pick(s)[o]).collect::<Vec<_>>(), device).map_err(tensor))
             .collect()
     };
     let cameras: Vec<Intrinsics> = loaded.iter().map(|s| s.camera).collect();

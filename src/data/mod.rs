@@ -186,16 +186,9 @@ pub fn resize_frame(frame: &Frame, width: usize, height: usize) -> Result<Frame,
     Ok(Frame { width, height, pixels: img.pixels().map(|p| p.0).collect() })
 }
 
-/// An RGB frame, row-major, values in [0, 1].
-#[derive(Clone, Debug, PartialEq)]
-pub struct Frame {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// Pixels.
-    pub pixels: Vec<[f32; 3]>,
-}
+/// An RGB frame, row-major, values in [0, 1]: allday-base's `Image`, the type the denoiser
+/// and the trainer share.
+pub type Frame = allday_base::Image;
 
 /// One training sample: the frames at the requested offsets (target first), and the camera.
 #[derive(Clone, Debug, PartialEq)]

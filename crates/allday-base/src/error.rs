@@ -21,6 +21,15 @@ pub enum BaseError {
         #[source]
         source: std::io::Error,
     },
+    /// An image file that cannot be decoded or encoded.
+    #[error("{}: {source}", path.display())]
+    Image {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The codec's error (boxed: it is large).
+        #[source]
+        source: Box<image::ImageError>,
+    },
     /// A file whose contents are malformed.
     #[error("{}: {reason}", path.display())]
     File {
@@ -35,6 +44,10 @@ impl BaseError {
     /// Shorthand for [`BaseError::Invalid`].
     pub fn invalid(arg: &'static str, reason: impl Into<String>) -> Self {
         BaseError::Invalid { arg, reason: reason.into() }
+    }
+
+    pub(crate) fn image(path: &std::path::Path, source: image::ImageError) -> Self {
+        BaseError::Image { path: path.to_path_buf(), source: Box::new(source) }
     }
 }
 

@@ -11,7 +11,7 @@
 //! clean; rows day, dusk, night) to out-dir (default `runs/denoiser-table`).
 
 use allday_denoise::quality::psnr;
-use allday_denoise::{Denoiser, Guard, Image, Unet, noise_sigma};
+use allday_denoise::{Denoiser, Guard, Image, ImageTensors, Unet, noise_sigma};
 use allday_synth::{Condition, Sequence, SynthConfig};
 use candle_core::Device;
 use std::fmt::Write as _;

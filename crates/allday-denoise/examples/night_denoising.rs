@@ -8,7 +8,7 @@
 //! Markdown table.
 
 use allday_denoise::quality::{bilateral, gaussian_blur, psnr, ssim};
-use allday_denoise::{Denoiser, Image, TrainConfig, Unet};
+use allday_denoise::{Denoiser, Image, ImageTensors, TrainConfig, Unet};
 use allday_ops::SeededRng;
 use allday_synth::color::response;
 use allday_synth::config::NoiseConfig;

@@ -62,9 +62,17 @@ impl DenoiseError {
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
         DenoiseError::Io { path: path.to_path_buf(), source }
     }
+}
 
-    pub(crate) fn image(path: &std::path::Path, source: image::ImageError) -> Self {
-        DenoiseError::Image { path: path.to_path_buf(), source }
+impl From<allday_base::BaseError> for DenoiseError {
+    /// Keeps the kind: an image, file or argument error of allday-base stays one here.
+    fn from(e: allday_base::BaseError) -> Self {
+        match e {
+            allday_base::BaseError::Invalid { arg, reason } => DenoiseError::Invalid { arg, reason },
+            allday_base::BaseError::Io { path, source } => DenoiseError::Io { path, source },
+            allday_base::BaseError::Image { path, source } => DenoiseError::Image { path, source: *source },
+            allday_base::BaseError::File { path, reason } => DenoiseError::File { path, reason },
+        }
     }
 }
 

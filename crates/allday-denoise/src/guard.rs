@@ -118,7 +118,7 @@ pub fn blend(raw: &Image, denoised: &Image, weight: f64) -> Result<Image> {
             })
         })
         .collect();
-    Image::new(raw.width, raw.height, pixels)
+    Ok(Image::new(raw.width, raw.height, pixels)?)
 }
 
 #[cfg(test)]

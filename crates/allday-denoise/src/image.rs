@@ -1,81 +1,53 @@
-//! RGB images on the host (f32 in [0, 1] for clean images; noisy ones may leave it), their
-//! loading, and conversion to and from `[B,3,H,W]` tensors.
+//! The denoiser's images (allday-base's RGB `Image`): folders of them, and their
+//! conversion to and from `[B,3,H,W]` tensors.
 
 use crate::error::{DenoiseError, Result};
 use candle_core::{Device, Tensor};
 use std::path::{Path, PathBuf};
 
-/// A row-major RGB image of `f32`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Image {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// Pixels, row by row.
-    pub pixels: Vec<[f32; 3]>,
+pub use allday_base::Image;
+
+/// Images as `[B,3,H,W]` tensors and back.
+pub trait ImageTensors: Sized {
+    /// `images` (one size, at least one) as a `[N,3,H,W]` tensor.
+    fn stack(images: &[&Self], device: &Device) -> Result<Tensor>;
+    /// The `[1,3,H,W]` tensor of this image.
+    fn to_tensor(&self, device: &Device) -> Result<Tensor> {
+        Self::stack(&[self], device)
+    }
+    /// Image `index` of a `[B,3,H,W]` tensor.
+    fn from_tensor(t: &Tensor, index: usize) -> Result<Self>;
 }
 
-impl Image {
-    /// An image from its pixels; `pixels.len()` must be `width * height`.
-    pub fn new(width: usize, height: usize, pixels: Vec<[f32; 3]>) -> Result<Self> {
-        if pixels.len() != width * height || width == 0 || height == 0 {
-            return Err(DenoiseError::invalid("pixels", format!("{} pixels for {width}x{height}", pixels.len())));
+impl ImageTensors for Image {
+    fn stack(images: &[&Self], device: &Device) -> Result<Tensor> {
+        let Some(first) = images.first() else {
+            return Err(DenoiseError::invalid("images", "need at least one image"));
+        };
+        let (w, h) = (first.width, first.height);
+        if let Some(other) = images.iter().find(|i| (i.width, i.height) != (w, h)) {
+            return Err(DenoiseError::invalid(
+                "images",
+                format!("{}x{} among {w}x{h} images", other.width, other.height),
+            ));
         }
-        Ok(Image { width, height, pixels })
-    }
-
-    /// Reads a PNG or other 8/16-bit image file as RGB in [0, 1].
-    pub fn open(path: &Path) -> Result<Self> {
-        let img = image::open(path).map_err(|e| DenoiseError::image(path, e))?.to_rgb32f();
-        let (w, h) = img.dimensions();
-        let pixels = img.pixels().map(|p| p.0).collect();
-        Image::new(w as usize, h as usize, pixels)
-    }
-
-    /// Writes the image as an 8-bit PNG (values clamped to [0, 1]).
-    pub fn save_png(&self, path: &Path) -> Result<()> {
-        let img = image::RgbImage::from_fn(self.width as u32, self.height as u32, |x, y| {
-            let p = self.pixels[y as usize * self.width + x as usize];
-            image::Rgb(p.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
-        });
-        img.save(path).map_err(|e| DenoiseError::image(path, e))
-    }
-
-    /// The `[1,3,H,W]` tensor of this image.
-    pub fn to_tensor(&self, device: &Device) -> Result<Tensor> {
-        let n = self.width * self.height;
-        let mut chw = vec![0f32; 3 * n];
-        for (i, p) in self.pixels.iter().enumerate() {
+        let mut chw = Vec::with_capacity(images.len() * 3 * w * h);
+        for image in images {
             for c in 0..3 {
-                chw[c * n + i] = p[c];
+                chw.extend(image.pixels.iter().map(|p| p[c]));
             }
         }
-        Ok(Tensor::from_vec(chw, (1, 3, self.height, self.width), device)?)
+        Ok(Tensor::from_vec(chw, (images.len(), 3, h, w), device)?)
     }
 
-    /// Image `index` of a `[B,3,H,W]` tensor.
-    pub fn from_tensor(t: &Tensor, index: usize) -> Result<Self> {
-        let (_, c, h, w) = t.dims4()?;
-        if c != 3 {
-            return Err(DenoiseError::invalid("t", format!("must have 3 channels, got {:?}", t.dims())));
+    fn from_tensor(t: &Tensor, index: usize) -> Result<Self> {
+        let (b, c, h, w) = t.dims4()?;
+        if c != 3 || index >= b {
+            return Err(DenoiseError::invalid("t", format!("need image {index} of [B,3,H,W], got {:?}", t.dims())));
         }
         let chw: Vec<f32> = t.get(index)?.to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1()?;
         let n = w * h;
-        Image::new(w, h, (0..n).map(|i| [chw[i], chw[n + i], chw[2 * n + i]]).collect())
-    }
-
-    /// The `size x size` crop at (`x0`, `y0`), optionally flipped horizontally and/or vertically.
-    pub fn crop(&self, x0: usize, y0: usize, size: usize, flip_x: bool, flip_y: bool) -> Vec<[f32; 3]> {
-        let mut out = Vec::with_capacity(size * size);
-        for y in 0..size {
-            let sy = y0 + if flip_y { size - 1 - y } else { y };
-            for x in 0..size {
-                let sx = x0 + if flip_x { size - 1 - x } else { x };
-                out.push(self.pixels[sy * self.width + sx]);
-            }
-        }
-        out
+        Ok(Image::new(w, h, (0..n).map(|i| [chw[i], chw[n + i], chw[2 * n + i]]).collect())?)
     }
 }
 
@@ -101,7 +73,7 @@ pub fn load_folder(dir: &Path) -> Result<Vec<Image>> {
     if paths.is_empty() {
         return Err(DenoiseError::file(dir, "no PNG or JPEG images in the folder"));
     }
-    paths.iter().map(|p| Image::open(p)).collect()
+    paths.iter().map(|p| Ok(Image::open(p)?)).collect()
 }
 
 #[cfg(test)]
@@ -123,7 +95,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let fake = dir.join("not-an-image.png");
         std::fs::write(&fake, b"text, not a PNG").unwrap();
-        let err = Image::open(&fake).unwrap_err();
+        let err = load_folder(&dir).unwrap_err();
         assert!(matches!(&err, DenoiseError::Image { path, .. } if *path == fake), "{err:?}");
         assert!(std::error::Error::source(&err).is_some(), "the decoder's error is kept");
     }

@@ -3,6 +3,7 @@
 //! gradients, so it can sit inside a training step.
 
 use crate::error::{DenoiseError, Result};
+use crate::image::{Image, ImageTensors};
 use crate::subsample::check_images;
 use crate::unet::{SIDE_MULTIPLE, Unet};
 use candle_core::Tensor;
@@ -148,7 +149,7 @@ pub fn denoise_folder(
         .collect();
     let mut written = 0;
     for chunk in todo.chunks(batch) {
-        let images = chunk.iter().map(|p| crate::image::Image::open(p)).collect::<Result<Vec<_>>>()?;
+        let images = chunk.iter().map(|p| Ok(Image::open(p)?)).collect::<Result<Vec<_>>>()?;
         // Images of one size go through the network together.
         let mut groups: Vec<(usize, usize, Vec<usize>)> = Vec::new();
         for (i, img) in images.iter().enumerate() {
@@ -163,7 +164,7 @@ pub fn denoise_folder(
             for (k, &i) in members.iter().enumerate() {
                 let name = chunk[i].with_extension("png");
                 let path = output.join(name.file_name().unwrap_or_default());
-                crate::image::Image::from_tensor(&out, k)?.save_png(&path)?;
+                Image::from_tensor(&out, k)?.save_png(&path)?;
                 written += 1;
             }
         }

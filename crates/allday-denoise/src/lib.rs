@@ -12,7 +12,7 @@ pub mod unet;
 
 pub use error::{DenoiseError, Result};
 pub use guard::{Guard, Guarded, blend, noise_sigma};
-pub use image::Image;
+pub use image::{Image, ImageTensors};
 pub use infer::{Denoiser, denoise_folder};
 pub use loss::{N2nLoss, n2n_loss};
 pub use subsample::{NeighbourChoice, PAIRS};

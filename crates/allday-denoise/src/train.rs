@@ -142,7 +142,12 @@ impl<'a> DenoiserTrainer<'a> {
             let x0 = (self.rng.next_f64() * (img.width - s + 1) as f64) as usize;
             let y0 = (self.rng.next_f64() * (img.height - s + 1) as f64) as usize;
             let (fx, fy) = (self.rng.next_f64() < 0.5, self.rng.next_f64() < 0.5);
-            let mut crop = img.crop(x0, y0, s, fx, fy);
+            let mut crop = img.crop(x0, y0, s, fx, fy).ok_or_else(|| {
+                DenoiseError::invalid(
+                    "images",
+                    format!("a {}x{} image is smaller than the {s}-pixel crop", img.width, img.height),
+                )
+            })?;
             match self.noise {
                 Noise::AsIs => {}
                 Noise::Gaussian { min, max } => {

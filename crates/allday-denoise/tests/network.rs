@@ -3,7 +3,7 @@
 //! handles any size without tracking gradients.
 
 use allday_denoise::unet::UpConv;
-use allday_denoise::{Denoiser, DenoiserTrainer, Image, Noise, TrainConfig, Unet};
+use allday_denoise::{Denoiser, DenoiserTrainer, Image, ImageTensors, Noise, TrainConfig, Unet};
 use allday_ops::RandomTensors;
 use allday_ops::SeededRng;
 use candle_core::{DType, Device, Tensor, Var};
@@ -94,7 +94,7 @@ fn a_short_training_run_lowers_the_loss_and_checkpoints_round_trip() {
     let fixed: Vec<Tensor> = images
         .iter()
         .map(|i| {
-            let crop = Image::new(64, 64, i.crop(32, 0, 64, false, false)).unwrap();
+            let crop = Image::new(64, 64, i.crop(32, 0, 64, false, false).unwrap()).unwrap();
             crop.to_tensor(&dev).unwrap()
         })
         .collect();

@@ -3,7 +3,7 @@
 //! (training used streets 101-104).
 
 use allday_denoise::quality::psnr;
-use allday_denoise::{Denoiser, Guard, Image, Unet};
+use allday_denoise::{Denoiser, Guard, Image, ImageTensors, Unet};
 use allday_synth::{Condition, Sequence, SynthConfig};
 use candle_core::Device;
 

@@ -9,33 +9,17 @@ pub enum GeometryError {
     /// An error raised by candle.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
-    /// A file that cannot be read or written.
-    #[error("{}: {source}", path.display())]
-    Io {
-        /// The file.
-        path: std::path::PathBuf,
-        /// The system's error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// A file whose contents are malformed.
-    #[error("{path}: {reason}")]
-    File {
-        /// The file.
-        path: std::path::PathBuf,
-        /// What is wrong with it.
-        reason: String,
-    },
+    /// A file error of allday-base (a `.npy` file read through the re-exported `npy`).
+    #[error(transparent)]
+    Base(allday_base::BaseError),
 }
 
 impl From<allday_base::BaseError> for GeometryError {
-    /// Keeps the kind: an argument error stays one (as [`GeometryError::Ops`]), a file
-    /// error keeps its path and source.
+    /// An argument error stays one (as [`GeometryError::Ops`]); a file error is kept whole.
     fn from(e: allday_base::BaseError) -> Self {
         match e {
             allday_base::BaseError::Invalid { arg, reason } => GeometryError::invalid(arg, reason),
-            allday_base::BaseError::Io { path, source } => GeometryError::Io { path, source },
-            allday_base::BaseError::File { path, reason } => GeometryError::File { path, reason },
+            other => GeometryError::Base(other),
         }
     }
 }

@@ -53,8 +53,7 @@ pub fn run(args: PredictArgs, device: &Device) -> anyhow::Result<()> {
     let mut previous: Option<(String, Frame)> = None;
     for input in &images {
         let file = &input.path;
-        let image = allday::denoise::image::Image::open(file)?;
-        let frame = Frame { width: image.width, height: image.height, pixels: image.pixels };
+        let frame = Frame::open(file)?;
         let stem = input.name.to_string_lossy().into_owned();
         let mut depth = allday::predict::predict_frame(&trainer.depth, &c, &frame, fit, device)?;
         if let Some(h) = camera_height {
