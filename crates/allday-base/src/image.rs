@@ -35,6 +35,10 @@ impl Image {
 
     /// Writes the image as an 8-bit PNG (values clamped to [0, 1]).
     pub fn save_png(&self, path: &Path) -> Result<()> {
+        if !self.is_consistent() {
+            let (n, w, h) = (self.pixels.len(), self.width, self.height);
+            return Err(BaseError::invalid("pixels", format!("{n} pixels for {w}x{h}")));
+        }
         let img = image::RgbImage::from_fn(self.width as u32, self.height as u32, |x, y| {
             let p = self.pixels[y as usize * self.width + x as usize];
             image::Rgb(p.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
@@ -45,7 +49,7 @@ impl Image {
     /// The pixels of the `size x size` crop at (`x0`, `y0`), optionally flipped
     /// horizontally and/or vertically; `None` where the crop leaves the image.
     pub fn crop(&self, x0: usize, y0: usize, size: usize, flip_x: bool, flip_y: bool) -> Option<Vec<[f32; 3]>> {
-        if x0 + size > self.width || y0 + size > self.height {
+        if x0 + size > self.width || y0 + size > self.height || !self.is_consistent() {
             return None;
         }
         let mut out = Vec::with_capacity(size * size);
@@ -57,6 +61,11 @@ impl Image {
             }
         }
         Some(out)
+    }
+
+    /// Whether the pixels fill the size (the fields are public, so a literal may not).
+    fn is_consistent(&self) -> bool {
+        self.pixels.len() == self.width * self.height && self.width > 0 && self.height > 0
     }
 }
 
@@ -85,6 +94,9 @@ mod tests {
             other => panic!("expected an image error, got {other:?}"),
         }
         assert!(Image::new(2, 2, vec![[0.0; 3]; 3]).is_err());
+        let short = Image { width: 2, height: 2, pixels: vec![[0.0; 3]; 3] };
+        assert!(matches!(short.save_png(&dir.path().join("b.png")), Err(BaseError::Invalid { arg: "pixels", .. })));
+        assert!(short.crop(0, 0, 2, false, false).is_none());
     }
 
     #[test]
