@@ -14,7 +14,10 @@
 //! e.g. `runs/qs8/data/night 300 1e-4 clean` (clean: the loss compares the renderer's clean
 //! frames, an ideal denoiser; the network always reads the noisy ones; `skips` as a sixth
 //! argument: the decoder reads every encoder level, a deviation from the paper's head;
-//! `WxH` as a seventh: the sequence's resolution when it is not the quick-start's 128x64).
+//! `WxH` as a seventh: the sequence's resolution when it is not the quick-start's 128x64;
+//! `warped` as an eighth: the network reads the target and the next frame already warped
+//! into it by the true flow, instead of the raw pair — a deviation that hands the head the
+//! correspondence, to see whether finding it is what the head cannot do).
 
 use allday::data::{Dataset, Frame, Split, SynthDataset};
 use allday::nets::{MotionNet, MotionNetConfig};
@@ -40,7 +43,7 @@ fn image(f: &Frame, dev: &Device) -> Result<Tensor> {
     Ok(Tensor::from_vec(plane, (1, 3, f.height, f.width), dev)?)
 }
 
-fn pairs(data: &SynthDataset, clean: bool, dev: &Device) -> Result<Vec<Pair>> {
+fn pairs(data: &SynthDataset, clean: bool, warped_input: bool, dev: &Device) -> Result<Vec<Pair>> {
     (0..data.len())
         .map(|i| {
             let sample = data.sample(i)?;
@@ -77,6 +80,11 @@ fn pairs(data: &SynthDataset, clean: bool, dev: &Device) -> Result<Vec<Pair>> {
             let coords = Tensor::from_vec(coords, (1, h, w, 2), dev)?;
             let warped = allday::geometry::bilinear_sample(&loss_next, &coords, allday::geometry::Padding::Zeros)?;
             let valid = Tensor::from_vec(valid, (1, 1, h, w), dev)?;
+            let next = if warped_input {
+                allday::geometry::bilinear_sample(&next, &coords, allday::geometry::Padding::Zeros)?
+            } else {
+                next
+            };
             Ok(Pair { target, next, loss_target, warped, valid, c_star: truth.lighting_image })
         })
         .collect()
@@ -98,8 +106,7 @@ fn pearson(a: &[f64], b: &[f64]) -> f64 {
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let usage =
-        "usage: lighting_head_fit <sequence folder> [steps] [learning rate] [noisy|clean] [deepest|skips] [WxH]";
+    let usage = "usage: lighting_head_fit <sequence folder> [steps] [learning rate] [noisy|clean] [deepest|skips] [WxH] [pair|warped]";
     let root = args.get(1).context(usage)?;
     let steps: usize = args.get(2).map_or(Ok(300), |s| s.parse()).context("steps")?;
     let lr: f64 = args.get(3).map_or(Ok(1e-4), |s| s.parse()).context("learning rate")?;
@@ -120,9 +127,17 @@ fn main() -> Result<()> {
             parsed.with_context(|| format!("size: expected WxH (the sequence's own), got {size:?}; {usage}"))?
         }
     };
+    let warped_input = match args.get(7).map(String::as_str) {
+        None | Some("pair") => false,
+        Some("warped") => true,
+        Some(other) => anyhow::bail!("network input: expected pair or warped, got {other:?}; {usage}"),
+    };
     let dev = Device::Cpu;
     let open = |split| SynthDataset::open(std::path::Path::new(root), split, 1, &[0, 1], width, height);
-    let (train, test) = (pairs(&open(Split::Train)?, clean, &dev)?, pairs(&open(Split::Test)?, clean, &dev)?);
+    let (train, test) = (
+        pairs(&open(Split::Train)?, clean, warped_input, &dev)?,
+        pairs(&open(Split::Test)?, clean, warped_input, &dev)?,
+    );
     let config = MotionNetConfig { residual_flow: false, lighting_skips: skips, ..Default::default() };
     let motion = MotionNet::new(config, &dev, 1)?;
     // The quick-start's Adam (betas 0.9 / 0.99).
@@ -169,10 +184,11 @@ fn main() -> Result<()> {
     let n = test.len() as f64;
     let mean_c = c_pred.iter().sum::<f64>() / c_pred.len() as f64;
     println!(
-        "{root}: {steps} steps at lr {lr}, {} loss images, decoder reads {}, {} train / {} test pairs\n\
+        "{root}: {steps} steps at lr {lr}, {} loss images, decoder reads {}, network input {}, {} train / {} test pairs\n\
          test: r(C, C*) {:.3}, mean C {mean_c:.3}; L1 of the true warp with C = 1 {:.5}, learnt (C, B) {:.5}, C* {:.5}",
         if clean { "clean" } else { "noisy" },
         if skips { "every encoder level" } else { "the deepest map (the paper)" },
+        if warped_input { "target + next warped by the true flow" } else { "the raw pair (the paper)" },
         train.len(),
         test.len(),
         pearson(&c_pred, &c_true),
