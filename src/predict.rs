@@ -8,6 +8,7 @@
 use crate::config::{Config, DataSource};
 use crate::data::Frame;
 use crate::error::{AlldayError, Result};
+use allday_denoise::ImageTensors;
 use allday_denoise::image::is_image_file;
 use allday_geometry::Intrinsics;
 use allday_nets::{DepthNet, MotionNet};
@@ -36,21 +37,16 @@ pub enum Colormap {
     Turbo,
 }
 
-/// A frame as a `[1,3,H,W]` tensor.
-pub fn frame_tensor(frame: &Frame, device: &Device) -> Result<Tensor> {
-    Ok(crate::data::stack_frames(&[frame], device)?)
-}
-
 /// `frame` prepared for the network by `fit`, as `[1,3,H,W]`. Resizing is the data
 /// loader's own ([`crate::data::resize_frame`]), so the network sees what it saw in
 /// training and evaluation.
 fn to_network(frame: &Frame, fit: Fit, config: &Config, device: &Device) -> Result<Tensor> {
     let (h, w) = (frame.height, frame.width);
     Ok(match fit {
-        Fit::Resize => frame_tensor(&crate::data::resize_frame(frame, config.data.width, config.data.height)?, device)?,
+        Fit::Resize => crate::data::resize_frame(frame, config.data.width, config.data.height)?.to_tensor(device)?,
         Fit::Pad => {
             let (ph, pw) = (h.div_ceil(32) * 32 - h, w.div_ceil(32) * 32 - w);
-            let mut x = frame_tensor(frame, device)?;
+            let mut x = frame.to_tensor(device)?;
             if pw > 0 {
                 let edge = x.narrow(3, w - 1, 1)?.repeat((1, 1, 1, pw))?;
                 x = Tensor::cat(&[&x, &edge], 3)?;

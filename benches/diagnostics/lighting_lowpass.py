@@ -15,27 +15,8 @@ import pathlib
 import sys
 
 import numpy as np
-from PIL import Image
 
-
-def load_png(path):
-    return np.asarray(Image.open(path).convert("RGB"), dtype=np.float32) / 255.0
-
-
-def bilinear(img, x, y):
-    """Samples img [H,W,C] at float coords (zero outside), as the training sampler does."""
-    h, w = img.shape[:2]
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    out = np.zeros(x.shape + img.shape[2:], np.float32)
-    for dx in (0, 1):
-        for dy in (0, 1):
-            xi, yi = x0 + dx, y0 + dy
-            wgt = (1 - np.abs(x - xi)) * (1 - np.abs(y - yi))
-            ok = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-            val = np.zeros_like(out)
-            val[ok] = img[yi[ok], xi[ok]]
-            out += wgt[..., None] * val
-    return out
+from lighting_truth import bilinear, png  # the same folder: one PNG reader, one sampler
 
 
 def lowpass(c, valid, k):
@@ -63,14 +44,12 @@ def main():
     sums = {k: 0.0 for k in sizes}
     ones = 0.0
     for _, t, nxt in triplets:
-        target = load_png(root / "clean" / f"{t}.png")
-        next_img = load_png(root / "clean" / f"{nxt}.png")
-        flow = np.load(root / "flow" / f"{t}.npy")  # [H,W,2] or [2,H,W]
-        if flow.shape[0] == 2:
-            flow = np.moveaxis(flow, 0, -1)
+        target = png(root / "clean" / f"{t}.png")
+        next_img = png(root / "clean" / f"{nxt}.png")
+        flow = np.load(root / "flow" / f"{t}.npy")  # [H,W,2]
         c_star = np.load(root / "lighting_image" / f"{t}.npy").reshape(target.shape[:2])
         h, w = c_star.shape
-        gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        gy, gx = np.mgrid[0:h, 0:w].astype(np.float64)
         x, y = gx + flow[..., 0], gy + flow[..., 1]
         valid = (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1) & np.isfinite(c_star)
         warped = bilinear(next_img, x, y)

@@ -3,8 +3,8 @@
 //! the tensors the loss takes.
 
 use super::{Augmentation, DataError, Dataset, Frame};
-use allday_geometry::Intrinsics;
-use allday_geometry::IntrinsicsTensors;
+use allday_denoise::ImageTensors;
+use allday_geometry::{Intrinsics, IntrinsicsTensors};
 use allday_ops::SeededRng;
 use candle_core::{Device, Tensor};
 use rayon::prelude::*;
@@ -27,11 +27,6 @@ struct Loaded {
     inputs: Vec<Frame>,
     frames: Vec<Frame>,
     camera: Intrinsics,
-}
-
-/// `frames` (one size) as a `[N,3,H,W]` tensor.
-pub fn stack_frames(frames: &[&Frame], device: &Device) -> Result<Tensor, allday_denoise::DenoiseError> {
-    <Frame as allday_denoise::ImageTensors>::stack(frames, device)
 }
 
 /// Loads `indices` of `dataset`, augmenting sample i from `stream.fork(i)`.
@@ -77,7 +72,7 @@ pub fn load_batch(
     let tensor = |e: allday_denoise::DenoiseError| DataError::Invalid { arg: "batch", reason: e.to_string() };
     let per_offset = |pick: fn(&Loaded) -> &Vec<Frame>| -> Result<Vec<Tensor>, DataError> {
         (0..offsets)
-            .map(|o| stack_frames(&loaded.iter().map(|s| &pick(s)[o]).collect::<Vec<_>>(), device).map_err(tensor))
+            .map(|o| Frame::stack(&loaded.iter().map(|s| &pick(s)[o]).collect::<Vec<_>>(), device).map_err(tensor))
             .collect()
     };
     let cameras: Vec<Intrinsics> = loaded.iter().map(|s| s.camera).collect();

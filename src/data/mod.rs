@@ -15,7 +15,7 @@ pub use folder::{FolderDataset, read_intrinsics_file};
 pub use kitti::{
     KittiDataset, ground_truth_dir, ground_truth_file, ground_truth_kind, split_file, write_ground_truth_kind,
 };
-pub use loader::{TensorBatch, load_batch, stack_frames};
+pub use loader::{TensorBatch, load_batch};
 pub use mixed::MixedDataset;
 pub use robotcar::RobotcarDataset;
 #[allow(deprecated)]
