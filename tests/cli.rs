@@ -282,3 +282,16 @@ fn a_cpu_build_refuses_cuda_devices_clearly() {
     assert!(!output.status.success());
     assert!(stderr(&output).contains("`gpu` is not a device"), "{}", stderr(&output));
 }
+
+#[test]
+fn quickstart_refuses_a_capture_scale_out_of_range_before_writing() {
+    let scratch = tempfile::Builder::new().prefix("allday-cli-quickstart-").tempdir().unwrap();
+    let dir = scratch.path().join("qs");
+    for scale in ["0", "5"] {
+        let output = allday().args(["quickstart", "--capture-scale", scale, "--dir"]).arg(&dir).output().unwrap();
+        let err = stderr(&output);
+        assert!(!output.status.success());
+        assert!(err.contains("capture_scale") && err.contains(&format!("got {scale}")), "{err}");
+        assert!(!dir.exists(), "{} was created", dir.display());
+    }
+}

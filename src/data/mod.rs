@@ -20,6 +20,7 @@ pub use mixed::MixedDataset;
 pub use robotcar::RobotcarDataset;
 #[allow(deprecated)]
 pub use synth::SynthSplit;
+pub(crate) use synth::read_header as read_synth_header;
 pub use synth::{SynthDataset, SynthTruth};
 
 use allday_geometry::Intrinsics;

@@ -62,7 +62,7 @@ pub struct SynthDataset {
 }
 
 /// The intrinsics and the condition (`day`, `dusk`, `night`) of a `sequence.toml`.
-fn read_header(path: &Path) -> Result<(Intrinsics, String), DataError> {
+pub(crate) fn read_header(path: &Path) -> Result<(Intrinsics, String), DataError> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
     let table: toml::Table = text.parse().map_err(|e| DataError::file(path, None, e))?;
     let condition = table

@@ -32,11 +32,22 @@ pub struct QuickstartOptions {
     pub frames: usize,
     /// Street and run seed.
     pub seed: u64,
+    /// The camera's resolution as a multiple of the training size (per axis, 1-4): the
+    /// street is rendered at it, with the renderer's per-pixel noise, and the trainer
+    /// downsamples, as real pipelines do (RobotCar's 1280x960 to 640x384). At 2 the night's
+    /// raw frames reach the training size 9 dB closer to clean (docs/results.md §12).
+    pub capture_scale: usize,
 }
 
 impl Default for QuickstartOptions {
     fn default() -> Self {
-        QuickstartOptions { dir: PathBuf::from("runs/quickstart"), minutes: 10.0, frames: 300, seed: 7 }
+        QuickstartOptions {
+            dir: PathBuf::from("runs/quickstart"),
+            minutes: 10.0,
+            frames: 300,
+            seed: 7,
+            capture_scale: 1,
+        }
     }
 }
 
@@ -106,7 +117,13 @@ pub fn quickstart(
     let started = Instant::now();
     let deadline_s = options.minutes * 60.0;
     let config = quickstart_config(&options.dir, options.seed)?;
-    let size = (config.data.width, config.data.height);
+    if !(1..=4).contains(&options.capture_scale) {
+        return Err(AlldayError::Invalid {
+            arg: "capture_scale",
+            reason: format!("must be 1 to 4 (times the training size), got {}", options.capture_scale),
+        });
+    }
+    let size = (config.data.width * options.capture_scale, config.data.height * options.capture_scale);
     on_event(QuickstartEvent::Phase("rendering a synthetic street by day and by night"));
     for (i, condition) in [Condition::Day, Condition::Night].into_iter().enumerate() {
         let dir = config.data.path.join(condition.to_string());
@@ -341,7 +358,7 @@ fn report(
     let mut md = format!(
         "# allday quick-start report\n\n\
          The full model (lighting transform, residual flow, denoised loss images) trained from scratch on a \
-         synthetic street by day and by night, `{w}x{h}`, batch {b}, learning rate {lr:e} (times {decay} for the last \
+         synthetic street by day and by night{capture}, `{w}x{h}`, batch {b}, learning rate {lr:e} (times {decay} for the last \
          quarter of each invocation's training time), seed {seed}; \
          {steps} steps in {train_min:.1} training minutes ({wall:.1} minutes of wall clock in this invocation, \
          rendering and denoiser included). {model} The denoiser: {denoiser}.\n\n{verdict}\n\n\
@@ -352,6 +369,14 @@ fn report(
          split's truth: it is a reference, not a method.\n\n",
         w = config.data.width,
         h = config.data.height,
+        capture = match options.capture_scale {
+            1 => String::new(),
+            k => format!(
+                " (rendered at `{}x{}` and downsampled: a camera {k}x the training size per axis)",
+                config.data.width * k,
+                config.data.height * k
+            ),
+        },
         b = config.data.batch_size,
         lr = config.optim.learning_rate,
         decay = config.optim.decay_factor,
@@ -429,7 +454,7 @@ fn denoiser_sentence(config: &Config, quality: &[LossImageQuality]) -> String {
         .map(|q| {
             format!(
                 "{}: {} of {} frames denoised, loss images {:.2} dB against {:.2} dB for the raw frames ({:+.2} dB, PSNR \
-                 against the renderer's clean frames, {} frames)",
+                 against the renderer's clean frames at the rendered size, {} frames)",
                 q.condition,
                 q.denoised,
                 q.frames,

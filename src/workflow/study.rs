@@ -29,7 +29,21 @@ pub fn render_street(
     seed: u64,
     progress: impl FnMut(usize, usize),
 ) -> Result<()> {
-    if dir.join("sequence.toml").is_file() && dir.join("splits").join("test.txt").is_file() {
+    let header = dir.join("sequence.toml");
+    if header.is_file() && dir.join("splits").join("test.txt").is_file() {
+        // A street rendered at another size is not silently reused (nor overwritten).
+        let (k, _) = crate::data::read_synth_header(&header)?;
+        if (k.width, k.height) != (width, height) {
+            return Err(AlldayError::Invalid {
+                arg: "dir",
+                reason: format!(
+                    "{} holds a street rendered at {}x{}, this run renders {width}x{height}: use another folder",
+                    dir.display(),
+                    k.width,
+                    k.height
+                ),
+            });
+        }
         return Ok(());
     }
     let mut config = SynthConfig { condition, width, height, frames, seed, ..Default::default() };
@@ -149,5 +163,17 @@ mod tests {
         assert!(html.contains("<img src=\"night.png\" alt=\"depth\""), "{html}");
         assert!(html.contains("<li><strong>one</strong></li>") && html.contains("<li><code>two</code></li>"), "{html}");
         assert!(html.starts_with("<!doctype html>") && html.ends_with("</body></html>\n"));
+    }
+
+    #[test]
+    fn a_street_of_another_size_is_refused_not_reused() {
+        let scratch = tempfile::Builder::new().prefix("allday-study-street-").tempdir().unwrap();
+        let dir = scratch.path().join("night");
+        render_street(&dir, Condition::Night, 80, (32, 16), 3, |_, _| {}).unwrap();
+        let before = std::fs::read_to_string(dir.join("sequence.toml")).unwrap();
+        render_street(&dir, Condition::Night, 80, (32, 16), 3, |_, _| {}).unwrap();
+        let err = render_street(&dir, Condition::Night, 80, (64, 32), 3, |_, _| {}).unwrap_err().to_string();
+        assert!(err.contains("rendered at 32x16") && err.contains("renders 64x32"), "{err}");
+        assert_eq!(std::fs::read_to_string(dir.join("sequence.toml")).unwrap(), before);
     }
 }

@@ -18,13 +18,18 @@ pub struct QuickstartArgs {
     /// Frames rendered per condition.
     #[arg(long, default_value_t = 300)]
     frames: usize,
+    /// Render the street at this multiple of the training size (per axis, 1-4) and let the
+    /// trainer downsample, as a real camera's frames are (2: the night 9 dB cleaner at the
+    /// training size; docs/results.md §12).
+    #[arg(long, default_value_t = 1)]
+    capture_scale: usize,
     #[command(flatten)]
     pub device: crate::DeviceArg,
 }
 
 pub fn run(args: QuickstartArgs, stop: &AtomicBool, device: &Device) -> anyhow::Result<()> {
-    let QuickstartArgs { minutes, dir, frames, .. } = args;
-    let options = QuickstartOptions { dir, minutes, frames, ..Default::default() };
+    let QuickstartArgs { minutes, dir, frames, capture_scale, .. } = args;
+    let options = QuickstartOptions { dir, minutes, frames, capture_scale, ..Default::default() };
     let mut train_bar = TrainBar::new();
     let mut render_bar = ProgressBar::hidden();
     let report = quickstart(&options, stop, device, |event| match event {
