@@ -139,7 +139,7 @@ pub fn quickstart(
     let loss_images = crate::session::prepare_loss_images(&config, train.as_ref(), device, |p| {
         on_event(QuickstartEvent::Preparing(&p))
     })?;
-    let loss_quality = loss_image_quality(&loss_images)?;
+    let loss_quality = loss_image_quality(&loss_images, (config.data.width, config.data.height))?;
     let progress_path = options.dir.join("progress.json");
     let mut progress = read_progress(&progress_path);
     // Evaluation of the final models takes about a minute at this size; keep it in the budget.
@@ -236,8 +236,10 @@ pub struct LossImageQuality {
 }
 
 /// Scores the loss images of a rendered street (`<condition>/rgb/<frame>.png` beside
-/// `<condition>/clean/<frame>.png`) against its clean frames, per condition.
-pub fn loss_image_quality(loss: &LossImages) -> Result<Vec<LossImageQuality>> {
+/// `<condition>/clean/<frame>.png`) against its clean frames, per condition, at `size`
+/// (width, height): the training size, where the loss compares them. A street rendered
+/// above it is resized as the loader resizes it, so the score is what the loss sees.
+pub fn loss_image_quality(loss: &LossImages, size: (usize, usize)) -> Result<Vec<LossImageQuality>> {
     let condition_of = |p: &Path| {
         p.parent().and_then(Path::parent).and_then(Path::file_name).map(|n| n.to_string_lossy().into_owned())
     };
@@ -260,7 +262,7 @@ pub fn loss_image_quality(loss: &LossImages) -> Result<Vec<LossImageQuality>> {
             if !clean.is_file() {
                 continue;
             }
-            let open = |p: &Path| allday_denoise::Image::open(p);
+            let open = |p: &Path| crate::data::load_frame(p, size);
             let truth = open(&clean)?;
             raw_db += allday_denoise::quality::psnr(&open(raw)?, &truth)?;
             loss_db += allday_denoise::quality::psnr(&open(loss_file)?, &truth)?;
@@ -422,14 +424,28 @@ fn report(
         md.push_str(&format!("| {} | {:.1} | {} | {} |\n", r.steps, r.minutes, f3(r.day_abs_rel), f3(r.night_abs_rel)));
     }
     md.push_str(&format!("\n## Loss curve\n\n![loss](loss.svg)\n\n## Depth\n\n{images}"));
-    md.push_str(&format!(
-        "## Reproduce\n\n```\nallday quickstart --minutes {} --dir {}\n```\n",
-        options.minutes,
-        options.dir.display()
-    ));
+    md.push_str(&format!("## Reproduce\n\n```\n{}\n```\n", reproduce_command(options)));
     let path = out.join("report.md");
     write_report(&path, &md)?;
     Ok(path)
+}
+
+/// The command line that repeats this run: every option that differs from the default.
+/// (The seed is not a command-line option: a run of another seed is not reproducible from
+/// the binary, so the line names it.)
+fn reproduce_command(options: &QuickstartOptions) -> String {
+    let defaults = QuickstartOptions::default();
+    let mut line = format!("allday quickstart --minutes {} --dir {}", options.minutes, options.dir.display());
+    if options.frames != defaults.frames {
+        line.push_str(&format!(" --frames {}", options.frames));
+    }
+    if options.capture_scale != defaults.capture_scale {
+        line.push_str(&format!(" --capture-scale {}", options.capture_scale));
+    }
+    if options.seed != defaults.seed {
+        line.push_str(&format!("  # seed {} (QuickstartOptions::seed; no command-line option)", options.seed));
+    }
+    line
 }
 
 /// Which denoiser made the loss images, and what it did to them.
@@ -454,7 +470,7 @@ fn denoiser_sentence(config: &Config, quality: &[LossImageQuality]) -> String {
         .map(|q| {
             format!(
                 "{}: {} of {} frames denoised, loss images {:.2} dB against {:.2} dB for the raw frames ({:+.2} dB, PSNR \
-                 against the renderer's clean frames at the rendered size, {} frames)",
+                 against the renderer's clean frames at the training size, {} frames)",
                 q.condition,
                 q.denoised,
                 q.frames,
@@ -487,4 +503,51 @@ fn verdict(trained: &Evaluation, constant: &Evaluation, prior: &Evaluation, step
         })
         .collect();
     format!("After {steps} steps ({minutes:.1} training minutes), test Abs Rel ({HEADLINE}): {}.", parts.join("; "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use allday_denoise::{Guarded, Image};
+
+    /// A 8x4 night frame whose noise is a checkerboard of +-25/255 around a flat clean
+    /// 102/255: at its own size its PSNR is 20 log10(255 / 25) = 20.17 dB; the loader's 2x
+    /// downsampling averages the checkerboard away, so at 4x2 it is far cleaner.
+    #[test]
+    fn loss_images_are_scored_at_the_training_size() {
+        let street = tempfile::tempdir().unwrap();
+        let (rgb, clean) = (street.path().join("night/rgb"), street.path().join("night/clean"));
+        std::fs::create_dir_all(&rgb).unwrap();
+        std::fs::create_dir_all(&clean).unwrap();
+        let value = |v: u8| [v as f32 / 255.0; 3];
+        let noisy: Vec<[f32; 3]> = (0..32).map(|i| value(if (i % 8 + i / 8) % 2 == 0 { 77 } else { 127 })).collect();
+        let raw = rgb.join("000000.png");
+        Image::new(8, 4, noisy).unwrap().save_png(&raw).unwrap();
+        Image::new(8, 4, vec![value(102); 32]).unwrap().save_png(&clean.join("000000.png")).unwrap();
+        let loss = LossImages {
+            map: [(raw.clone(), raw.clone())].into_iter().collect(),
+            frames: vec![(raw, Guarded { sigma: 0.1, weight: 1.0 })],
+        };
+        let rendered = &loss_image_quality(&loss, (8, 4)).unwrap()[0];
+        assert_eq!(
+            (rendered.condition.as_str(), rendered.frames, rendered.denoised, rendered.scored),
+            ("night", 1, 1, 1)
+        );
+        assert!((rendered.raw_db - 20.172).abs() < 0.01, "{rendered:?}");
+        assert_eq!(rendered.loss_db, rendered.raw_db);
+        let training = &loss_image_quality(&loss, (4, 2)).unwrap()[0];
+        assert!(training.raw_db > rendered.raw_db + 6.0, "{training:?}");
+    }
+
+    #[test]
+    fn the_reproduce_line_names_every_option_that_differs_from_the_default() {
+        let default = QuickstartOptions::default();
+        assert_eq!(reproduce_command(&default), "allday quickstart --minutes 10 --dir runs/quickstart");
+        let options =
+            QuickstartOptions { dir: "runs/qsCS2".into(), minutes: 50.0, frames: 200, capture_scale: 2, ..default };
+        assert_eq!(
+            reproduce_command(&options),
+            "allday quickstart --minutes 50 --dir runs/qsCS2 --frames 200 --capture-scale 2"
+        );
+    }
 }
