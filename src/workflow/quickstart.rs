@@ -514,29 +514,33 @@ mod tests {
     /// 102/255: at its own size its PSNR is 20 log10(255 / 25) = 20.17 dB; the loader's 2x
     /// downsampling averages the checkerboard away, so at 4x2 it is far cleaner.
     #[test]
-    fn loss_images_are_scored_at_the_training_size() {
-        let street = tempfile::tempdir().unwrap();
+    fn loss_images_are_scored_at_the_training_size() -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let street = tempfile::tempdir()?;
         let (rgb, clean) = (street.path().join("night/rgb"), street.path().join("night/clean"));
-        std::fs::create_dir_all(&rgb).unwrap();
-        std::fs::create_dir_all(&clean).unwrap();
+        std::fs::create_dir_all(&rgb)?;
+        std::fs::create_dir_all(&clean)?;
         let value = |v: u8| [v as f32 / 255.0; 3];
         let noisy: Vec<[f32; 3]> = (0..32).map(|i| value(if (i % 8 + i / 8) % 2 == 0 { 77 } else { 127 })).collect();
         let raw = rgb.join("000000.png");
-        Image::new(8, 4, noisy).unwrap().save_png(&raw).unwrap();
-        Image::new(8, 4, vec![value(102); 32]).unwrap().save_png(&clean.join("000000.png")).unwrap();
+        Image::new(8, 4, noisy)?.save_png(&raw)?;
+        Image::new(8, 4, vec![value(102); 32])?.save_png(&clean.join("000000.png"))?;
         let loss = LossImages {
             map: [(raw.clone(), raw.clone())].into_iter().collect(),
             frames: vec![(raw, Guarded { sigma: 0.1, weight: 1.0 })],
         };
-        let rendered = &loss_image_quality(&loss, (8, 4)).unwrap()[0];
+        let score = |size| -> std::result::Result<LossImageQuality, Box<dyn std::error::Error>> {
+            loss_image_quality(&loss, size)?.into_iter().next().ok_or_else(|| "no condition scored".into())
+        };
+        let rendered = score((8, 4))?;
         assert_eq!(
             (rendered.condition.as_str(), rendered.frames, rendered.denoised, rendered.scored),
             ("night", 1, 1, 1)
         );
         assert!((rendered.raw_db - 20.172).abs() < 0.01, "{rendered:?}");
         assert_eq!(rendered.loss_db, rendered.raw_db);
-        let training = &loss_image_quality(&loss, (4, 2)).unwrap()[0];
+        let training = score((4, 2))?;
         assert!(training.raw_db > rendered.raw_db + 6.0, "{training:?}");
+        Ok(())
     }
 
     #[test]
